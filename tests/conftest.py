@@ -1,0 +1,30 @@
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = Path(os.environ.get("SELFVOXELO_SHARED_DATA", REPO.parent / "shared" / "data"))
+
+# The project's target machine has 2 cores; races in parallel kernels show at >1 thread.
+torch.set_num_threads(2)
+
+
+def shared_path(*parts: str) -> Path:
+    """A path under ../shared/data, or skip the test where that data is absent."""
+    path = SHARED_DATA.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"shared data not available: {path}")
+    return path
+
+
+@pytest.fixture
+def kitti_sweeps() -> Path:
+    return shared_path("kitti_sweeps")
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
