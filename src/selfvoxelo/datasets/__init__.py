@@ -1,0 +1,73 @@
+"""Datasets: one class per layout, and `open_dataset` which guesses the layout from the path.
+
+Every class is a `LidarSequence`: `len()`, `[i]` -> float32 [N, 4] (x, y, z, reflectance; LiDAR
+frame), `.poses` (LiDAR-frame 4x4 ground truth or None), `.timestamps`, `.lidar_to_camera`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import DataError
+from .apollo import ApolloSouthBay, apollo_sequences, is_apollo_root
+from .folder import PointCloudFolder, sweep_files
+from .kitti import KittiOdometry, kitti_sequences
+from .kitti_writer import KittiWriter
+from .rosbag import RosBag, is_bag
+from .sequence import LidarSequence, Scan
+
+__all__ = [
+    "ApolloSouthBay", "KittiOdometry", "KittiWriter", "LidarSequence", "PointCloudFolder", "RosBag", "Scan",
+    "list_sequences", "open_dataset",
+]
+
+LAYOUTS = "a KITTI root (sequences/NN/velodyne), an Apollo-SouthBay root or sequence (pcds/), " \
+          "a folder of .bin/.pcd/.ply/.npy sweeps, or a ROS bag"
+
+
+def _only(choices: list[str], path: Path, what: str) -> str:
+    if len(choices) != 1:
+        raise DataError(path, f"holds {len(choices)} {what} sequences ({', '.join(choices) or 'none'}); choose one with --sequence")
+    return choices[0]
+
+
+def open_dataset(path: str | Path, sequence: str | int | None = None, *, topic: str | None = None,
+                 poses_file: str | Path | None = None) -> LidarSequence:
+    """Open one sequence of whatever layout `path` holds.
+
+    `sequence` names a KITTI sequence ("07" or 7) or an Apollo route/date path; it may be left out
+    where the path holds exactly one. `topic` picks a bag's PointCloud2 topic; `poses_file` gives a
+    folder's ground truth.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise DataError(path, "no such file or folder")
+    if is_bag(path):
+        return RosBag(path, topic=topic)
+    if path.is_file():
+        raise DataError(path, f"is a single file; expected {LAYOUTS}")
+    if (path / "sequences").is_dir():
+        name = str(sequence) if sequence is not None else _only(kitti_sequences(path), path, "KITTI")
+        return KittiOdometry(path, name)
+    if (path / "velodyne").is_dir() and path.parent.name == "sequences":
+        if sequence is not None and f"{int(sequence):02d}" != path.name:
+            raise DataError(path, f"is sequence {path.name}, not {sequence}")
+        return KittiOdometry(path.parent.parent, path.name)
+    if is_apollo_root(path):
+        name = str(sequence) if sequence is not None else _only(apollo_sequences(path), path, "Apollo-SouthBay")
+        return ApolloSouthBay(path, name)
+    if (path / "pcds").is_dir():
+        return ApolloSouthBay(path)
+    if sweep_files(path):
+        return PointCloudFolder(path, poses_file=poses_file)
+    raise DataError(path, f"no loader recognises this folder; expected {LAYOUTS}")
+
+
+def list_sequences(path: str | Path) -> list[str]:
+    """Sequence names under a KITTI or Apollo root (empty for single-sequence layouts)."""
+    path = Path(path)
+    if (path / "sequences").is_dir():
+        return kitti_sequences(path)
+    if is_apollo_root(path):
+        return apollo_sequences(path)
+    return []

@@ -1,0 +1,64 @@
+"""KITTI odometry: `ROOT/sequences/NN/velodyne/*.bin`, `calib.txt` (Tr), optional `times.txt`,
+optional `ROOT/poses/NN.txt` in the camera-0 frame (sequences 11-21 have none)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataError
+from ..geometry import camera_to_lidar, read_kitti_poses
+from .kitti_calib import read_velo_to_cam
+from .point_files import read_bin
+from .sequence import LidarSequence, default_timestamps
+
+
+def kitti_sequences(root: str | Path) -> list[str]:
+    """Names of the sequences under ROOT/sequences that hold a velodyne folder."""
+    folder = Path(root) / "sequences"
+    if not folder.is_dir():
+        return []
+    return sorted(p.name for p in folder.iterdir() if (p / "velodyne").is_dir())
+
+
+class KittiOdometry(LidarSequence):
+    def __init__(self, root: str | Path, sequence: str | int):
+        self.root = Path(root)
+        self.name = f"{int(sequence):02d}" if str(sequence).isdigit() else str(sequence)
+        self.folder = self.root / "sequences" / self.name
+        velodyne = self.folder / "velodyne"
+        if not velodyne.is_dir():
+            available = ", ".join(kitti_sequences(self.root)) or "none"
+            raise DataError(velodyne, f"no such KITTI sequence folder (sequences here: {available})")
+        self.files = sorted(velodyne.glob("*.bin"))
+        if not self.files:
+            raise DataError(velodyne, "holds no .bin sweeps")
+        self.lidar_to_camera = read_velo_to_cam(self.folder / "calib.txt")
+        self.timestamps = self._read_times(self.folder / "times.txt")
+        poses_path = self.root / "poses" / f"{self.name}.txt"
+        self.poses_path = poses_path if poses_path.is_file() else None
+        self.poses = None
+        if self.poses_path is not None:
+            poses = camera_to_lidar(read_kitti_poses(poses_path), self.lidar_to_camera)
+            self.poses = self._check_poses(poses, poses_path)
+
+    def _read_times(self, path: Path) -> np.ndarray:
+        if not path.is_file():
+            return default_timestamps(len(self.files))
+        try:
+            times = np.loadtxt(path, dtype=np.float64, ndmin=1)
+        except ValueError:
+            raise DataError(path, "is not one number a line") from None
+        if len(times) != len(self.files):
+            raise DataError(path, f"holds {len(times)} timestamps but the sequence has {len(self.files)} sweeps")
+        return times
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def _read(self, index: int) -> np.ndarray:
+        return read_bin(self.files[index])
+
+    def _source(self, index: int) -> str:
+        return str(self.files[index])
