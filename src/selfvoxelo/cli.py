@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import logging
 import sys
-from pathlib import Path
 from typing import List, Optional
 
 import typer
@@ -33,56 +32,7 @@ def _setup_logging() -> None:
     logger.propagate = False
 
 
-@app.command()
-def evaluate(
-    gt_dir: Path = typer.Option(..., "--gt-dir", help="ground-truth poses folder (NN.txt, KITTI format)"),
-    est_dir: Path = typer.Option(..., "--est-dir", help="estimated trajectories (NN.txt, KITTI format)"),
-    sequences: Optional[List[str]] = typer.Option(None, "--sequences", help="sequences to score (default: every NN.txt in --est-dir with a ground truth)"),
-    json_path: Optional[Path] = typer.Option(None, "--json", help="write the metrics JSON here"),
-    plots: Optional[Path] = typer.Option(None, "--plots", help="write trajectory and error-by-length PNGs into this folder"),
-):
-    """Score trajectories with the KITTI odometry metric, exactly as the official devkit."""
-    from . import atomic
-    from .evaluation import format_table, metrics_json, score_directories
-    from .evaluation.plots import plot_errors_by_length, plot_trajectories
-
-    scores = score_directories(gt_dir, est_dir, _split(sequences))
-    metrics = metrics_json(scores)
-    typer.echo(format_table(metrics))
-    typer.echo("t_rel, r_rel: devkit mean over 100-800 m segments; ATE after SE(3) alignment; RPE per frame")
-    if json_path:
-        atomic.write_json(json_path, metrics)
-    if plots:
-        for s in scores:
-            plot_trajectories(plots / f"{s.name}_trajectory.png", s.gt, {est_dir.name: s.est}, title=f"sequence {s.name}")
-            plot_errors_by_length(plots / f"{s.name}_errors_by_length.png", {est_dir.name: s.segments.by_length()},
-                                  title=f"sequence {s.name}")
-
-
-@app.command()
-def info(
-    path: Path = typer.Argument(..., help="a dataset root, sequence folder, sweep folder or bag"),
-    sequence: Optional[str] = typer.Option(None, "--sequence", help="sequence within a KITTI or Apollo root"),
-    topic: Optional[str] = typer.Option(None, "--topic", help="PointCloud2 topic of a bag"),
-):
-    """Say what layout a path holds: its sequences, sweeps, points per sweep and ground truth."""
-    import numpy as np
-
-    from .datasets import list_sequences, open_dataset
-
-    names = [sequence] if sequence else (list_sequences(path) or [None])
-    for name in names:
-        seq = open_dataset(path, name, topic=topic)
-        first = seq[0]
-        travelled = ""
-        if seq.poses is not None:
-            length = np.linalg.norm(np.diff(seq.poses[:, :3, 3], axis=0), axis=1).sum()
-            travelled = f", path {length:.1f} m"
-        typer.echo(f"{type(seq).__name__:>16} {seq.name:>10}: {len(seq):6d} sweeps, {len(first):7d} points in the first, "
-                   f"ground truth: {'yes' if seq.poses is not None else 'no'}{travelled}")
-
-
-def _split(values: Optional[List[str]]) -> Optional[List[str]]:
+def split_values(values: Optional[List[str]]) -> Optional[List[str]]:
     """Accept `--sequences 00 01` (typer gives one per flag) as well as `--sequences 00,01`."""
     if not values:
         return None
@@ -90,28 +40,15 @@ def _split(values: Optional[List[str]]) -> Optional[List[str]]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from . import commands  # noqa: F401  (registers every command on `app`)
+
     _setup_logging()
     argv = _expand_multi_options(list(sys.argv[1:] if argv is None else argv))
     try:
-        app(args=argv, prog_name="selfvoxelo", standalone_mode=False)
+        app(args=argv, prog_name="selfvoxelo")  # standalone: usage errors print and exit by themselves
     except SelfVoxeLOError as exc:
         typer.echo(f"error: {exc}", err=True)
         return 2
-    except KeyboardInterrupt:
-        typer.echo("interrupted", err=True)
-        return 130
-    except typer.Exit as exc:
-        return exc.exit_code
-    except typer.Abort:
-        typer.echo("aborted", err=True)
-        return 1
-    except Exception as exc:  # click usage errors come as ClickException
-        import click
-
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            return exc.exit_code
-        raise
     return 0
 
 
