@@ -1,0 +1,49 @@
+"""The `odometry` command: one method on one sequence, written as a results folder."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ..cli import app
+
+
+def default_threads() -> int:
+    return max(1, min(os.cpu_count() or 1, 8))
+
+
+@app.command()
+def odometry(
+    data: Path = typer.Option(..., "--data", help="KITTI root, Apollo root/sequence, sweep folder or bag"),
+    method: str = typer.Option(..., "--method", help="net, net+mapping, icp-po2po, icp-po2pl, gicp, kiss-icp, constant-velocity"),
+    out: Path = typer.Option(..., "--out", help="results folder"),
+    sequence: Optional[str] = typer.Option(None, "--sequence", help="sequence within a KITTI or Apollo root"),
+    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="network checkpoint (net, net+mapping)"),
+    frames: Optional[str] = typer.Option(None, "--frames", help="run a slice A:B of the sequence"),
+    init: str = typer.Option("identity", "--init", help="initial guess of icp-po2po / icp-po2pl / gicp: identity or constant-velocity"),
+    topic: Optional[str] = typer.Option(None, "--topic", help="PointCloud2 topic of a bag"),
+    threads: int = typer.Option(default_threads(), "--threads", help="CPU threads"),
+    device: str = typer.Option("cpu", "--device", help="cpu or cuda (network methods)"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+):
+    """Run one odometry method on one sequence; write NN.txt, NN_tum.txt, timing.json, metrics.json."""
+    import torch
+
+    from ..datasets import open_dataset
+    from ..evaluation import format_table
+    from ..odometry import OdometryPipeline, make_method, parse_frames, write_results
+
+    torch.set_num_threads(threads)
+    seq = open_dataset(data, sequence, topic=topic)
+    span = parse_frames(frames, len(seq))
+    runner = make_method(method, init=init, threads=threads, checkpoint=checkpoint, device=device)
+    result = OdometryPipeline(seq, runner, span, progress=not quiet).run()
+    metrics = write_results(out, result, {"data": str(data)}, device=device, threads=threads)
+    summary = result.timer.summary(device, threads)["ms_per_frame"]
+    typer.echo(f"{method} on {seq.name}: {len(span)} frames, {summary['total']:.1f} ms/frame, "
+               f"{len(result.fallbacks)} fallback(s) -> {out}")
+    if metrics is not None:
+        typer.echo(format_table(metrics))

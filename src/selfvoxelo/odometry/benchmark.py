@@ -1,0 +1,119 @@
+"""The benchmark: every method on every sequence, with the paper's Table 1 (t_rel / r_rel per
+sequence and their mean), a runtime table, results.json and plots.
+
+Layout of OUT: `table.md`, `results.json`, `plots/trajectories_NN.png`, `plots/errors_by_length.png`,
+and one results folder per method and sequence, `runs/<method>/<NN>/` (as `selfvoxelo odometry`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import atomic
+from ..datasets import open_dataset
+from ..evaluation import SEGMENT_LENGTHS
+from ..evaluation.plots import LIDAR_PLANE, plot_errors_by_length, plot_trajectories
+from .method import make_method
+from .pipeline import OdometryPipeline, parse_frames
+from .results import file_stem, timing as timing_json, write_results
+
+
+@dataclass
+class MethodRuns:
+    metrics: dict = field(default_factory=dict)   # sequence -> metrics of that sequence
+    timing: dict = field(default_factory=dict)    # sequence -> timing.json
+
+
+def run_benchmark(data: str | Path, sequences: list[str | None], methods: list[str], out: str | Path,
+                  method_options: dict | None = None, frames: str | None = None, device: str = "cpu",
+                  threads: int = 2, progress: bool = True) -> dict:
+    out = Path(out)
+    runs = {m: MethodRuns() for m in methods}
+    for name in sequences:
+        seq = open_dataset(data, name)
+        span = parse_frames(frames, len(seq))
+        trajectories, gt = {}, None
+        for method in methods:
+            runner = make_method(method, **(method_options or {}))
+            result = OdometryPipeline(seq, runner, span, progress=progress).run()
+            folder = out / "runs" / method / file_stem(seq.name)
+            metrics = write_results(folder, result, {"data": str(data)}, device=device, threads=threads)
+            runs[method].timing[seq.name] = timing_json(result, device, threads)
+            if metrics is not None:
+                runs[method].metrics[seq.name] = metrics["sequences"][seq.name]
+            trajectories[method] = result.poses
+            gt = result.ground_truth
+        plot_trajectories(out / "plots" / f"trajectories_{file_stem(seq.name)}.png", gt, trajectories,
+                          title=f"sequence {seq.name} (LiDAR frame, top view)", plane=LIDAR_PLANE)
+    results = {m: _method_json(r) for m, r in runs.items()}
+    atomic.write_json(out / "results.json", results)
+    by_length = {m: r["all"].get("by_length", {}) for m, r in results.items() if r["all"]["segments"]}
+    if by_length:
+        plot_errors_by_length(out / "plots" / "errors_by_length.png", by_length, title="error against segment length, all sequences")
+    atomic.write_text(out / "table.md", format_benchmark(results, [s for s in runs[methods[0]].timing]))
+    return results
+
+
+def _method_json(runs: MethodRuns) -> dict:
+    """Per method: the metrics JSON of DESIGN.md (sequences + pooled `all`) plus timing."""
+    pooled = {"t_rel": float("nan"), "r_rel": float("nan"), "segments": 0}
+    seqs = runs.metrics
+    total = sum(m["segments"] for m in seqs.values())
+    if total:
+        pooled = {k: sum(m[k] * m["segments"] for m in seqs.values() if m["segments"]) / total for k in ("t_rel", "r_rel")}
+        pooled["segments"] = total
+        pooled["by_length"] = {}
+        for L in SEGMENT_LENGTHS:
+            key = f"{int(L)}"
+            rows = [m["by_length"][key] for m in seqs.values() if key in m.get("by_length", {})]
+            count = sum(r["segments"] for r in rows)
+            if count:
+                pooled["by_length"][key] = {k: sum(r[k] * r["segments"] for r in rows) / count for k in ("t_rel", "r_rel")}
+                pooled["by_length"][key]["segments"] = count
+    return {"sequences": seqs, "all": pooled, "timing": runs.timing}
+
+
+def _cell(value) -> str:
+    return "-" if value is None or not np.isfinite(value) else f"{value:.2f}"
+
+
+def format_benchmark(results: dict, sequences: list[str]) -> str:
+    """Markdown: the accuracy table in the layout of the paper's Table 1, then the runtime table."""
+    lines = ["## Accuracy (KITTI metric: t_rel %, r_rel deg/100 m over 100-800 m segments)", ""]
+    header = "| method | " + " | ".join(f"{s} t_rel | {s} r_rel" for s in sequences) + " | avg t_rel | avg r_rel |"
+    lines += [header, "|" + "---|" * (2 * len(sequences) + 3)]
+    for method, r in results.items():
+        cells, t_all, r_all = [], [], []
+        for s in sequences:
+            m = r["sequences"].get(s)
+            t, rr = (m["t_rel"], m["r_rel"]) if m and m["segments"] else (None, None)
+            cells += [_cell(t), _cell(rr)]
+            if t is not None:
+                t_all.append(t)
+                r_all.append(rr)
+        avg = (_cell(np.mean(t_all)), _cell(np.mean(r_all))) if t_all else ("-", "-")
+        lines.append(f"| {method} | " + " | ".join(cells) + f" | {avg[0]} | {avg[1]} |")
+    lines += ["", "avg: mean of the sequences' figures, as the paper's table; results.json `all` pools every segment (devkit stats.txt).", ""]
+    lines += ["## Runtime per frame (ms; median of the per-frame totals, mean of each stage)", ""]
+    lines += ["| method | points/sweep | total (median) | voxelize | features | regression | mapping | frames/s | fallbacks |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    all_timings = [t for r in results.values() for t in r["timing"].values()]
+    for method, r in results.items():
+        timings = list(r["timing"].values())
+        frames = np.array([t["frames"] for t in timings], dtype=float)
+
+        def mean_of(key, sub=None):
+            values = [t[key] if sub is None else t[key].get(sub, 0.0) for t in timings]
+            return float(np.average(values, weights=frames))
+
+        median = mean_of("median_total_ms")
+        stages = [mean_of("ms_per_frame", s) for s in ("voxelize", "features", "regression", "mapping")]
+        fallbacks = sum(len(t["fallback_frames"]) for t in timings)
+        lines.append(f"| {method} | {mean_of('points_per_sweep'):.0f} | {median:.1f} | " + " | ".join(f"{v:.1f}" for v in stages)
+                     + f" | {1000.0 / median if median > 0 else float('inf'):.1f} | {fallbacks} |")
+    device, threads = all_timings[0]["device"], all_timings[0]["threads"]
+    lines += ["", f"device: {device}, threads: {threads}; per-sequence medians are averaged weighted by frames.", ""]
+    return "\n".join(lines)

@@ -1,0 +1,59 @@
+"""KISS-ICP (the pip package) with its own defaults and its own local map; we read its poses.
+
+Per-point timestamps are not passed, so it does not deskew (KITTI-layout sweeps are already
+motion-compensated), and KISS-ICP's KITTI-only vertical-angle correction is not applied.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .method import OdometryMethod, register_method
+from .timing import StageTimer
+
+
+@register_method("kiss-icp")
+class KissIcpMethod(OdometryMethod):
+    name = "kiss-icp"
+
+    def __init__(self, max_range: float | None = None, threads: int = 2, **_ignored):
+        self.max_range = max_range
+        self.threads = threads
+        self.reset()
+
+    def _config(self):
+        from kiss_icp.config import KISSConfig
+        from kiss_icp.config.parser import load_config
+
+        config = load_config(None)
+        if self.max_range is not None:
+            config = KISSConfig(**{**config.model_dump(), "data": {**config.data.model_dump(), "max_range": self.max_range}})
+            config.mapping.voxel_size = float(self.max_range / 100.0)
+        config.registration.max_num_threads = self.threads
+        return config
+
+    def settings(self) -> dict:
+        from importlib.metadata import version
+
+        return {"library": f"kiss-icp {version('kiss-icp')}", **self._config().model_dump()}
+
+    def reset(self) -> None:
+        from kiss_icp.kiss_icp import KissICP
+
+        self._odometry = KissICP(self._config())
+        self._seen = False
+
+    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
+        before = self._odometry.last_pose.copy()
+        with timer.stage("regression"):
+            self._odometry.register_frame(points[:, :3].astype(np.float64), np.empty(0))
+        if not self._seen:
+            self._seen = True
+            return None
+        return np.linalg.inv(before) @ self._odometry.last_pose
+
+    def correct(self, motion: np.ndarray) -> None:
+        # Re-anchor KISS-ICP's pose on the pipeline's fallback so its next guess starts there.
+        previous = self._odometry.last_pose @ np.linalg.inv(self._odometry.last_delta)
+        self._odometry.last_pose = previous @ motion
+        self._odometry.last_delta = motion

@@ -1,0 +1,95 @@
+"""The odometry pipeline: feed a sequence's sweeps to a method, accumulate its motions into a
+trajectory, time every stage, and fall back to constant velocity on a degenerate frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from tqdm import tqdm
+
+from ..datasets import LidarSequence
+from ..errors import ConfigError, log
+from ..geometry import inverse_pose
+from .guard import MotionGuard
+from .method import OdometryMethod, RegistrationFailed
+from .timing import StageTimer
+
+
+@dataclass
+class OdometryResult:
+    sequence: LidarSequence
+    method: OdometryMethod
+    frames: range
+    poses: np.ndarray  # [N, 4, 4] LiDAR frame, first pose the identity
+    timer: StageTimer
+    points_per_sweep: float
+    fallbacks: list[tuple[int, str]] = field(default_factory=list)
+
+    @property
+    def ground_truth(self) -> np.ndarray | None:
+        """Ground truth of the frames run, re-based to start at the identity as the estimate does."""
+        if self.sequence.poses is None:
+            return None
+        gt = self.sequence.poses[self.frames.start:self.frames.stop]
+        return inverse_pose(gt[0]) @ gt
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        return np.asarray(self.sequence.timestamps)[self.frames.start:self.frames.stop]
+
+
+def parse_frames(text: str | None, n: int) -> range:
+    """`A:B` (either end may be left out, negative counts from the end) -> a range of >= 2 frames."""
+    if not text:
+        return range(0, n)
+    try:
+        start, stop = (int(v) if v.strip() else None for v in text.split(":"))
+    except ValueError:
+        raise ConfigError(f"--frames {text!r}: expected A:B, e.g. 0:200") from None
+    frames = range(n)[slice(start, stop)]
+    if len(frames) < 2:
+        raise ConfigError(f"--frames {text!r} selects {len(frames)} frame(s) of {n}; need at least 2")
+    return frames
+
+
+class OdometryPipeline:
+    def __init__(self, sequence: LidarSequence, method: OdometryMethod, frames: range | None = None,
+                 guard: MotionGuard | None = None, progress: bool = True):
+        self.sequence = sequence
+        self.method = method
+        self.frames = frames if frames is not None else range(len(sequence))
+        self.guard = guard or MotionGuard()
+        self.progress = progress
+
+    def run(self) -> OdometryResult:
+        timer = StageTimer()
+        self.method.reset()
+        poses = [np.eye(4)]
+        last_motion = np.eye(4)
+        fallbacks: list[tuple[int, str]] = []
+        points = 0
+        bar = tqdm(self.frames, unit="frame", desc=f"{self.method.name} {self.sequence.name}",
+                   disable=not self.progress, dynamic_ncols=True)
+        for k, index in enumerate(bar):
+            with timer.stage("read"):
+                sweep = self.sequence[index]
+            points += len(sweep)
+            reason = None
+            try:
+                motion = self.method.register(sweep, timer, prior=last_motion)
+            except RegistrationFailed as exc:
+                motion, reason = None, str(exc)
+            if k > 0:
+                if reason is None:
+                    reason = "no motion returned" if motion is None else self.guard.check(motion)
+                if reason is not None:
+                    log.warning("%s frame %d: %s; using constant velocity", self.sequence.name, index, reason)
+                    fallbacks.append((index, reason))
+                    motion = last_motion.copy()
+                    self.method.correct(motion)
+                poses.append(poses[-1] @ motion)
+                last_motion = motion
+            timer.next_frame()
+        return OdometryResult(self.sequence, self.method, self.frames, np.stack(poses), timer,
+                              points / max(len(self.frames), 1), fallbacks)

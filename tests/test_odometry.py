@@ -1,0 +1,169 @@
+import json
+import logging
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from selfvoxelo import geometry as g
+from selfvoxelo.datasets import open_dataset
+from selfvoxelo.errors import ConfigError, DataError
+from selfvoxelo.evaluation import score_directories
+from selfvoxelo.odometry import (
+    MotionGuard,
+    OdometryMethod,
+    OdometryPipeline,
+    available_methods,
+    make_method,
+    parse_frames,
+    write_results,
+)
+
+CLASSIC = ["constant-velocity", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp"]
+
+
+def per_frame_errors(result):
+    err = g.inverse_pose(g.relative_poses(result.poses)) @ g.relative_poses(result.ground_truth)
+    return np.linalg.norm(err[:, :3, 3], axis=1), np.degrees(g.rotation_angle(err[:, :3, :3]))
+
+
+def test_gicp_on_real_kitti_07_within_a_centimetre(kitti_sweeps):
+    seq = open_dataset(kitti_sweeps, "07")
+    result = OdometryPipeline(seq, make_method("gicp"), progress=False).run()
+    t_err, r_err = per_frame_errors(result)
+    assert len(t_err) == 4 and np.all(t_err < 0.01), t_err
+    assert np.all(r_err < 0.1), r_err
+    assert not result.fallbacks
+
+
+@pytest.mark.parametrize("method", CLASSIC)
+def test_every_method_writes_a_trajectory_the_evaluator_reads(kitti_sweeps, tmp_path, method):
+    seq = open_dataset(kitti_sweeps, "00")
+    result = OdometryPipeline(seq, make_method(method), progress=False).run()
+    metrics = write_results(tmp_path, result)
+    for name in ("00.txt", "00_tum.txt", "timing.json", "metrics.json", "config.yaml", "00_trajectory.png"):
+        assert (tmp_path / name).is_file(), name
+    # NN.txt is in the camera-0 frame: converting back with Tr gives the pipeline's LiDAR poses.
+    on_disk = g.read_kitti_poses(tmp_path / "00.txt")
+    assert np.allclose(g.camera_to_lidar(on_disk, seq.lidar_to_camera), result.poses, atol=1e-6)
+    stamps, tum = g.read_tum_poses(tmp_path / "00_tum.txt")
+    assert np.allclose(tum, result.poses, atol=1e-6) and np.allclose(stamps, seq.timestamps)
+    # The devkit-style evaluator reads the folder against KITTI's ground-truth files.
+    score = score_directories(kitti_sweeps / "poses", tmp_path, ["00"])[0]
+    assert score.to_dict()["frames"] == 11
+    assert json.loads((tmp_path / "metrics.json").read_text())["sequences"]["00"]["ate"] == pytest.approx(score.ate, abs=1e-5)
+    timing = json.loads((tmp_path / "timing.json").read_text())
+    assert timing["frames"] == 11 and set(timing["ms_per_frame"]) >= {"total", "voxelize", "features", "regression", "mapping"}
+    assert timing["threads"] >= 1 and timing["device"] == "cpu"
+    steps = np.linalg.norm(np.diff(result.poses[:, :3, 3], axis=0), axis=1)
+    if method == "constant-velocity":
+        assert np.allclose(steps, 0)  # no measurement: it never moves
+    else:
+        # 00 moves 0.7-0.8 m a frame (its ground truth is loose there: no tighter check, see data README)
+        assert np.all((steps > 0.55) & (steps < 0.95)), steps
+    assert metrics["sequences"]["00"]["frames"] == 11
+
+
+def test_frames_slice(kitti_sweeps, tmp_path):
+    seq = open_dataset(kitti_sweeps, "00")
+    frames = parse_frames("3:8", len(seq))
+    result = OdometryPipeline(seq, make_method("gicp"), frames, progress=False).run()
+    assert len(result.poses) == 5 and np.allclose(result.poses[0], np.eye(4))
+    gt = result.ground_truth
+    assert np.allclose(gt[0], np.eye(4)) and np.allclose(gt[-1], g.inverse_pose(seq.poses[3]) @ seq.poses[7])
+    with pytest.raises(ConfigError, match="need at least 2"):
+        parse_frames("5:6", len(seq))
+    with pytest.raises(ConfigError, match="expected A:B"):
+        parse_frames("five", len(seq))
+
+
+class JumpyMethod(OdometryMethod):
+    """Moves 1 m a frame, except one absurd 20 m jump on frame 3."""
+
+    name = "jumpy"
+
+    def reset(self):
+        self.k = 0
+
+    def register(self, points, timer, prior=None):
+        self.k += 1
+        if self.k == 1:
+            return None
+        return g.make_pose(np.eye(3), [20.0 if self.k == 4 else 1.0, 0, 0])
+
+
+class FakeSequence:
+    name = "fake"
+    poses = None
+    lidar_to_camera = np.eye(4)
+
+    def __init__(self, sweeps):
+        self.sweeps = sweeps
+        self.timestamps = np.arange(len(sweeps)) * 0.1
+
+    def __len__(self):
+        return len(self.sweeps)
+
+    def __getitem__(self, i):
+        return self.sweeps[i]
+
+
+def test_jump_above_bound_falls_back_with_a_warning(caplog, rng):
+    seq = FakeSequence([rng.normal(size=(500, 4)).astype(np.float32)] * 6)
+    with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
+        result = OdometryPipeline(seq, JumpyMethod(), guard=MotionGuard(max_translation_m=4.0), progress=False).run()
+    assert [f for f, _ in result.fallbacks] == [3]
+    assert "jump of 20.00 m exceeds 4.0 m" in caplog.text
+    assert np.allclose(result.poses[-1][:3, 3], [5.0, 0, 0])  # the jump became the last motion, 1 m
+
+
+def test_too_few_points_falls_back_and_recovers(kitti_sweeps, caplog):
+    real = open_dataset(kitti_sweeps, "07")
+    sweeps = [real[i] for i in range(5)]
+    sweeps[2] = sweeps[2][:40]  # a near-empty sweep in the middle
+    seq = FakeSequence(sweeps)
+    with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
+        result = OdometryPipeline(seq, make_method("gicp"), progress=False).run()
+    frames = [f for f, _ in result.fallbacks]
+    assert frames == [2, 3]  # the sparse sweep, then the sweep with nothing sound to register against
+    assert "points after 0.25 m downsampling" in caplog.text
+    assert np.all(np.isfinite(result.poses))
+
+
+def test_unknown_method_and_bad_init():
+    with pytest.raises(ConfigError, match="unknown method 'nope'; available: .*gicp"):
+        make_method("nope")
+    with pytest.raises(ConfigError, match="--init must be identity or constant-velocity"):
+        make_method("gicp", init="magic")
+    assert set(CLASSIC) <= set(available_methods())
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "selfvoxelo", *args], capture_output=True, text=True)
+
+
+def test_odometry_cli_and_its_errors(kitti_sweeps, tmp_path):
+    out = run_cli("odometry", "--data", str(kitti_sweeps), "--sequence", "07", "--method", "icp-po2pl",
+                  "--out", str(tmp_path / "run"), "--quiet")
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "run" / "07.txt").is_file() and "icp-po2pl on 07: 5 frames" in out.stdout
+    out = run_cli("odometry", "--data", str(kitti_sweeps), "--sequence", "07", "--method", "nope", "--out", str(tmp_path))
+    assert out.returncode == 2 and out.stderr.startswith("error: unknown method 'nope'") and "Traceback" not in out.stderr
+    empty = tmp_path / "empty_root" / "sequences" / "04" / "velodyne"
+    empty.mkdir(parents=True)
+    out = run_cli("odometry", "--data", str(tmp_path / "empty_root"), "--sequence", "04", "--method", "gicp", "--out", str(tmp_path))
+    assert out.returncode == 2 and "holds no .bin sweeps" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_benchmark_cli_writes_tables_and_plots(kitti_sweeps, tmp_path):
+    out = run_cli("benchmark", "--data", str(kitti_sweeps), "--sequences", "07", "00", "--methods", "gicp", "kiss-icp",
+                  "--out", str(tmp_path), "--quiet")
+    assert out.returncode == 0, out.stderr
+    table = (tmp_path / "table.md").read_text()
+    assert "| gicp |" in table and "| kiss-icp |" in table and "07 t_rel" in table and "00 t_rel" in table
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert set(results) == {"gicp", "kiss-icp"}
+    assert set(results["gicp"]["sequences"]) == {"07", "00"} and results["gicp"]["timing"]["07"]["frames"] == 5
+    assert (tmp_path / "plots" / "trajectories_07.png").is_file()
+    assert (tmp_path / "runs" / "gicp" / "00" / "00.txt").is_file()
