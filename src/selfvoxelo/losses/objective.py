@@ -1,0 +1,104 @@
+"""The self-supervised objective L = w1 L_sr + w2 L_ra + w3 L_tr + w4 L_fs (paper Eq. 10), with the
+ablation switches of Table 3: each term on or off, L_eu in place of L_sr, confidence on or off.
+
+It reads only the two sweeps and the network's outputs: never a ground-truth pose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from pydantic import BaseModel, ConfigDict, Field
+from torch import nn
+
+from ..geometry.torch_ops import transform_points
+from .correspondence import nearest_neighbors
+from .flow_supervision import deep_flow_supervision_loss
+from .range_alignment import range_alignment_loss
+from .spherical_reprojection import euclidean_loss, spherical_reprojection_loss
+from .transformation_residual import icp_residual, rectified_motion, transformation_residual_loss
+from .uncertainty import UncertaintyWeight
+
+
+class LossConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    spherical: bool = Field(True, description="L_sr on (off: no reprojection term)")
+    euclidean: bool = Field(False, description="use L_eu instead of L_sr (ablation)")
+    range_alignment: bool = True
+    transformation_residual: bool = True
+    flow_supervision: bool = True
+    confidence: bool = Field(True, description="weight matches by predicted confidences (off: all 1)")
+    w_sr: float = 1.0
+    w_ra: float = 1.0
+    w_tr: float = 1.0
+    w_fs: float = 1.0
+    gamma: float = Field(0.05, description="weight of -log M in L_ra")
+    epsilon: float = Field(0.1, description="added to normalised ICP weights (paper Eq. 8)")
+    icp_iterations: int = 10
+    icp_max_distance: float = Field(1.0, description="metres; farther ICP matches are left out")
+    flow_head_weights: list[float] = [1.0, 0.5]
+
+
+@dataclass
+class PairInputs:
+    """One training pair as the losses see it: voxel means (the paper's P_{t-1}, P_t), the normals of
+    P_t, the confidences of both sweeps' voxels, and the predicted motion x_t = R x_{t-1} + t."""
+
+    points_prev: torch.Tensor      # [M, 3]
+    points_curr: torch.Tensor      # [N, 3]
+    normals_curr: torch.Tensor     # [N, 3]
+    confidence_prev: torch.Tensor  # [M] in (0, 1)
+    confidence_curr: torch.Tensor  # [N] in (0, 1)
+    rotation: torch.Tensor         # [3, 3]
+    translation: torch.Tensor      # [3]
+
+
+class SelfSupervisedLoss(nn.Module):
+    def __init__(self, config: LossConfig | None = None):
+        super().__init__()
+        self.config = config or LossConfig()
+        self.u_alpha = UncertaintyWeight()  # translation residual and flow (the paper shares alpha)
+        self.u_beta = UncertaintyWeight()   # rotation residual
+
+    def forward(self, pairs: list[PairInputs], flows: list | None = None) -> dict[str, torch.Tensor]:
+        """Loss terms averaged over the pairs, their weighted sum under "total", and the rectified
+        motions (R*, t*) under "rectified_rotation" / "rectified_translation" (detached)."""
+        cfg = self.config
+        terms: dict[str, list[torch.Tensor]] = {}
+        R_stars, t_stars = [], []
+        for pair in pairs:
+            moved = transform_points(pair.rotation, pair.translation, pair.points_prev)
+            match = nearest_neighbors(pair.points_curr, moved).to(moved.device)
+            weights = None
+            if cfg.confidence:
+                weights = pair.confidence_curr * pair.confidence_prev[match]
+            if cfg.euclidean:
+                terms.setdefault("eu", []).append(euclidean_loss(pair.points_curr, moved, match, weights))
+            elif cfg.spherical:
+                terms.setdefault("sr", []).append(spherical_reprojection_loss(pair.points_curr, moved, match, weights))
+            if cfg.range_alignment:
+                w = weights if weights is not None else torch.ones_like(pair.points_curr[:, 0])
+                terms.setdefault("ra", []).append(range_alignment_loss(pair.points_curr, moved, match, w, cfg.gamma))
+            if cfg.transformation_residual or cfg.flow_supervision:
+                residual = icp_residual(moved, pair.points_curr, pair.normals_curr,
+                                        pair.confidence_prev if cfg.confidence else None,
+                                        pair.confidence_curr if cfg.confidence else None,
+                                        iterations=cfg.icp_iterations, max_distance=cfg.icp_max_distance,
+                                        epsilon=cfg.epsilon)
+                R_star, t_star = rectified_motion(pair.rotation, pair.translation, residual)
+                R_stars.append(R_star)
+                t_stars.append(t_star)
+                if cfg.transformation_residual:
+                    terms.setdefault("tr", []).append(transformation_residual_loss(
+                        pair.rotation, pair.translation, R_star, t_star, self.u_alpha, self.u_beta))
+        out = {name: torch.stack(values).mean() for name, values in terms.items()}
+        if R_stars:
+            out["rectified_rotation"], out["rectified_translation"] = torch.stack(R_stars), torch.stack(t_stars)
+        if cfg.flow_supervision and flows and R_stars:
+            out["fs"] = deep_flow_supervision_loss(flows, out["rectified_rotation"], out["rectified_translation"],
+                                                   cfg.flow_head_weights, self.u_alpha)
+        weight = {"sr": cfg.w_sr, "eu": cfg.w_sr, "ra": cfg.w_ra, "tr": cfg.w_tr, "fs": cfg.w_fs}
+        out["total"] = sum(weight[k] * v for k, v in out.items() if k in weight)
+        return out
