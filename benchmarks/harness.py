@@ -1,0 +1,97 @@
+"""Shared benchmark plumbing: median wall time of repeated runs, peak memory while running, and a
+plain-text table. Benchmarks print; they never assert on time."""
+
+from __future__ import annotations
+
+import os
+import statistics
+import threading
+import time
+from pathlib import Path
+from typing import Callable
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = Path(os.environ.get("SELFVOXELO_SHARED_DATA", REPO.parent / "shared" / "data"))
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+class PeakMemory:
+    """Peak resident memory above the starting level while the block runs (sampled every ms),
+    so allocations of C++ libraries count too; on CUDA, also torch's peak allocated memory."""
+
+    def __init__(self, cuda: bool = False):
+        self.cuda = cuda
+        self.peak_mb = 0.0
+        self.cuda_peak_mb = 0.0
+
+    def __enter__(self):
+        self._start = _rss_bytes()
+        self._peak = self._start
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+        if self.cuda:
+            import torch
+
+            torch.cuda.reset_peak_memory_stats()
+        return self
+
+    def _sample(self):
+        while not self._stop.is_set():
+            self._peak = max(self._peak, _rss_bytes())
+            time.sleep(0.001)
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self._peak = max(self._peak, _rss_bytes())
+        self.peak_mb = (self._peak - self._start) / 2**20
+        if self.cuda:
+            import torch
+
+            self.cuda_peak_mb = torch.cuda.max_memory_allocated() / 2**20
+        return False
+
+
+def median_ms(fn: Callable[[], object], repeats: int = 5, warmup: int = 1, sync: Callable[[], None] | None = None) -> tuple[float, list[float]]:
+    """Median and all wall times in ms of `fn()` over `repeats` runs after `warmup` runs."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        if sync:
+            sync()
+        start = time.perf_counter()
+        fn()
+        if sync:
+            sync()
+        times.append((time.perf_counter() - start) * 1e3)
+    return statistics.median(times), times
+
+
+def print_table(title: str, columns: list[str], rows: list[list]) -> str:
+    """Print (and return) a fixed-width table; floats get 1-3 significant decimals."""
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:.3f}" if abs(v) < 10 else f"{v:.1f}" if abs(v) < 1e5 else f"{v:.3g}"
+        return str(v)
+
+    cells = [[fmt(v) for v in row] for row in rows]
+    widths = [max(len(c), *(len(r[k]) for r in cells)) for k, c in enumerate(columns)]
+    line = "  ".join(c.rjust(w) for c, w in zip(columns, widths))
+    out = [title, line, "-" * len(line)] + ["  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in cells]
+    text = "\n".join(out)
+    print(text + "\n", flush=True)
+    return text
+
+
+def machine_line() -> str:
+    import platform
+
+    import torch
+
+    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads"
