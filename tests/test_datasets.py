@@ -295,3 +295,17 @@ def test_rosbag(tmp_path, rng, version):
     assert np.all(no_intensity[3][:, 3] == 0) and np.allclose(no_intensity[3][:, :3], sweeps[3][:5, :3])
     with pytest.raises(DataError, match="no PointCloud2 topic '/nope'"):
         open_dataset(path, topic="/nope")
+
+
+def test_ground_truth_false_opens_no_poses_file(tmp_path, rng, monkeypatch):
+    make_kitti(tmp_path, rng)
+    from selfvoxelo.datasets import kitti
+
+    def forbidden(path):
+        raise AssertionError(f"read {path}")
+
+    monkeypatch.setattr(kitti, "read_kitti_poses", forbidden)
+    seq = open_dataset(tmp_path, "03", ground_truth=False)
+    assert seq.poses is None and len(seq) == 4
+    with pytest.raises(AssertionError):
+        open_dataset(tmp_path, "03")

@@ -32,12 +32,13 @@ def _only(choices: list[str], path: Path, what: str) -> str:
 
 
 def open_dataset(path: str | Path, sequence: str | int | None = None, *, topic: str | None = None,
-                 poses_file: str | Path | None = None) -> LidarSequence:
+                 poses_file: str | Path | None = None, ground_truth: bool = True) -> LidarSequence:
     """Open one sequence of whatever layout `path` holds.
 
     `sequence` names a KITTI sequence ("07" or 7) or an Apollo route/date path; it may be left out
     where the path holds exactly one. `topic` picks a bag's PointCloud2 topic; `poses_file` gives a
-    folder's ground truth.
+    folder's ground truth. With `ground_truth=False` no poses file is opened at all (training uses
+    this: self-supervision never reads ground truth).
     """
     path = Path(path)
     if not path.exists():
@@ -48,18 +49,18 @@ def open_dataset(path: str | Path, sequence: str | int | None = None, *, topic: 
         raise DataError(path, f"is a single file; expected {LAYOUTS}")
     if (path / "sequences").is_dir():
         name = str(sequence) if sequence is not None else _only(kitti_sequences(path), path, "KITTI")
-        return KittiOdometry(path, name)
+        return KittiOdometry(path, name, ground_truth)
     if (path / "velodyne").is_dir() and path.parent.name == "sequences":
         if sequence is not None and f"{int(sequence):02d}" != path.name:
             raise DataError(path, f"is sequence {path.name}, not {sequence}")
-        return KittiOdometry(path.parent.parent, path.name)
+        return KittiOdometry(path.parent.parent, path.name, ground_truth)
     if is_apollo_root(path):
         name = str(sequence) if sequence is not None else _only(apollo_sequences(path), path, "Apollo-SouthBay")
-        return ApolloSouthBay(path, name)
+        return ApolloSouthBay(path, name, ground_truth)
     if (path / "pcds").is_dir():
-        return ApolloSouthBay(path)
+        return ApolloSouthBay(path, ground_truth=ground_truth)
     if sweep_files(path):
-        return PointCloudFolder(path, poses_file=poses_file)
+        return PointCloudFolder(path, poses_file=poses_file, ground_truth=ground_truth)
     raise DataError(path, f"no loader recognises this folder; expected {LAYOUTS}")
 
 

@@ -48,7 +48,7 @@ def read_apollo_poses(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 class ApolloSouthBay(LidarSequence):
-    def __init__(self, root: str | Path, sequence: str | None = None):
+    def __init__(self, root: str | Path, sequence: str | None = None, ground_truth: bool = True):
         root = Path(root)
         self.folder = root / sequence if sequence else root
         pcds = self.folder / "pcds"
@@ -62,7 +62,7 @@ class ApolloSouthBay(LidarSequence):
         self.timestamps = default_timestamps(len(self.files))
         self.poses_path = self.folder / "poses" / "gt_poses.txt"
         self.poses = None
-        if self.poses_path.is_file():
+        if ground_truth and self.poses_path.is_file():
             indices, stamps, poses = read_apollo_poses(self.poses_path)
             self.poses = self._check_poses(poses, self.poses_path)
             numbers = np.array([int(p.stem) for p in self.files if p.stem.isdigit()])

@@ -31,14 +31,14 @@ def sweep_files(folder: Path) -> list[Path]:
 
 
 class PointCloudFolder(LidarSequence):
-    def __init__(self, folder: str | Path, poses_file: str | Path | None = None):
+    def __init__(self, folder: str | Path, poses_file: str | Path | None = None, ground_truth: bool = True):
         self.folder = Path(folder)
         self.name = self.folder.name
         self.files = sweep_files(self.folder)
         if not self.files:
             raise DataError(self.folder, f"holds no sweep files ({', '.join(POINT_SUFFIXES)})")
         self.timestamps = default_timestamps(len(self.files))
-        self.poses_path = Path(poses_file) if poses_file else self._find_poses()
+        self.poses_path = (Path(poses_file) if poses_file else self._find_poses()) if ground_truth else None
         self.poses = None
         if self.poses_path is not None:
             stamps, poses = read_trajectory(self.poses_path)

@@ -23,7 +23,7 @@ def kitti_sequences(root: str | Path) -> list[str]:
 
 
 class KittiOdometry(LidarSequence):
-    def __init__(self, root: str | Path, sequence: str | int):
+    def __init__(self, root: str | Path, sequence: str | int, ground_truth: bool = True):
         self.root = Path(root)
         self.name = f"{int(sequence):02d}" if str(sequence).isdigit() else str(sequence)
         self.folder = self.root / "sequences" / self.name
@@ -37,7 +37,7 @@ class KittiOdometry(LidarSequence):
         self.lidar_to_camera = read_velo_to_cam(self.folder / "calib.txt")
         self.timestamps = self._read_times(self.folder / "times.txt")
         poses_path = self.root / "poses" / f"{self.name}.txt"
-        self.poses_path = poses_path if poses_path.is_file() else None
+        self.poses_path = poses_path if ground_truth and poses_path.is_file() else None
         self.poses = None
         if self.poses_path is not None:
             poses = camera_to_lidar(read_kitti_poses(poses_path), self.lidar_to_camera)
