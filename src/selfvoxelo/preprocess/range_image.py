@@ -1,0 +1,54 @@
+"""Spherical range image of a sweep: which pixel each point falls in, and which point owns a pixel.
+
+Rows come from each point's **elevation** (uniform bins between `fov_down_deg` and `fov_up_deg`),
+not from the order of the points in the file. KITTI `.bin` files carry no ring field, and a ring
+recovered from scan order (azimuth wrap-arounds) breaks as soon as points are filtered, merged or
+shuffled; the network must give the same output for any order of the same points, so everything
+here is a function of geometry alone. Columns come from the azimuth.
+
+Several points can fall in one pixel; the nearest (smallest range) owns it. Owners are the
+neighbours every point of the adjacent pixels sees when its normal is computed (`normals.py`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+EMPTY = -1
+
+
+@dataclass(frozen=True)
+class RangeImage:
+    rows: int
+    cols: int
+    row: torch.Tensor      # [N] int64 pixel row of each point (0 = highest elevation)
+    col: torch.Tensor      # [N] int64 pixel column of each point
+    owner: torch.Tensor    # [rows * cols] int64 index of the point that owns each pixel, or EMPTY
+
+    @property
+    def pixel(self) -> torch.Tensor:
+        return self.row * self.cols + self.col
+
+
+def project(xyz: torch.Tensor, rows: int, cols: int, fov_up_deg: float, fov_down_deg: float) -> RangeImage:
+    """Project [N, 3] points into a rows x cols image; points outside the vertical field are clamped
+    to the first or last row (HDL-64E points above +2 deg exist close to the car)."""
+    x, y, z = xyz.unbind(-1)
+    horizontal = torch.hypot(x, y)
+    rng = torch.hypot(horizontal, z)
+    up, down = math.radians(fov_up_deg), math.radians(fov_down_deg)
+    elevation = torch.atan2(z, horizontal)
+    row = ((up - elevation) * (rows / (up - down))).floor().long().clamp_(0, rows - 1)
+    azimuth = torch.atan2(y, x)  # (-pi, pi]; column 0 looks backwards, the centre column forwards
+    col = ((math.pi - azimuth) * (cols / (2 * math.pi))).floor().long().remainder_(cols)
+    pixel = row * cols + col
+    # The nearest point of a pixel owns it: min range per pixel, then any point at that range.
+    nearest = torch.full((rows * cols,), float("inf"), dtype=rng.dtype, device=rng.device)
+    nearest.scatter_reduce_(0, pixel, rng, reduce="amin")
+    is_owner = rng == nearest[pixel]
+    owner = torch.full((rows * cols,), EMPTY, dtype=torch.long, device=xyz.device)
+    owner[pixel[is_owner]] = torch.nonzero(is_owner).squeeze(1)
+    return RangeImage(rows, cols, row, col, owner)
