@@ -36,7 +36,7 @@ class RangeImage:
 def project(xyz: torch.Tensor, rows: int, cols: int, fov_up_deg: float, fov_down_deg: float) -> RangeImage:
     """Project [N, 3] points into a rows x cols image; points outside the vertical field are clamped
     to the first or last row (HDL-64E points above +2 deg exist close to the car)."""
-    x, y, z = xyz.unbind(-1)
+    x, y, z = xyz.t().contiguous()  # contiguous planes: trig on strided columns is several times slower
     horizontal = torch.hypot(x, y)
     rng = torch.hypot(horizontal, z)
     up, down = math.radians(fov_up_deg), math.radians(fov_down_deg)

@@ -41,6 +41,15 @@ class Voxels:
     point_voxel: torch.Tensor  # [N] int64 voxel of each input point, -1 outside the grid or dropped
 
 
+def _nearest(range2: torch.Tensor, count: int) -> torch.Tensor:
+    """Mask of the `count` smallest values, ties at the threshold taken in order (here: by cell);
+    a selection, not a sort, so it costs one pass over the voxels."""
+    threshold = torch.kthvalue(range2, count).values
+    below = range2 < threshold
+    tie = range2 == threshold
+    return below | (tie & (tie.cumsum(0) <= count - below.sum()))
+
+
 def voxelize(points: torch.Tensor, normals: torch.Tensor, grid: VoxelGrid, max_voxels: int) -> Voxels:
     """Average [N, 4] points (x, y, z, r) and their [N, 3] normals into at most `max_voxels` voxels."""
     device = points.device
@@ -48,26 +57,25 @@ def voxelize(points: torch.Tensor, normals: torch.Tensor, grid: VoxelGrid, max_v
     origin = torch.tensor(grid.extent_min, dtype=points.dtype, device=device)
     cell = ((points[:, :3] - origin) / size).floor().long()                      # [N, 3] (x, y, z)
     nz, ny, nx = grid.shape
-    limits = torch.tensor([nx, ny, nz], device=device)
-    inside = ((cell >= 0) & (cell < limits)).all(1)
-    key = (cell[:, 2] * ny + cell[:, 1]) * nx + cell[:, 0]
-    inside_index = torch.nonzero(inside).squeeze(1)
-    keys, inverse, counts = torch.unique(key[inside_index], sorted=True, return_inverse=True, return_counts=True)
-    feats = torch.cat([points[inside_index, :3], normals[inside_index], points[inside_index, 3:4]], dim=1)
+    inside = ((cell >= 0) & (cell < torch.tensor([nx, ny, nz], device=device))).all(1)
+    # Points outside the grid get a key past every cell: they form the last group, dropped below.
+    outside_key = nz * ny * nx
+    key = torch.where(inside, (cell[:, 2] * ny + cell[:, 1]) * nx + cell[:, 0], outside_key)
+    keys, inverse, counts = torch.unique(key, sorted=True, return_inverse=True, return_counts=True)
+    feats = torch.cat([points[:, :3], normals, points[:, 3:4]], dim=1)
     sums = torch.zeros((keys.shape[0], 7), dtype=points.dtype, device=device).index_add_(0, inverse, feats)
     features = sums / counts.unsqueeze(1).to(points.dtype)
+    n_cells = keys.shape[0] - int(not bool(inside.all()))  # every group but the outside one
+    keys, counts, features = keys[:n_cells], counts[:n_cells], features[:n_cells]
+    inverse = torch.where(inverse < n_cells, inverse, -1)
 
-    if keys.shape[0] > max_voxels:
-        # Nearest first; a stable sort on range (keys are already in cell order) breaks ties by cell.
-        order = torch.sort((features[:, :3] ** 2).sum(1), stable=True).indices
-        kept = torch.sort(order[:max_voxels]).values
-        renumber = torch.full((keys.shape[0],), -1, dtype=torch.long, device=device)
-        renumber[kept] = torch.arange(kept.shape[0], device=device)
-        keys, counts, features, inverse = keys[kept], counts[kept], features[kept], renumber[inverse]
+    if n_cells > max_voxels:
+        kept = _nearest((features[:, :3] ** 2).sum(1), max_voxels)
+        renumber = torch.where(kept, kept.long().cumsum(0) - 1, -1)
+        keys, counts, features = keys[kept], counts[kept], features[kept]
+        inverse = torch.where(inverse >= 0, renumber[inverse.clamp_min(0)], -1)
 
     normal = features[:, 3:6]
     features[:, 3:6] = normal / normal.norm(dim=1, keepdim=True).clamp_min(1e-12)
     coords = torch.stack([keys // (ny * nx), (keys // nx) % ny, keys % nx], dim=1).int()
-    point_voxel = torch.full((points.shape[0],), -1, dtype=torch.long, device=device)
-    point_voxel[inside_index] = inverse
-    return Voxels(features, coords, counts.int(), point_voxel)
+    return Voxels(features, coords, counts.int(), inverse)

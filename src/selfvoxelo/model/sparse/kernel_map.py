@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from itertools import product
+import math
 
 import torch
 
@@ -23,12 +23,6 @@ Triple = tuple[int, int, int]
 # Rows per matmul: gathered blocks this size stay in cache and are reused by the allocator; one
 # large gather of every pair costs several times more on CPU (page faults on fresh buffers).
 CHUNK_ROWS = 8192
-
-
-def kernel_offsets(kernel_size: Triple, device: torch.device) -> torch.Tensor:
-    """[K, 3] offsets (dz, dy, dx) in 0..k-1, in the order of a dense conv3d weight's last three axes."""
-    ranges = [range(k) for k in kernel_size]
-    return torch.tensor(list(product(*ranges)), dtype=torch.long, device=device)
 
 
 @dataclass
@@ -64,27 +58,57 @@ def cell_keys(coords: torch.Tensor, shape: Triple, pad: Triple) -> torch.Tensor:
     return ((c[:, 0] * D + c[:, 1] + pad[0]) * H + c[:, 2] + pad[1]) * W + c[:, 3] + pad[2]
 
 
+def _sorted(keys: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Keys in ascending order and the permutation that sorts them (None when already sorted, as
+    voxelisation and strided maps leave them)."""
+    if keys.shape[0] < 2 or bool((keys[1:] > keys[:-1]).all()):
+        return keys, None
+    sorted_keys, order = torch.sort(keys)
+    return sorted_keys, order
+
+
 def submanifold_map(coords: torch.Tensor, shape: Triple, kernel_size: Triple) -> KernelMap:
-    """Pairs of a submanifold convolution: outputs are the inputs; offset k reads the input at
-    out + k - (kernel_size - 1) / 2 when that cell is active."""
+    """Pairs of a submanifold convolution: outputs are the inputs; offset d reads the input at
+    out + d (d from -(k - 1) / 2 to (k - 1) / 2 per axis) when that cell is active.
+
+    Cells along x are neighbours in key order, so one searchsorted per (dz, dy) row finds the row's
+    first candidate and its kx cells are read off consecutive positions. Pairs are symmetric (o
+    reads i through d exactly when i reads o through -d), so only rows with (dz, dy) >= (0, 0) are
+    searched and the others are their mirror images.
+    """
     if any(k % 2 == 0 for k in kernel_size):
         raise ValueError(f"submanifold kernels must be odd, got {kernel_size}")
     radius = tuple(k // 2 for k in kernel_size)
-    device = coords.device
-    keys = cell_keys(coords, shape, radius)
-    sorted_keys, order = torch.sort(keys)
-    offsets = kernel_offsets(kernel_size, device) - torch.tensor(radius, device=device)
-    _, H, W = (s + 2 * p for s, p in zip(shape, radius))
-    deltas = (offsets[:, 0] * H + offsets[:, 1]) * W + offsets[:, 2]             # [K]
-    wanted = keys.unsqueeze(0) + deltas.unsqueeze(1)                              # [K, N]
-    position = torch.searchsorted(sorted_keys, wanted).clamp_max_(keys.shape[0] - 1)
-    found = sorted_keys[position] == wanted
-    k_index, out_index = torch.nonzero(found, as_tuple=True)                     # grouped by offset
-    in_index = order[position[k_index, out_index]]
-    counts = found.sum(1).tolist()
-    centre = (offsets == 0).all(1).nonzero().item()
     n = coords.shape[0]
-    return KernelMap(in_index, out_index, counts, n, n, centre)
+    keys, order = _sorted(cell_keys(coords, shape, radius))
+    _, H, W = (s + 2 * p for s, p in zip(shape, radius))
+    padded = torch.cat([keys, keys.new_full((kernel_size[2] + 1,), -1)])  # reads past the end find nothing
+    kx_size = kernel_size[2]
+    searched, found_rows, index_rows = [], [], []
+    for dz in range(0, radius[0] + 1):
+        for dy in range(-radius[1] if dz else 0, radius[1] + 1):
+            first = keys + (dz * H + dy) * W - radius[2]
+            position = torch.searchsorted(keys, first)
+            for dx in range(kx_size):
+                hit = padded[position] == first + dx
+                searched.append(((dz + radius[0]) * kernel_size[1] + dy + radius[1]) * kx_size + dx)
+                found_rows.append(hit)
+                index_rows.append(position)
+                position = position + hit  # the next cell of the row, if this one was present
+    found = torch.stack(found_rows)
+    row, col = torch.nonzero(found, as_tuple=True)
+    hits = torch.stack(index_rows)[row, col]
+    counts = found.sum(1).tolist()
+    pairs: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+    for k, hit_in, at in zip(searched, hits.split(counts), col.split(counts)):
+        pairs[k] = (hit_in, at)                       # (in, out)
+        pairs.setdefault(math.prod(kernel_size) - 1 - k, (at, hit_in))  # mirrored offset: swapped
+    volume = math.prod(kernel_size)
+    in_index = torch.cat([pairs[k][0] for k in range(volume)])
+    out_index = torch.cat([pairs[k][1] for k in range(volume)])
+    if order is not None:  # positions are in sorted order: map both ends back to input rows
+        in_index, out_index = order[in_index], order[out_index]
+    return KernelMap(in_index, out_index, [pairs[k][0].shape[0] for k in range(volume)], n, n, (volume - 1) // 2)
 
 
 def strided_output_shape(shape: Triple, kernel_size: Triple, stride: Triple, padding: Triple) -> Triple:
@@ -97,20 +121,27 @@ def strided_map(coords: torch.Tensor, shape: Triple, kernel_size: Triple, stride
 
     Output q reads input p = q * stride - padding + k through offset k; q is active when any of its
     inputs is. Each input and offset give one candidate q = (p + padding - k) / stride, kept when it
-    divides evenly and lies inside the output grid.
+    divides evenly and lies inside the output grid; this is decided per axis ([k_axis, N] each) and
+    combined by broadcasting, so the [K, N] candidates are never built as coordinates.
     """
     device = coords.device
     out_shape = strided_output_shape(shape, kernel_size, stride, padding)
     c = coords.long()
-    offsets = kernel_offsets(kernel_size, device)                                 # [K, 3]
-    numerator = c[:, 1:].unsqueeze(0) + torch.tensor(padding, device=device) - offsets.unsqueeze(1)  # [K, N, 3]
-    stride_t = torch.tensor(stride, device=device)
-    q = torch.div(numerator, stride_t, rounding_mode="floor")
-    valid = ((numerator - q * stride_t) == 0).all(-1) & (q >= 0).all(-1) & (q < torch.tensor(out_shape, device=device)).all(-1)
-    k_index, in_index = torch.nonzero(valid, as_tuple=True)                      # grouped by offset
-    out_cells = torch.cat([c[in_index, :1], q[k_index, in_index]], dim=1)         # [P, 4]
-    out_keys, out_index = torch.unique(cell_keys(out_cells, out_shape, (0, 0, 0)), sorted=True, return_inverse=True)
     D, H, W = out_shape
+    place = (H * W, W, 1)  # key weight of each axis
+    terms, valid = [], []
+    for axis in range(3):
+        k = torch.arange(kernel_size[axis], device=device).unsqueeze(1)          # [k, 1]
+        numerator = c[:, axis + 1].unsqueeze(0) + padding[axis] - k              # [k, N]
+        q = torch.div(numerator, stride[axis], rounding_mode="floor")
+        valid.append((q * stride[axis] == numerator) & (q >= 0) & (q < out_shape[axis]))
+        terms.append(q * place[axis])
+    kz, ky, kx = kernel_size
+    ok = valid[0].view(kz, 1, 1, -1) & valid[1].view(1, ky, 1, -1) & valid[2].view(1, 1, kx, -1)
+    flat_k, in_index = torch.nonzero(ok.view(kz * ky * kx, -1), as_tuple=True)   # grouped by offset
+    iz, iy, ix = flat_k // (ky * kx), (flat_k // kx) % ky, flat_k % kx
+    key = c[in_index, 0] * (D * H * W) + terms[0][iz, in_index] + terms[1][iy, in_index] + terms[2][ix, in_index]
+    out_keys, out_index = torch.unique(key, sorted=True, return_inverse=True)
     out_coords = torch.stack([out_keys // (D * H * W), (out_keys // (H * W)) % D, (out_keys // W) % H, out_keys % W], 1).int()
-    counts = valid.sum(1).tolist()
+    counts = ok.view(kz * ky * kx, -1).sum(1).tolist()
     return KernelMap(in_index, out_index, counts, coords.shape[0], out_coords.shape[0], None), out_coords, out_shape

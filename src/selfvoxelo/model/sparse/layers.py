@@ -5,8 +5,8 @@ k = (kz * ky_size + ky) * kx_size + kx, the order of a dense conv3d weight's las
 `weight[k]` equals `conv3d.weight[:, :, kz, ky, kx].T`.
 
 `backend` is "torch" (the gather-GEMM-scatter of `functional.py`, any device) or "spconv" (spconv's
-CUDA kernels on the same weights; only where CUDA and spconv are present). The model sets it
-from its config with `set_backend`.
+CUDA kernels on the same weights, used for CUDA tensors where spconv is installed; elsewhere the
+layer falls back to "torch", logged once). The model sets it from its config with `set_backend`.
 """
 
 from __future__ import annotations
@@ -16,10 +16,13 @@ import math
 import torch
 from torch import nn
 
+from ...errors import log
 from .functional import sparse_conv
+from .spconv_backend import spconv_available, spconv_forward
 from .tensor import Downsampling, SparseTensor, triple
 
 BACKENDS = ("torch", "spconv")
+_FALLBACK_LOGGED = False
 
 
 class SparseModule(nn.Module):
@@ -60,6 +63,17 @@ class _SparseConvolution(SparseModule):
         if x.features.shape[1] != self.in_channels:
             raise ValueError(f"{type(self).__name__} expects {self.in_channels} channels, got {x.features.shape[1]}")
 
+    def _use_spconv(self, x: SparseTensor) -> bool:
+        if self.backend != "spconv":
+            return False
+        if spconv_available(x.features.device):
+            return True
+        global _FALLBACK_LOGGED
+        if not _FALLBACK_LOGGED:
+            log.warning("sparse_backend spconv needs CUDA tensors and spconv; using the torch backend")
+            _FALLBACK_LOGGED = True
+        return False
+
 
 class SubMConv3d(_SparseConvolution):
     """Submanifold convolution: outputs at exactly the input voxels (Graham et al.)."""
@@ -70,8 +84,7 @@ class SubMConv3d(_SparseConvolution):
 
     def forward(self, x: SparseTensor) -> SparseTensor:
         self._check(x)
-        if self.backend == "spconv":
-            from .spconv_backend import spconv_forward
+        if self._use_spconv(x):
             return spconv_forward(self, x)
         return self._output(x, sparse_conv(x.features, self.weight, x.submanifold_map(self.kernel_size)))
 
@@ -86,8 +99,7 @@ class SparseConv3d(_SparseConvolution):
 
     def forward(self, x: SparseTensor) -> SparseTensor:
         self._check(x)
-        if self.backend == "spconv":
-            from .spconv_backend import spconv_forward
+        if self._use_spconv(x):
             return spconv_forward(self, x)
         kmap, coords, shape = x.strided_map(self.kernel_size, self.stride, self.padding)
         record = Downsampling(kmap, x.coords, x.spatial_shape, self.kernel_size, self.indice_key)
@@ -121,8 +133,7 @@ class SparseInverseConv3d(_SparseConvolution):
     def forward(self, x: SparseTensor) -> SparseTensor:
         self._check(x)
         i = self._record(x)
-        if self.backend == "spconv":
-            from .spconv_backend import spconv_forward
+        if self._use_spconv(x):
             return spconv_forward(self, x, i)
         record = x.history[i]
         features = sparse_conv(x.features, self.weight, record.kmap.transposed)

@@ -9,20 +9,25 @@ submanifold layers and per layer for strided ones, so its inverse convolutions f
 
 from __future__ import annotations
 
+import functools
+
 import torch
 from torch.func import functional_call
 
 from .tensor import Downsampling, SparseTensor
 
 
-def spconv_available(device: torch.device | str) -> bool:
-    if torch.device(device).type != "cuda" or not torch.cuda.is_available():
-        return False
+@functools.cache
+def _spconv_importable() -> bool:
     try:
         import spconv.pytorch  # noqa: F401
     except ImportError:
         return False
     return True
+
+
+def spconv_available(device: torch.device | str) -> bool:
+    return torch.device(device).type == "cuda" and torch.cuda.is_available() and _spconv_importable()
 
 
 def _spconv_weight(layer, module) -> torch.Tensor:
@@ -62,8 +67,6 @@ def spconv_forward(layer, x: SparseTensor, record_index: int | None = None) -> S
     import spconv.pytorch as sp
     from .layers import SparseConv3d, SubMConv3d
 
-    if not spconv_available(x.features.device):
-        raise RuntimeError("the spconv backend needs CUDA tensors and spconv installed")
     indice_dict = x.cache.setdefault("spconv_indice_dict", {})
     tensor = sp.SparseConvTensor(x.features, x.coords, list(x.spatial_shape), x.batch_size)
     tensor.indice_dict = indice_dict

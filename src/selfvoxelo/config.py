@@ -1,0 +1,131 @@
+"""Typed configuration: pydantic models with unknown keys refused, loaded from built-in names or YAML.
+
+`Config` has one section per part of the system (`preprocess`, `model`; training adds its own)
+and a `name`. The code's defaults are the paper's sizes; `configs/paper.yaml` spells them out and
+`configs/small.yaml` is the light model for 2-core CPU training.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
+
+from .errors import ConfigError
+
+BUILTIN_CONFIGS = ("paper", "small")
+
+Vec3 = tuple[float, float, float]
+
+
+class Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class PreprocessConfig(Section):
+    """Range image, normals and voxel grid (Sec. 3.1)."""
+
+    range_rows: int = 64
+    range_cols: int = 1024
+    fov_up_deg: float = 3.0
+    fov_down_deg: float = -25.0
+    normal_reach: int = 2            # pixels looked past an empty neighbour pixel
+    normal_max_gap_m: float = 1.0    # a neighbour farther than max(gap_m, gap_rel * range) is across an edge
+    normal_max_gap_rel: float = 0.1
+    voxel_size: Vec3 = (0.1, 0.1, 0.2)
+    extent_min: Vec3 = (-70.4, -38.4, -3.0)
+    extent_max: Vec3 = (70.4, 38.4, 5.0)
+    max_voxels: int = 40000
+
+    @model_validator(mode="after")
+    def _grid_fits(self):
+        for lo, hi, size, axis in zip(self.extent_min, self.extent_max, self.voxel_size, "xyz"):
+            cells = (hi - lo) / size
+            if size <= 0 or hi <= lo or abs(cells - round(cells)) > 1e-6:
+                raise ValueError(f"extent along {axis} ({lo}..{hi} m) must be a positive whole number of "
+                                 f"{size} m voxels")
+        if self.fov_up_deg <= self.fov_down_deg:
+            raise ValueError("fov_up_deg must be above fov_down_deg")
+        return self
+
+    @property
+    def grid_shape(self) -> tuple[int, int, int]:
+        """Cells along (z, y, x)."""
+        cells = [round((hi - lo) / s) for lo, hi, s in zip(self.extent_min, self.extent_max, self.voxel_size)]
+        return (cells[2], cells[1], cells[0])
+
+
+class ModelConfig(Section):
+    """Network sizes (Sec. 3.1-3.3)."""
+
+    sparse_backend: Literal["torch", "spconv"] = "torch"
+    input_scale_m: float = 10.0                       # voxel coordinates enter the net divided by this
+    encoder_channels: tuple[int, int, int, int] = (16, 32, 64, 64)
+    encoder_blocks: int = 2                           # SubM convs per level after its (strided) entry conv
+    bev_channels: int = 64                            # 1x1 conv after folding z into channels, per sweep
+    trunk_channels: tuple[int, ...] = (64, 128, 256)  # one stride-2 ResNet stage each
+    trunk_blocks: int = 1                             # residual blocks per stage
+    flow_stages: tuple[int, ...] = (0, 1)             # trunk stages with a scene-flow head
+    flow_head_channels: int = 32
+    fc_channels: int = 256
+
+    @model_validator(mode="after")
+    def _flow_stages_exist(self):
+        if len(self.flow_stages) < 1 or any(not 0 <= s < len(self.trunk_channels) for s in self.flow_stages):
+            raise ValueError(f"flow_stages {self.flow_stages} must name stages 0..{len(self.trunk_channels) - 1}")
+        return self
+
+
+class Config(Section):
+    name: str = "custom"
+    preprocess: PreprocessConfig = PreprocessConfig()
+    model: ModelConfig = ModelConfig()
+
+    def to_dict(self) -> dict:
+        return self.model_dump(mode="json")
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+
+def _describe(error: ValidationError) -> str:
+    first = error.errors()[0]
+    key = ".".join(str(part) for part in first["loc"]) or "(top level)"
+    message = first["msg"]
+    if first["type"] == "extra_forbidden":
+        message = "unknown key"
+    return f"{key}: {message}"
+
+
+def config_from_dict(data: dict, source: str) -> Config:
+    """Validate a plain dict; a fault is one ConfigError line naming `source` and the key."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping of sections, got {type(data).__name__}")
+    try:
+        return Config.model_validate(data)
+    except ValidationError as error:
+        raise ConfigError(f"{source}: {_describe(error)}") from None
+
+
+def load_config(name_or_path: str | Path) -> Config:
+    """A built-in config by name (`paper`, `small`) or a YAML file."""
+    text = str(name_or_path)
+    path = Path(text)
+    if text in BUILTIN_CONFIGS and not path.exists():
+        source = f"built-in config {text!r}"
+        raw = resources.files("selfvoxelo").joinpath("configs", f"{text}.yaml").read_text()
+    elif path.is_file():
+        source = str(path)
+        raw = path.read_text()
+    else:
+        raise ConfigError(f"{text}: not a config file, nor a built-in config ({', '.join(BUILTIN_CONFIGS)})")
+    try:
+        data = yaml.safe_load(raw) or {}
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{source}: not valid YAML ({str(error).splitlines()[0]})") from None
+    if isinstance(data, dict) and "name" not in data:
+        data = {**data, "name": path.stem}
+    return config_from_dict(data, source)

@@ -1,0 +1,77 @@
+"""Checkpoints: the model's weights with the full config that built them and the code version.
+
+A checkpoint is a dict {"config": plain dict, "code_version": str, "model": state dict} to which
+training adds "optimizer", "scheduler", "step" and whatever else it needs. Writes are atomic.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import torch
+
+from .. import __version__
+from ..atomic import write_with
+from ..config import Config, config_from_dict, load_config
+from ..errors import ConfigError, DataError
+from .network import SelfVoxeLONet
+
+
+def code_version() -> str:
+    """selfvoxelo's version, plus the git commit of the source tree when it is a checkout."""
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).parent,
+                                capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    return f"{__version__}+{commit}" if commit else __version__
+
+
+def build_model(config: Config | str | Path, device: torch.device | str = "cpu") -> SelfVoxeLONet:
+    if not isinstance(config, Config):
+        config = load_config(config)
+    return SelfVoxeLONet(config).to(device)
+
+
+def save_checkpoint(path: str | Path, model: SelfVoxeLONet, **extra) -> None:
+    """Atomically write the model, its config and the code version (plus `extra` entries)."""
+    state = {"config": model.config.to_dict(), "code_version": code_version(), "model": model.state_dict(), **extra}
+    write_with(path, lambda tmp: torch.save(state, tmp))
+
+
+def load_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "no such checkpoint file")
+    try:
+        state = torch.load(path, map_location=device, weights_only=True)
+    except Exception as error:  # torch raises many kinds for a corrupt or foreign file
+        raise DataError(path, f"not a readable checkpoint ({type(error).__name__})") from None
+    if not isinstance(state, dict) or "config" not in state or "model" not in state:
+        raise DataError(path, "not a selfvoxelo checkpoint (no config or model entry)")
+    return state
+
+
+def load_model(path: str | Path, config: Config | str | Path | None = None,
+               device: torch.device | str = "cpu") -> SelfVoxeLONet:
+    """The model stored at `path`, built from its own config. Passing `config` checks that the
+    checkpoint was made with it (same sizes), and refuses it in one line otherwise."""
+    state = load_checkpoint(path, device)
+    stored = config_from_dict(state["config"], f"{path} (stored config)")
+    if config is not None:
+        wanted = config if isinstance(config, Config) else load_config(config)
+        if wanted.model != stored.model or wanted.preprocess != stored.preprocess:
+            raise ConfigError(f"{path}: checkpoint was trained with config {stored.name!r}, which differs "
+                              f"from config {wanted.name!r} in {_differences(stored, wanted)}")
+        stored = wanted
+    model = SelfVoxeLONet(stored).to(device)
+    model.load_state_dict(state["model"])
+    return model
+
+
+def _differences(a: Config, b: Config) -> str:
+    da, db = a.to_dict(), b.to_dict()
+    keys = [f"{section}.{key}" for section in ("preprocess", "model") for key in da[section]
+            if da[section][key] != db[section][key]]
+    return ", ".join(keys[:4]) + (" ..." if len(keys) > 4 else "")

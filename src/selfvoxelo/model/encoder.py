@@ -1,0 +1,72 @@
+"""Geometric feature encoder (Sec. 3.1): SECOND-style sparse 3D convolutions, then a BEV map.
+
+Level 0 runs submanifold convs on the voxels; levels 1-3 each start with a stride-2 sparse conv
+(8x down-sampling in all) followed by submanifold convs. The last level's z cells are folded into
+channels (z * C + c) and a 1x1 conv mixes them into the sweep's bird's-eye-view map.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from ..config import ModelConfig
+from ..preprocess import VoxelBatch
+from .sparse import SparseConv3d, SparseSequential, SparseTensor, SubMConv3d
+from .sparse.kernel_map import strided_output_shape
+
+IN_FEATURES = 7  # x, y, z, nx, ny, nz, r
+
+
+def subm_block(c_in: int, c_out: int) -> list[nn.Module]:
+    return [SubMConv3d(c_in, c_out, 3, bias=False), nn.BatchNorm1d(c_out), nn.ReLU(inplace=True)]
+
+
+def down_block(c_in: int, c_out: int) -> list[nn.Module]:
+    return [SparseConv3d(c_in, c_out, 3, stride=2, padding=1, bias=False), nn.BatchNorm1d(c_out), nn.ReLU(inplace=True)]
+
+
+def encoded_shape(grid_shape: tuple[int, int, int], levels: int = 3) -> tuple[int, int, int]:
+    shape = grid_shape
+    for _ in range(levels):
+        shape = strided_output_shape(shape, (3, 3, 3), (2, 2, 2), (1, 1, 1))
+    return shape
+
+
+@dataclass
+class Encoding:
+    levels: list[SparseTensor]   # voxel features at strides 1, 2, 4, 8
+    bev: torch.Tensor            # [B, bev_channels, H/8, W/8]
+
+
+class VoxelEncoder(nn.Module):
+    def __init__(self, cfg: ModelConfig, grid_shape: tuple[int, int, int]):
+        super().__init__()
+        c = cfg.encoder_channels
+        self.input_scale = cfg.input_scale_m
+        level0 = subm_block(IN_FEATURES, c[0])
+        for _ in range(cfg.encoder_blocks - 1):
+            level0 += subm_block(c[0], c[0])
+        self.levels = nn.ModuleList([SparseSequential(*level0)])
+        for c_in, c_out in zip(c[:-1], c[1:]):
+            layers = down_block(c_in, c_out)
+            for _ in range(cfg.encoder_blocks):
+                layers += subm_block(c_out, c_out)
+            self.levels.append(SparseSequential(*layers))
+        depth = encoded_shape(grid_shape)[0]
+        self.to_bev = nn.Sequential(nn.Conv2d(depth * c[-1], cfg.bev_channels, 1, bias=False),
+                                    nn.BatchNorm2d(cfg.bev_channels), nn.ReLU(inplace=True))
+
+    def input_features(self, batch: VoxelBatch) -> torch.Tensor:
+        scale = batch.features.new_tensor([1 / self.input_scale] * 3 + [1.0] * 4)
+        return batch.features * scale
+
+    def forward(self, batch: VoxelBatch) -> Encoding:
+        x = SparseTensor(self.input_features(batch), batch.coords, batch.grid.shape, batch.batch_size)
+        levels = []
+        for level in self.levels:
+            x = level(x)
+            levels.append(x)
+        return Encoding(levels, self.to_bev(x.bev()))

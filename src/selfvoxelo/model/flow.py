@@ -1,0 +1,51 @@
+"""Scene-flow heads (Sec. 3.2, deep flow supervision) on the regression trunk's BEV maps.
+
+A head is a 3x3 conv, BN, ReLU and a 1x1 conv to 3 channels: one 3D flow per BEV cell. Flows are
+read at the cells the current sweep t occupies, and mean x_t - x_{t-1} for a point x_t there (the
+paper's F(x_t)); the cell's centre is (cell centre x, cell centre y, mean z of the sweep's points
+in the cell), so each flow has a 3D location for the flow loss.
+
+Cell alignment: a stride-2, padding-1, 3x3 conv centres output cell j on input cell 2j, so a trunk
+cell j at total stride F (8 from the encoder times 2 per trunk stage) is centred on voxel F * j; a
+voxel p belongs to the cell j = round(p / F).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import nn
+
+from ..preprocess import VoxelBatch
+
+
+class Flow(NamedTuple):
+    centres: torch.Tensor      # [M, 3] metres, LiDAR frame of sweep t
+    batch_index: torch.Tensor  # [M] int64
+    flow: torch.Tensor         # [M, 3] predicted x_t - x_{t-1}, metres
+
+
+class FlowHead(nn.Module):
+    def __init__(self, c_in: int, hidden: int):
+        super().__init__()
+        self.body = nn.Sequential(nn.Conv2d(c_in, hidden, 3, 1, 1, bias=False), nn.BatchNorm2d(hidden),
+                                  nn.ReLU(inplace=True), nn.Conv2d(hidden, 3, 1))
+
+    def forward(self, stage_map: torch.Tensor, curr: VoxelBatch, stride: int) -> Flow:
+        flow_map = self.body(stage_map)                                            # [B, 3, H, W]
+        H, W = flow_map.shape[2:]
+        c = curr.coords.long()
+        jy = torch.div(c[:, 2] + stride // 2, stride, rounding_mode="floor").clamp_max(H - 1)
+        jx = torch.div(c[:, 3] + stride // 2, stride, rounding_mode="floor").clamp_max(W - 1)
+        cell = (c[:, 0] * H + jy) * W + jx
+        cells, inverse = torch.unique(cell, sorted=True, return_inverse=True)
+        weight = curr.counts.to(curr.features.dtype)
+        z_sum = torch.zeros(cells.shape[0], dtype=weight.dtype, device=weight.device).index_add_(0, inverse, weight * curr.points[:, 2])
+        n_sum = torch.zeros_like(z_sum).index_add_(0, inverse, weight)
+        b, y, x = cells // (H * W), (cells // W) % H, cells % W
+        size, origin = curr.grid.voxel_size, curr.grid.extent_min
+        centres = torch.stack([origin[0] + (x * stride + 0.5) * size[0],
+                               origin[1] + (y * stride + 0.5) * size[1], z_sum / n_sum], dim=1).to(weight.dtype)
+        flow = flow_map.permute(0, 2, 3, 1).reshape(-1, 3)[cells]
+        return Flow(centres, b, flow)
