@@ -2,7 +2,9 @@
 
 Level 0 runs submanifold convs on the voxels; levels 1-3 each start with a stride-2 sparse conv
 (8x down-sampling in all) followed by submanifold convs. The last level's z cells are folded into
-channels (z * C + c) and a 1x1 conv mixes them into the sweep's bird's-eye-view map.
+channels (z * C + c) and a 1x1 conv mixes them into the sweep's bird's-eye-view map. That 1x1 conv
+is computed on the active voxels and scattered into the map (`BEVProjection`), the same numbers
+as a dense conv over the mostly empty folded grid at a fraction of its cost.
 """
 
 from __future__ import annotations
@@ -35,6 +37,31 @@ def encoded_shape(grid_shape: tuple[int, int, int], levels: int = 3) -> tuple[in
     return shape
 
 
+class BEVProjection(nn.Module):
+    """conv1x1(fold_z(x)) for a SparseTensor x: weight[z] maps the features of the voxels at height z;
+    contributions of a column add up. Returns [B, C_out, H, W] in channels-last memory."""
+
+    def __init__(self, depth: int, c_in: int, c_out: int):
+        super().__init__()
+        self.depth, self.c_in, self.c_out = depth, c_in, c_out
+        self.weight = nn.Parameter(torch.empty(depth, c_in, c_out))
+        nn.init.uniform_(self.weight, -(3.0 / (depth * c_in)) ** 0.5, (3.0 / (depth * c_in)) ** 0.5)
+
+    def forward(self, x: SparseTensor) -> torch.Tensor:
+        D, H, W = x.spatial_shape
+        if D != self.depth:
+            raise ValueError(f"BEVProjection built for {self.depth} z cells, got {D}")
+        n = x.features.shape[0]
+        c = x.coords.long()
+        # Every voxel through every height's weight, then the row of its own height: D x the
+        # minimal work, but one matmul on a few thousand voxels.
+        every = (x.features @ self.weight.permute(1, 0, 2).reshape(self.c_in, D * self.c_out)).view(n, D, self.c_out)
+        own = every.gather(1, c[:, 1].view(n, 1, 1).expand(n, 1, self.c_out)).squeeze(1)
+        column = (c[:, 0] * H + c[:, 2]) * W + c[:, 3]
+        grid = own.new_zeros((x.batch_size * H * W, self.c_out)).index_add_(0, column, own)
+        return grid.view(x.batch_size, H, W, self.c_out).permute(0, 3, 1, 2)
+
+
 @dataclass
 class Encoding:
     levels: list[SparseTensor]   # voxel features at strides 1, 2, 4, 8
@@ -56,8 +83,8 @@ class VoxelEncoder(nn.Module):
                 layers += subm_block(c_out, c_out)
             self.levels.append(SparseSequential(*layers))
         depth = encoded_shape(grid_shape)[0]
-        self.to_bev = nn.Sequential(nn.Conv2d(depth * c[-1], cfg.bev_channels, 1, bias=False),
-                                    nn.BatchNorm2d(cfg.bev_channels), nn.ReLU(inplace=True))
+        self.bev_projection = BEVProjection(depth, c[-1], cfg.bev_channels)
+        self.bev_norm = nn.Sequential(nn.BatchNorm2d(cfg.bev_channels), nn.ReLU(inplace=True))
 
     def input_features(self, batch: VoxelBatch) -> torch.Tensor:
         scale = batch.features.new_tensor([1 / self.input_scale] * 3 + [1.0] * 4)
@@ -69,4 +96,4 @@ class VoxelEncoder(nn.Module):
         for level in self.levels:
             x = level(x)
             levels.append(x)
-        return Encoding(levels, self.to_bev(x.bev()))
+        return Encoding(levels, self.bev_norm(self.bev_projection(x)))

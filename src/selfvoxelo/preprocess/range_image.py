@@ -6,8 +6,10 @@ recovered from scan order (azimuth wrap-arounds) breaks as soon as points are fi
 shuffled; the network must give the same output for any order of the same points, so everything
 here is a function of geometry alone. Columns come from the azimuth.
 
-Several points can fall in one pixel; the nearest (smallest range) owns it. Owners are the
-neighbours every point of the adjacent pixels sees when its normal is computed (`normals.py`).
+Several points can fall in one pixel; the nearest (smallest range) owns it, ties (KITTI coordinates
+are millimetre-quantised, equal float ranges happen) going to the smallest x, so the owner does not
+depend on point order either. Owners are the neighbours every point of the adjacent pixels sees
+when its normal is computed (`normals.py`).
 """
 
 from __future__ import annotations
@@ -36,7 +38,8 @@ class RangeImage:
 def project(xyz: torch.Tensor, rows: int, cols: int, fov_up_deg: float, fov_down_deg: float) -> RangeImage:
     """Project [N, 3] points into a rows x cols image; points outside the vertical field are clamped
     to the first or last row (HDL-64E points above +2 deg exist close to the car)."""
-    x, y, z = xyz.t().contiguous()  # contiguous planes: trig on strided columns is several times slower
+    # float32 (the owner key reads its bits), as contiguous planes (trig on strided columns is slow)
+    x, y, z = xyz.float().t().contiguous()
     horizontal = torch.hypot(x, y)
     rng = torch.hypot(horizontal, z)
     up, down = math.radians(fov_up_deg), math.radians(fov_down_deg)
@@ -45,10 +48,14 @@ def project(xyz: torch.Tensor, rows: int, cols: int, fov_up_deg: float, fov_down
     azimuth = torch.atan2(y, x)  # (-pi, pi]; column 0 looks backwards, the centre column forwards
     col = ((math.pi - azimuth) * (cols / (2 * math.pi))).floor().long().remainder_(cols)
     pixel = row * cols + col
-    # The nearest point of a pixel owns it: min range per pixel, then any point at that range.
-    nearest = torch.full((rows * cols,), float("inf"), dtype=rng.dtype, device=rng.device)
-    nearest.scatter_reduce_(0, pixel, rng, reduce="amin")
-    is_owner = rng == nearest[pixel]
+    # The nearest point of a pixel owns it: one int64 key per point orders by range, then by x
+    # (float bits of a positive float order as the float does; x's bits are made monotone).
+    x_bits = x.contiguous().view(torch.int32).long()
+    x_order = torch.where(x_bits >= 0, x_bits + (1 << 31), -1 - x_bits)  # in [0, 2^32)
+    key = (rng.contiguous().view(torch.int32).long() << 32) | x_order
+    first = torch.full((rows * cols,), torch.iinfo(torch.long).max, dtype=torch.long, device=xyz.device)
+    first.scatter_reduce_(0, pixel, key, reduce="amin")
+    is_owner = key == first[pixel]
     owner = torch.full((rows * cols,), EMPTY, dtype=torch.long, device=xyz.device)
     owner[pixel[is_owner]] = torch.nonzero(is_owner).squeeze(1)
     return RangeImage(rows, cols, row, col, owner)
