@@ -135,3 +135,120 @@ def test_gradcheck_float64(rng):
             features = torch.from_numpy(rng.normal(size=(n_in, 2))).requires_grad_(True)
             weight = torch.from_numpy(rng.normal(size=(27, 2, 3))).requires_grad_(True)
             assert torch.autograd.gradcheck(lambda f, w: sparse_conv(f, w, m), (features, weight))
+
+
+def test_input_order_does_not_matter(rng):
+    """Shuffled voxels (an unsorted input) give the same features per voxel."""
+    x = random_sparse(rng, shape=(8, 8, 8), batch=2, density=0.3)
+    perm = torch.from_numpy(rng.permutation(x.coords.shape[0]))
+    shuffled = SparseTensor(x.features[perm], x.coords[perm], x.spatial_shape, x.batch_size)
+    net = SparseSequential(SubMConv3d(3, 4), SparseConv3d(4, 4), SubMConv3d(4, 4), SparseInverseConv3d(4, 2)).double()
+    a, b = net(x), net(shuffled)
+    assert torch.equal(b.coords, x.coords[perm])
+    assert torch.allclose(b.features, a.features[perm], atol=1e-12)
+
+
+@pytest.mark.skipif(not spconv_available("cuda"), reason="needs CUDA and spconv")
+def test_spconv_backend_equals_torch_backend(rng):
+    from selfvoxelo.model.sparse import set_backend
+    x = random_sparse(rng, shape=(20, 24, 28), batch=2, density=0.1, channels=4, dtype=torch.float32)
+    x = SparseTensor(x.features.cuda(), x.coords.cuda(), x.spatial_shape, x.batch_size)
+    net = SparseSequential(SubMConv3d(4, 8), SparseConv3d(8, 8), SubMConv3d(8, 8), SparseInverseConv3d(8, 4)).cuda()
+    reference = net(x)
+    set_backend(net, "spconv")
+    out = net(SparseTensor(x.features, x.coords, x.spatial_shape, x.batch_size))
+    order_ref = torch.argsort(reference.coords[:, 0].long() * 10**9 + reference.coords[:, 1].long() * 10**6
+                              + reference.coords[:, 2].long() * 10**3 + reference.coords[:, 3].long())
+    order_out = torch.argsort(out.coords[:, 0].long() * 10**9 + out.coords[:, 1].long() * 10**6
+                              + out.coords[:, 2].long() * 10**3 + out.coords[:, 3].long())
+    assert torch.equal(reference.coords[order_ref], out.coords[order_out])
+    assert torch.allclose(reference.features[order_ref], out.features[order_out], atol=1e-4)
+
+
+# --- a real sweep at 2 threads against a brute-force neighbour gather (scipy KD-tree + sparse matrices)
+
+def brute_force_pairs(out_centres: np.ndarray, in_coords: np.ndarray):
+    """(out row, in row, offset) of every input within one cell (Chebyshev) of an output centre,
+    offset = (in - centre + 1) in the order of a conv3d weight's kernel axes."""
+    from scipy.spatial import cKDTree
+    tree = cKDTree(in_coords)
+    neighbours = tree.query_ball_point(out_centres, r=1.0, p=np.inf)
+    out_rows = np.repeat(np.arange(len(out_centres)), [len(n) for n in neighbours])
+    in_rows = np.concatenate([np.asarray(n, dtype=np.int64) for n in neighbours])
+    d = in_coords[in_rows] - out_centres[out_rows] + 1
+    return out_rows, in_rows, (d[:, 0] * 9 + d[:, 1] * 3 + d[:, 2]).astype(np.int64)
+
+
+def reference_conv(x: np.ndarray, weight: np.ndarray, grad: np.ndarray, pairs, n_out: int):
+    """out = sum_k S_k x W_k with S_k the [n_out, n_in] pair matrix of offset k; and the gradients
+    of <out, grad> with respect to x and W."""
+    import scipy.sparse as sp
+    out_rows, in_rows, offsets = pairs
+    out = np.zeros((n_out, weight.shape[2]))
+    grad_x = np.zeros_like(x)
+    grad_w = np.zeros_like(weight)
+    for k in range(weight.shape[0]):
+        m = offsets == k
+        S = sp.csr_matrix((np.ones(m.sum()), (out_rows[m], in_rows[m])), shape=(n_out, x.shape[0]))
+        out += S @ (x @ weight[k])
+        back = S.T @ grad
+        grad_x += back @ weight[k].T
+        grad_w[k] = x.T @ back
+    return out, grad_x, grad_w
+
+
+def run_layer(layer, x: SparseTensor, grad: torch.Tensor):
+    features = x.features.clone().requires_grad_(True)
+    y = layer(SparseTensor(features, x.coords, x.spatial_shape, x.batch_size, history=x.history, cache=x.cache))
+    y.features.backward(grad)
+    return y, features.grad, layer.weight.grad
+
+
+def test_real_sweep_equals_brute_force_gather_at_two_threads(kitti_sweeps, rng):
+    from selfvoxelo.config import PreprocessConfig
+    from selfvoxelo.datasets import open_dataset
+    from selfvoxelo.preprocess import voxelize_sweeps
+
+    assert torch.get_num_threads() == 2  # tiny grids do not expose races; this runs at the target's 2
+    batch = voxelize_sweeps([open_dataset(kitti_sweeps, "07")[0]], PreprocessConfig())
+    coords = batch.coords
+    assert coords.shape[0] == 40000
+    cells = coords[:, 1:].numpy().astype(np.float64)
+    torch.manual_seed(0)
+    x = SparseTensor(torch.from_numpy(rng.normal(size=(len(coords), 16))).float(), coords, batch.grid.shape, 1)
+
+    def check(layer, x_in, out_pairs, n_out):
+        grad = torch.from_numpy(rng.normal(size=(n_out, layer.out_channels))).float()
+        y, grad_x, grad_w = run_layer(layer, x_in, grad)
+        ref, ref_gx, ref_gw = reference_conv(x_in.features.double().numpy(), layer.weight.detach().double().numpy(),
+                                             grad.double().numpy(), out_pairs, n_out)
+        ref = ref + layer.bias.detach().double().numpy()
+        scale = np.abs(ref).max()
+        assert np.abs(y.features.detach().numpy() - ref).max() < 1e-5 * scale
+        assert np.abs(grad_x.numpy() - ref_gx).max() < 1e-5 * np.abs(ref_gx).max()
+        assert np.abs(grad_w.numpy() - ref_gw).max() < 1e-5 * np.abs(ref_gw).max()
+        return y
+
+    subm = SubMConv3d(16, 32)
+    check(subm, x, brute_force_pairs(cells, cells), len(cells))
+
+    # strided: outputs are the cells q with an input within one cell of 2q
+    down = SparseConv3d(16, 24, 3, stride=2, padding=1)
+    y = down(x)
+    out_cells = y.coords[:, 1:].numpy().astype(np.float64)
+    shifts = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij"), -1).reshape(-1, 3)
+    candidates = np.unique(np.floor((cells[:, None, :] + shifts) / 2).reshape(-1, 3), axis=0)
+    candidates = candidates[np.all((candidates >= 0) & (candidates < np.array(y.spatial_shape)), axis=1)]
+    from scipy.spatial import cKDTree
+    reached = np.array([len(n) > 0 for n in cKDTree(cells).query_ball_point(2 * candidates, r=1.0, p=np.inf)])
+    assert np.array_equal(out_cells, candidates[reached])
+    down_pairs = brute_force_pairs(2 * out_cells, cells)
+    check(down, x, down_pairs, len(out_cells))
+
+    # inverse: the strided pairs read backwards, back onto exactly the input voxels
+    up = SparseInverseConv3d(24, 8)
+    coarse = SparseTensor(torch.from_numpy(rng.normal(size=(len(out_cells), 24))).float(), y.coords, y.spatial_shape, 1,
+                          history=y.history)
+    out_rows, in_rows, offsets = down_pairs
+    z = check(up, coarse, (in_rows, out_rows, offsets), len(cells))
+    assert torch.equal(z.coords, coords)
