@@ -11,7 +11,8 @@ import argparse
 import torch
 from torch import nn
 
-from common import DEFAULT_SWEEPS, describe_machine, median_ms, peak_memory_mb, print_table, reset_peak_memory
+from common import (DEFAULT_SWEEPS, describe_machine, median_ms, memory_label, peak_memory_mb, print_table,
+                    reset_peak_memory)
 from selfvoxelo.config import PreprocessConfig
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.model.sparse import SparseConv3d, SparseInverseConv3d, SparseSequential, SparseTensor, SubMConv3d
@@ -83,7 +84,7 @@ def main() -> None:
 
     rows.append(["SparseInverseConv3d 64->32"] + time_layer(coarse_input, SparseInverseConv3d(64, 32).to(device),
                                                             device, args.repeats))
-    print_table(["layer", "fwd ms (maps built)", "fwd ms (maps cached)", "bwd ms", "Mvoxel/s fwd", "peak MB (added)"], rows)
+    print_table(["layer", "fwd ms (maps built)", "fwd ms (maps cached)", "bwd ms", "Mvoxel/s fwd", memory_label(device)], rows)
 
     # The probe of DESIGN.md: 4 submanifold layers 7->16->32->64->32 with BN and ReLU.
     widths = [7, 16, 32, 64, 32]
@@ -102,7 +103,7 @@ def main() -> None:
     backward = median_ms(step, args.repeats, device=device) - forward
     peak = peak_memory_mb(device)
     print(f"\n4-layer probe net (SubM 7-16-32-64-32, BN, ReLU; maps built each run) on {x7.features.shape[0]} voxels:")
-    print_table(["", "fwd ms", "bwd ms", "peak MB (added)"], [
+    print_table(["", "fwd ms", "bwd ms", memory_label(device)], [
         ["selfvoxelo", f"{forward:.1f}", f"{backward:.1f}", f"{peak:.0f}"],
         ["DESIGN.md probe (same machine kind, 2 threads)", f"{PROBE_FORWARD_MS:.0f}", f"{PROBE_BACKWARD_MS:.0f}", "-"],
         ["ratio probe / selfvoxelo", f"{PROBE_FORWARD_MS / forward:.2f}x", f"{PROBE_BACKWARD_MS / backward:.2f}x", ""],

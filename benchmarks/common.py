@@ -32,19 +32,8 @@ def median_ms(fn: Callable[[], object], repeats: int = 5, warmup: int = 1, devic
     return statistics.median(times)
 
 
-_rss_at_reset_mb = 0.0
-
-
-def _status_mb(field: str) -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith(field + ":"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
-
-
 def reset_peak_memory(device="cpu") -> None:
     """Start a new peak: CUDA's allocator counter, or the process's RSS high-water mark (Linux)."""
-    global _rss_at_reset_mb
     if torch.device(device).type == "cuda":
         torch.cuda.reset_peak_memory_stats()
         return
@@ -52,15 +41,21 @@ def reset_peak_memory(device="cpu") -> None:
         Path("/proc/self/clear_refs").write_text("5")
     except OSError:
         pass
-    _rss_at_reset_mb = _status_mb("VmRSS")
 
 
 def peak_memory_mb(device="cpu") -> float:
-    """Peak CUDA memory allocated, or on CPU the peak resident memory (VmHWM) above the resident
-    memory at the reset: what the measured work added."""
+    """Since the reset: peak CUDA memory allocated, or on CPU the process's peak resident memory
+    (VmHWM; it includes the interpreter and torch, about 250 MB, and memory the allocator kept)."""
     if torch.device(device).type == "cuda":
         return torch.cuda.max_memory_allocated() / 2**20
-    return _status_mb("VmHWM") - _rss_at_reset_mb
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def memory_label(device) -> str:
+    return "peak CUDA MB" if torch.device(device).type == "cuda" else "peak RSS MB"
 
 
 def print_table(headers: list[str], rows: list[list]) -> None:

@@ -1,0 +1,84 @@
+"""Preprocessing of a real 120k-point KITTI sweep: range image, normals, voxel means (target:
+normals + voxelisation <= 20 ms on 2 CPU cores), against NumPy/scipy peers.
+
+    PYTHONPATH=src python benchmarks/bench_preprocess.py [--data ROOT] [--threads 2] [--device cpu]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from common import (DEFAULT_SWEEPS, describe_machine, median_ms, memory_label, peak_memory_mb, print_table,
+                    reset_peak_memory)
+from selfvoxelo.config import PreprocessConfig
+from selfvoxelo.datasets import open_dataset
+from selfvoxelo.preprocess import grid_of, point_normals, preprocess_sweep, project, voxelize
+
+
+def pca_normals(xyz: np.ndarray, k: int = 16) -> np.ndarray:
+    """Peer: PCA normals of k nearest neighbours (scipy cKDTree, all cores), as Open3D-style tools do."""
+    _, index = cKDTree(xyz).query(xyz, k=k, workers=-1)
+    neighbours = xyz[index] - xyz[index].mean(1, keepdims=True)
+    return np.linalg.eigh(np.einsum("nki,nkj->nij", neighbours, neighbours))[1][:, :, 0]
+
+
+def numpy_voxel_means(points: np.ndarray, normals: np.ndarray, cfg: PreprocessConfig) -> np.ndarray:
+    """Peer: voxel means with np.unique and np.add.at."""
+    cell = np.floor((points[:, :3] - np.float32(cfg.extent_min)) / np.float32(cfg.voxel_size)).astype(np.int64)
+    nz, ny, nx = cfg.grid_shape
+    inside = np.all((cell >= 0) & (cell < [nx, ny, nz]), axis=1)
+    key = (cell[inside, 2] * ny + cell[inside, 1]) * nx + cell[inside, 0]
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    sums = np.zeros((len(counts), 7), np.float32)
+    np.add.at(sums, inverse, np.concatenate([points[inside, :3], normals[inside], points[inside, 3:]], 1))
+    return sums / counts[:, None]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", default=str(DEFAULT_SWEEPS))
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--repeats", type=int, default=15)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+    cfg = PreprocessConfig()
+    raw = open_dataset(args.data, "07")[0]
+    points = torch.from_numpy(raw.copy()).to(device)
+    n = points.shape[0]
+    print(f"{describe_machine(device)}; sweep 07/000000: {n} points, grid {cfg.grid_shape} (z, y, x), "
+          f"cap {cfg.max_voxels} voxels\n")
+
+    normals = point_normals(points[:, :3], cfg)
+    steps = {
+        "range image": lambda: project(points[:, :3], cfg.range_rows, cfg.range_cols, cfg.fov_up_deg, cfg.fov_down_deg),
+        "normals (incl. range image)": lambda: point_normals(points[:, :3], cfg),
+        "voxel means": lambda: voxelize(points, normals, grid_of(cfg), cfg.max_voxels),
+        "total: normals + voxelisation": lambda: preprocess_sweep(points, cfg),
+    }
+    peers = {
+        "normals (incl. range image)": ("scipy cKDTree PCA, k=16", lambda: pca_normals(raw[:, :3])),
+        "voxel means": ("NumPy unique + add.at", lambda: numpy_voxel_means(raw, normals.cpu().numpy(), cfg)),
+    }
+    rows = []
+    for name, fn in steps.items():
+        reset_peak_memory(device)
+        ms = median_ms(fn, args.repeats, device=device)
+        peak = peak_memory_mb(device)
+        row = [name, f"{ms:.1f}", f"{n / ms * 1e3 / 1e6:.1f}", f"{peak:.0f}", "", "", ""]
+        if name in peers:
+            label, peer = peers[name]
+            peer_ms = median_ms(peer, max(3, args.repeats // 5))
+            row[4:] = [label, f"{peer_ms:.1f}", f"{peer_ms / ms:.1f}x"]
+        rows.append(row)
+    print_table(["step", "ms", "Mpoints/s", memory_label(device), "peer", "peer ms", "peer / ours"], rows)
+    print(f"\ntarget: normals + voxelisation <= 20 ms on 2 CPU cores")
+
+
+if __name__ == "__main__":
+    main()
