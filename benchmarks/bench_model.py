@@ -6,7 +6,7 @@ pair (a new frame against the cached previous one), training step <= 1.5 s.
 The training step's loss is a STAND-IN until the real losses exist: squared translation +
 (1 - q_w) + mean confidences + mean squared flows, so every output takes part in the backward.
 
-    PYTHONPATH=src python benchmarks/bench_model.py [--data ROOT] [--threads 2] [--device cpu] [--configs paper small]
+    python benchmarks/bench_model.py [--threads 2] [--device cpu] [--configs paper small]
 """
 
 from __future__ import annotations
@@ -16,8 +16,7 @@ import multiprocessing
 
 import torch
 
-from common import (DEFAULT_SWEEPS, describe_machine, median_ms, memory_label, peak_memory_mb, print_table,
-                    reset_peak_memory)
+from harness import SHARED_DATA, PeakMemory, machine_line, median_ms, print_table
 from selfvoxelo.config import load_config
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.model import build_model
@@ -32,73 +31,78 @@ def stand_in_loss(out) -> torch.Tensor:
             + out.confidence_curr.mean() + sum(f.flow.square().mean() for f in out.flows))
 
 
-def measure(name: str, data: str, threads: int, device: str, repeats: int) -> list[list]:
-    """One config's rows, in its own process so that its peak memory is its own."""
+def measure(name: str, root: str, threads: int, device: str, repeats: int) -> list[list]:
+    """One config's rows, in its own process so that its peak memory is its own (memory a previous
+    config freed would otherwise be reused unseen)."""
     torch.set_num_threads(threads)
-    seq = open_dataset(data, "07")
-    sweeps = (seq[0], seq[1])
+    device = torch.device(device)
+    cuda = device.type == "cuda"
+    sync = torch.cuda.synchronize if cuda else None
+    seq = open_dataset(root, "07")
+    prev_raw, curr_raw = seq[0], seq[1]
     config = load_config(name)
     torch.manual_seed(0)
     net = build_model(config, device)
-    prev_raw, curr_raw = sweeps
     prev = voxelize_sweeps([prev_raw], config.preprocess, device)
     curr = voxelize_sweeps([curr_raw], config.preprocess, device)
 
+    def timed(fn, n=repeats):
+        return median_ms(fn, n, sync=sync)[0]
+
     net.eval()
-    reset_peak_memory(device)
-    with torch.no_grad():
-        voxelise = median_ms(lambda: voxelize_sweeps([curr_raw], config.preprocess, device), repeats, device=device)
-        encode = median_ms(lambda: net.encode(curr), repeats, device=device)
+    with torch.no_grad(), PeakMemory(cuda) as inference_memory:
+        voxelise = timed(lambda: voxelize_sweeps([curr_raw], config.preprocess, device))
+        encode = timed(lambda: net.encode(curr))
         bev_prev, bev_curr = net.encode(prev).bev, net.encode(curr).bev
-        regress = median_ms(lambda: net.regress(bev_prev, bev_curr), repeats, device=device)
-        frame = median_ms(lambda: net.regress(bev_prev, net.encode_points(curr_raw)), repeats, device=device)
-        pair = median_ms(lambda: net.predict_motion(prev_raw, curr_raw), repeats, device=device)
-        inference_peak = peak_memory_mb(device)
+        regress = timed(lambda: net.regress(bev_prev, bev_curr))
+        frame = timed(lambda: net.regress(bev_prev, net.encode_points(curr_raw)))
+        pair = timed(lambda: net.predict_motion(prev_raw, curr_raw))
 
     net.train()
-    reset_peak_memory(device)
 
     def step():
         net.zero_grad(set_to_none=True)
         stand_in_loss(net(prev, curr)).backward()
 
-    train = median_ms(step, max(3, repeats // 2), device=device)
-    train_peak = peak_memory_mb(device)
+    with PeakMemory(cuda) as train_memory:
+        train = timed(step, max(3, repeats // 2))
+    peak = (lambda m: m.cuda_peak_mb if cuda else m.peak_mb)
     voxels = f"{prev.features.shape[0]}+{curr.features.shape[0]}"
 
-    def row(label, ms, paper_key=None, peak=""):
-        paper = PAPER_MS.get(paper_key) if paper_key else None
-        return [name, label, f"{ms:.1f}", f"{paper:.1f}" if paper else "", peak, voxels]
+    def row(label, ms, paper_key=None, memory=""):
+        return [name, label, ms, PAPER_MS.get(paper_key, ""), memory, voxels]
 
     return [
         row("voxelisation (normals + voxel means)", voxelise, "voxelisation"),
         row("voxel feature extraction (encoder, 1 sweep)", encode, "voxel feature extraction"),
         row("odometry regression", regress, "odometry regression"),
-        row("total per frame (previous BEV cached)", frame, "total per frame", f"{inference_peak:.0f}"),
+        row("total per frame (previous BEV cached)", frame, "total per frame", peak(inference_memory)),
         row("pair from raw sweeps (both encoded)", pair),
-        row("training step (fwd + bwd of a pair, stand-in loss)", train, None, f"{train_peak:.0f}"),
+        row("training step (fwd + bwd of a pair, stand-in loss)", train, None, peak(train_memory)),
     ]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", default=str(DEFAULT_SWEEPS))
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--configs", nargs="+", default=["paper", "small"])
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    device = torch.device(args.device)
-    seq = open_dataset(args.data, "07")
-    print(f"{describe_machine(device)}; KITTI 07 sweeps 0 -> 1 ({len(seq[0])}, {len(seq[1])} points)\n")
+    root = SHARED_DATA / "kitti_sweeps"
+    if not root.is_dir():
+        print(f"skipped: {root} not found")
+        return
     rows = []
     spawn = multiprocessing.get_context("spawn")
     for name in args.configs:
         with spawn.Pool(1) as pool:
-            rows += pool.apply(measure, (name, args.data, args.threads, args.device, args.repeats))
-    print_table(["config", "module", "ms", "paper ms (V100)", memory_label(device), "voxels prev+curr"], rows)
-    print("\ntargets (paper config, 2 CPU cores): total per frame <= 250 ms, training step <= 1500 ms")
+            rows += pool.apply(measure, (name, str(root), args.threads, args.device, args.repeats))
+    memory = "peak CUDA MB" if args.device.startswith("cuda") else "peak MB (RSS added)"
+    print_table(f"Network runtime, KITTI 07 sweeps 0 -> 1; {machine_line()}, {args.device}",
+                ["config", "module", "ms", "paper ms (V100)", memory, "voxels prev+curr"], rows)
+    print("targets (paper config, 2 CPU cores): total per frame <= 250 ms, training step <= 1500 ms")
 
 
 if __name__ == "__main__":

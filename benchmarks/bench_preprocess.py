@@ -1,7 +1,7 @@
 """Preprocessing of a real 120k-point KITTI sweep: range image, normals, voxel means (target:
 normals + voxelisation <= 20 ms on 2 CPU cores), against NumPy/scipy peers.
 
-    PYTHONPATH=src python benchmarks/bench_preprocess.py [--data ROOT] [--threads 2] [--device cpu]
+    python benchmarks/bench_preprocess.py [--threads 2] [--device cpu]
 """
 
 from __future__ import annotations
@@ -12,8 +12,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from common import (DEFAULT_SWEEPS, describe_machine, median_ms, memory_label, peak_memory_mb, print_table,
-                    reset_peak_memory)
+from harness import SHARED_DATA, PeakMemory, machine_line, median_ms, print_table
 from selfvoxelo.config import PreprocessConfig
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.preprocess import grid_of, point_normals, preprocess_sweep, project, voxelize
@@ -40,19 +39,22 @@ def numpy_voxel_means(points: np.ndarray, normals: np.ndarray, cfg: PreprocessCo
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", default=str(DEFAULT_SWEEPS))
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--repeats", type=int, default=15)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    root = SHARED_DATA / "kitti_sweeps"
+    if not root.is_dir():
+        print(f"skipped: {root} not found")
+        return
     device = torch.device(args.device)
+    cuda = device.type == "cuda"
+    sync = torch.cuda.synchronize if cuda else None
     cfg = PreprocessConfig()
-    raw = open_dataset(args.data, "07")[0]
+    raw = open_dataset(root, "07")[0]
     points = torch.from_numpy(raw.copy()).to(device)
     n = points.shape[0]
-    print(f"{describe_machine(device)}; sweep 07/000000: {n} points, grid {cfg.grid_shape} (z, y, x), "
-          f"cap {cfg.max_voxels} voxels\n")
 
     normals = point_normals(points[:, :3], cfg)
     steps = {
@@ -67,17 +69,19 @@ def main() -> None:
     }
     rows = []
     for name, fn in steps.items():
-        reset_peak_memory(device)
-        ms = median_ms(fn, args.repeats, device=device)
-        peak = peak_memory_mb(device)
-        row = [name, f"{ms:.1f}", f"{n / ms * 1e3 / 1e6:.1f}", f"{peak:.0f}", "", "", ""]
+        with PeakMemory(cuda) as memory:
+            ms, _ = median_ms(fn, args.repeats, sync=sync)
+        row = [name, ms, n / ms / 1e3, memory.cuda_peak_mb if cuda else memory.peak_mb, "", "", ""]
         if name in peers:
             label, peer = peers[name]
-            peer_ms = median_ms(peer, max(3, args.repeats // 5))
-            row[4:] = [label, f"{peer_ms:.1f}", f"{peer_ms / ms:.1f}x"]
+            peer_ms, _ = median_ms(peer, max(3, args.repeats // 5))
+            row[4:] = [label, peer_ms, f"{peer_ms / ms:.1f}x"]
         rows.append(row)
-    print_table(["step", "ms", "Mpoints/s", memory_label(device), "peer", "peer ms", "peer / ours"], rows)
-    print(f"\ntarget: normals + voxelisation <= 20 ms on 2 CPU cores")
+    print_table(f"Preprocessing, KITTI 07/000000 ({n} points, grid {cfg.grid_shape} z-y-x, cap {cfg.max_voxels}); "
+                f"{machine_line()}, {device}",
+                ["step", "ms", "Mpoints/s", "peak CUDA MB" if cuda else "peak MB (RSS added)", "peer", "peer ms",
+                 "peer / ours"], rows)
+    print("target: normals + voxelisation <= 20 ms on 2 CPU cores")
 
 
 if __name__ == "__main__":
