@@ -3,8 +3,10 @@ voxelisation, voxel feature extraction, odometry regression, total per frame, an
 step (forward + backward of a pair). Targets, paper config, 2 CPU cores: inference <= 250 ms per
 pair (a new frame against the cached previous one), training step <= 1.5 s.
 
-The training step's loss is a STAND-IN until the real losses exist: squared translation +
-(1 - q_w) + mean confidences + mean squared flows, so every output takes part in the backward.
+The training step is timed twice: with a STAND-IN loss (squared translation + (1 - q_w) + mean
+confidences + mean squared flows: the network's own cost, every output in the backward) and with
+the paper's objective from `selfvoxelo.losses` (L_sr + L_ra + L_tr + L_fs, default LossConfig, its
+nearest neighbours and ICP included).
 
     python benchmarks/bench_model.py [--threads 2] [--device cpu] [--configs paper small]
 """
@@ -19,6 +21,7 @@ import torch
 from harness import SHARED_DATA, PeakMemory, machine_line, median_ms, print_table
 from selfvoxelo.config import load_config
 from selfvoxelo.datasets import open_dataset
+from selfvoxelo.losses import PairInputs, SelfSupervisedLoss
 from selfvoxelo.model import build_model
 from selfvoxelo.preprocess import voxelize_sweeps
 
@@ -29,6 +32,13 @@ PAPER_MS = {"voxelisation": 0.7, "voxel feature extraction": 65.8, "odometry reg
 def stand_in_loss(out) -> torch.Tensor:
     return (out.translation.square().sum() + (1 - out.quaternion[:, 0]).sum() + out.confidence_prev.mean()
             + out.confidence_curr.mean() + sum(f.flow.square().mean() for f in out.flows))
+
+
+def paper_loss(objective: SelfSupervisedLoss, prev, curr, out) -> torch.Tensor:
+    pairs = [PairInputs(prev.points[p], curr.points[c], curr.normals[c], out.confidence_prev[p], out.confidence_curr[c],
+                        out.rotation[i], out.translation[i])
+             for i, (p, c) in enumerate(zip(prev.sweep_slices(), curr.sweep_slices()))]
+    return objective(pairs, out.flows)["total"]
 
 
 def measure(name: str, root: str, threads: int, device: str, repeats: int) -> list[list]:
@@ -60,12 +70,16 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
 
     net.train()
 
-    def step():
+    objective = SelfSupervisedLoss().to(device)
+
+    def step(loss):
         net.zero_grad(set_to_none=True)
-        stand_in_loss(net(prev, curr)).backward()
+        loss(net(prev, curr)).backward()
 
     with PeakMemory(cuda) as train_memory:
-        train = timed(step, max(3, repeats // 2))
+        train = timed(lambda: step(stand_in_loss), max(3, repeats // 2))
+    with PeakMemory(cuda) as paper_memory:
+        train_paper = timed(lambda: step(lambda out: paper_loss(objective, prev, curr, out)), max(3, repeats // 2))
     peak = (lambda m: m.cuda_peak_mb if cuda else m.peak_mb)
     voxels = f"{prev.features.shape[0]}+{curr.features.shape[0]}"
 
@@ -79,6 +93,7 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
         row("total per frame (previous BEV cached)", frame, "total per frame", peak(inference_memory)),
         row("pair from raw sweeps (both encoded)", pair),
         row("training step (fwd + bwd of a pair, stand-in loss)", train, None, peak(train_memory)),
+        row("training step (fwd + bwd of a pair, paper losses)", train_paper, None, peak(paper_memory)),
     ]
 
 

@@ -171,3 +171,23 @@ def test_checkpoint_round_trip_and_config_mismatch(tmp_path, sweeps):
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(DataError, match="junk.pt"):
         load_model(tmp_path / "junk.pt")
+
+
+def test_outputs_feed_the_self_supervised_losses(sweeps):
+    """NetOutput and the VoxelBatches carry what the losses take (per pair: voxel means, normals of
+    P_t, confidences in voxel order, R and t); the objective's gradient reaches the network."""
+    from selfvoxelo.losses import LossConfig, PairInputs, SelfSupervisedLoss
+
+    config = load_config("small")
+    net = build_model(config).train()
+    prev, curr = pair(sweeps, config, batch=2)
+    out = net(prev, curr)
+    pairs = [PairInputs(prev.points[p], curr.points[c], curr.normals[c], out.confidence_prev[p],
+                        out.confidence_curr[c], out.rotation[i], out.translation[i])
+             for i, (p, c) in enumerate(zip(prev.sweep_slices(), curr.sweep_slices()))]
+    terms = SelfSupervisedLoss(LossConfig(icp_iterations=3))(pairs, out.flows)
+    assert {"sr", "ra", "tr", "fs", "total"} <= set(terms) and torch.isfinite(terms["total"])
+    terms["total"].backward()
+    assert net.regressor.head[-1].weight.grad.abs().sum() > 0
+    assert net.decoder.out.weight.grad.abs().sum() > 0
+    assert all(head.body[-1].weight.grad.abs().sum() > 0 for head in net.flow_heads)

@@ -40,9 +40,9 @@ class FlowHead(nn.Module):
         jx = torch.div(c[:, 3] + stride // 2, stride, rounding_mode="floor").clamp_max(W - 1)
         cell = (c[:, 0] * H + jy) * W + jx
         cells, inverse = torch.unique(cell, sorted=True, return_inverse=True)
-        weight = curr.counts.to(curr.features.dtype)
-        z_sum = torch.zeros(cells.shape[0], dtype=weight.dtype, device=weight.device).index_add_(0, inverse, weight * curr.points[:, 2])
-        n_sum = torch.zeros_like(z_sum).index_add_(0, inverse, weight)
+        weight = curr.counts.to(curr.features.dtype)  # a voxel mean stands for `count` points
+        z_sum = weight.new_zeros(cells.shape[0]).index_add_(0, inverse, weight * curr.points[:, 2])
+        n_sum = weight.new_zeros(cells.shape[0]).index_add_(0, inverse, weight)
         b, y, x = cells // (H * W), (cells // W) % H, cells % W
         size, origin = curr.grid.voxel_size, curr.grid.extent_min
         centres = torch.stack([origin[0] + (x * stride + 0.5) * size[0],

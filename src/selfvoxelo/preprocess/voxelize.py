@@ -25,13 +25,6 @@ class VoxelGrid:
     extent_min: tuple[float, float, float]
     shape: tuple[int, int, int]
 
-    def centres(self, coords: torch.Tensor) -> torch.Tensor:
-        """Metric centres [M, 3] (x, y, z) of cells given as [M, 3] (z, y, x) integer coords."""
-        xyz = coords.flip(-1).to(torch.float32) + 0.5
-        size = torch.tensor(self.voxel_size, dtype=torch.float32, device=coords.device)
-        origin = torch.tensor(self.extent_min, dtype=torch.float32, device=coords.device)
-        return origin + xyz * size
-
 
 @dataclass(frozen=True)
 class Voxels:
