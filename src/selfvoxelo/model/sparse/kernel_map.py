@@ -2,12 +2,13 @@
 which kernel offset.
 
 A map holds the (input row, output row) pairs of every kernel offset, grouped by offset, as two
-int64 vectors, plus the segment boundaries the convolution loops over. Cells are found with int64
-keys of (batch, z, y, x) in a grid padded by the kernel radius, so a neighbour key is the cell key
-plus a constant per offset and never wraps into another row; one sort and one searchsorted over all
-offsets build a submanifold map. A strided map finds its output cells from the inputs (each input
-cell reaches the outputs whose receptive field holds it), so no search is needed at all; the inverse
-convolution uses the same pairs with input and output swapped.
+int64 vectors (the [N, K] neighbour table with its empty slots left out), plus the segment
+boundaries the convolution loops over. Cells are found with int64 keys of (batch, z, y, x) in a
+grid padded by the kernel radius, so a neighbour key is the cell key plus a constant per offset and
+never wraps into another row; sorted keys (one sort, skipped when the voxels come sorted) and
+searchsorted build a submanifold map. A strided map finds its output cells from the inputs (each
+input cell reaches the outputs whose receptive field holds it), so no search is needed at all; the
+inverse convolution uses the same pairs with input and output swapped.
 """
 
 from __future__ import annotations

@@ -4,6 +4,10 @@ A layer called on a SparseTensor returns one. Weights are [K, C_in, C_out] with 
 k = (kz * ky_size + ky) * kx_size + kx, the order of a dense conv3d weight's last three axes, so
 `weight[k]` equals `conv3d.weight[:, :, kz, ky, kx].T`.
 
+`indice_key` is accepted as in spconv. The torch backend needs none to share neighbour tables (they
+are cached per coordinates in the tensor); SparseInverseConv3d uses it to choose which down-sampling
+to undo when that is not the most recent one.
+
 `backend` is "torch" (the gather-GEMM-scatter of `functional.py`, any device) or "spconv" (spconv's
 CUDA kernels on the same weights, used for CUDA tensors where spconv is installed; elsewhere the
 layer falls back to "torch", logged once). The model sets it from its config with `set_backend`.
