@@ -72,16 +72,17 @@ def test_inverse_conv_restores_coords_and_equals_conv_transpose3d(rng):
 
 
 def test_inverse_conv_undoes_the_most_recent_or_the_named_downsampling(rng):
-    x = random_sparse(rng, shape=(9, 9, 9), density=0.3)
-    d1 = SparseConv3d(3, 3, indice_key="first").double()
-    d2 = SparseConv3d(3, 3).double()
-    y2 = d2(d1(x))
-    back_one = SparseInverseConv3d(3, 3)(y2.replace_feature(y2.features.float()))
-    assert torch.equal(back_one.coords, d1(x).coords)
+    x = random_sparse(rng, shape=(9, 9, 9), density=0.3, dtype=torch.float32)
+    d1 = SparseConv3d(3, 3, indice_key="first")
+    d2 = SparseConv3d(3, 3)
+    y1 = d1(x)
+    y2 = d2(y1)
+    back_one = SparseInverseConv3d(3, 3)(y2)
+    assert torch.equal(back_one.coords, y1.coords) and len(back_one.history) == 1
     back_named = SparseInverseConv3d(3, 3, indice_key="first")(back_one)
     assert torch.equal(back_named.coords, x.coords) and back_named.history == ()
     with pytest.raises(ValueError, match="undo the later ones first"):
-        SparseInverseConv3d(3, 3, indice_key="first").double()(y2)
+        SparseInverseConv3d(3, 3, indice_key="first")(y2)
     with pytest.raises(ValueError, match="not down-sampled"):
         SparseInverseConv3d(3, 3)(x)
 
