@@ -24,23 +24,25 @@ from .range_image import EMPTY, RangeImage
 DIRECTIONS = ((0, 1), (-1, 0), (0, -1), (1, 0))
 
 
-def neighbour_owners(image: RangeImage, reach: int) -> torch.Tensor:
-    """[4, rows * cols] the nearest owned pixel right, up, left and down of each pixel (EMPTY if none
-    within `reach`). Rows do not wrap; columns do (azimuth)."""
-    owner = image.owner.view(image.rows, image.cols)
-    padded = torch.cat([owner[:, -reach:], owner, owner[:, :reach]], dim=1)
-    blank = torch.full((reach, padded.shape[1]), EMPTY, dtype=owner.dtype, device=owner.device)
-    padded = torch.cat([blank, padded, blank])
+def neighbour_points(planes: torch.Tensor, image: RangeImage, reach: int) -> torch.Tensor:
+    """[3, 4, rows * cols] coordinates of the nearest owned pixel right, up, left and down of each
+    pixel (NaN where none lies within `reach`). Rows do not wrap; columns do (azimuth)."""
+    owned = (image.owner != EMPTY).view(1, image.rows, image.cols)
+    owner_xyz = planes.index_select(1, image.owner.clamp_min(0)).view(3, image.rows, image.cols)
+    owner_xyz = torch.where(owned, owner_xyz, float("nan"))
+    wrapped = torch.cat([owner_xyz[:, :, -reach:], owner_xyz, owner_xyz[:, :, :reach]], dim=2)
+    blank = owner_xyz.new_full((3, reach, wrapped.shape[2]), float("nan"))
+    padded = torch.cat([blank, wrapped, blank], dim=1)
     rows, cols = image.rows, image.cols
     found = []
     for d_row, d_col in DIRECTIONS:
         nearest = None
         for step in range(reach, 0, -1):  # nearer steps take precedence
             r0, c0 = reach + d_row * step, reach + d_col * step
-            view = padded[r0:r0 + rows, c0:c0 + cols]
-            nearest = view if nearest is None else torch.where(view != EMPTY, view, nearest)
-        found.append(nearest.reshape(-1))
-    return torch.stack(found)
+            view = padded[:, r0:r0 + rows, c0:c0 + cols]
+            nearest = view if nearest is None else torch.where(view[:1].isnan(), nearest, view)
+        found.append(nearest.reshape(3, -1))
+    return torch.stack(found, dim=1)
 
 
 def range_image_normals(xyz: torch.Tensor, image: RangeImage, max_gap_m: float = 1.0,
@@ -49,13 +51,13 @@ def range_image_normals(xyz: torch.Tensor, image: RangeImage, max_gap_m: float =
     # Coordinates first ([3, 4, N]): elementwise work on contiguous planes is several times faster
     # on CPU than ops over a trailing axis of length 3.
     n = xyz.shape[0]
-    neighbours = neighbour_owners(image, reach).index_select(1, image.pixel)     # [4, N]
-    planes = xyz.t().contiguous()                                                 # [3, N]
-    vectors = planes.index_select(1, neighbours.clamp_min(0).view(-1)).view(3, 4, n) - planes.unsqueeze(1)
-    length2 = (vectors * vectors).sum(0)                                          # [4, N]
+    planes = xyz.float().t().contiguous()                                         # [3, N]
+    table = neighbour_points(planes, image, reach).view(12, -1)                   # per pixel
+    vectors = table.index_select(1, image.pixel).view(3, 4, n) - planes.unsqueeze(1)
+    length2 = (vectors * vectors).sum(0)                                          # [4, N], NaN where none
     limit = ((planes * planes).sum(0) * max_gap_rel**2).clamp_min(max_gap_m**2)
-    valid = (neighbours != EMPTY) & (length2 <= limit) & (length2 > 0)
-    vectors = vectors * valid
+    valid = (length2 <= limit) & (length2 > 0)
+    vectors = torch.where(valid, vectors, 0.0)
     h = vectors[:, 0] - vectors[:, 2]   # right - left
     v = vectors[:, 1] - vectors[:, 3]   # up - down
     normal = torch.stack([h[1] * v[2] - h[2] * v[1], h[2] * v[0] - h[0] * v[2], h[0] * v[1] - h[1] * v[0]])
