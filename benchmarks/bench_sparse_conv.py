@@ -7,6 +7,8 @@
 from __future__ import annotations
 
 import argparse
+import statistics
+import time
 
 import torch
 from harness import SHARED_DATA, PeakMemory, machine_line, median_ms, print_table
@@ -34,17 +36,33 @@ def fresh(x: SparseTensor, requires_grad: bool) -> SparseTensor:
                         history=x.history)
 
 
+def forward_backward_ms(forward, grad: torch.Tensor, repeats: int, sync) -> tuple[float, float]:
+    """Median ms of the forward and of the backward, each timed on its own in every run (a
+    difference of two medians goes wrong on a busy machine)."""
+    sync = sync or (lambda: None)
+    forward().features.backward(grad)  # warm-up
+    times = []
+    for _ in range(repeats):
+        sync()
+        start = time.perf_counter()
+        out = forward()
+        sync()
+        middle = time.perf_counter()
+        out.features.backward(grad)
+        sync()
+        times.append(((middle - start) * 1e3, (time.perf_counter() - middle) * 1e3))
+    return statistics.median(t[0] for t in times), statistics.median(t[1] for t in times)
+
+
 def time_layer(x0: SparseTensor, layer: nn.Module, repeats: int, sync, cuda: bool) -> list:
     shared = fresh(x0, True)
     layer(shared)  # builds and caches the maps of `shared`
     cold, _ = median_ms(lambda: layer(fresh(x0, False)), repeats, sync=sync)
-    with torch.no_grad():
-        forward, _ = median_ms(lambda: layer(shared), repeats, sync=sync)
     grad = torch.randn_like(layer(shared).features)
     with PeakMemory(cuda) as memory:
-        total, _ = median_ms(lambda: layer(shared).features.backward(grad), repeats, sync=sync)
+        forward, backward = forward_backward_ms(lambda: layer(shared), grad, repeats, sync)
     peak = memory.cuda_peak_mb if cuda else memory.peak_mb
-    return [cold, forward, total - forward, x0.features.shape[0] / forward / 1e3, peak]
+    return [cold, forward, backward, x0.features.shape[0] / forward / 1e3, peak]
 
 
 def main() -> None:
@@ -84,11 +102,9 @@ def main() -> None:
         layers += [SubMConv3d(c_in, c_out, bias=False), nn.BatchNorm1d(c_out), nn.ReLU()]
     net = SparseSequential(*layers).to(device)
     x7 = sweep_tensor(root, device, 7)
-    forward, _ = median_ms(lambda: net(fresh(x7, False)), args.repeats, sync=sync)
     grad = torch.randn(x7.features.shape[0], 32, device=device)
     with PeakMemory(cuda) as memory:
-        step, _ = median_ms(lambda: net(fresh(x7, True)).features.backward(grad), args.repeats, sync=sync)
-    backward = step - forward
+        forward, backward = forward_backward_ms(lambda: net(fresh(x7, True)), grad, args.repeats, sync)
     print_table(f"4-layer probe net (SubM 7-16-32-64-32, BN, ReLU) on {x7.features.shape[0]} voxels; {device}",
                 ["implementation", "fwd ms", "bwd ms", memory_column], [
                     ["selfvoxelo", forward, backward, memory.cuda_peak_mb if cuda else memory.peak_mb],
