@@ -40,18 +40,22 @@ class SparseConvFunction(torch.autograd.Function):
         features, weight = ctx.saved_tensors
         kmap: KernelMap = ctx.kmap
         grad_out = grad_out.contiguous()
-        grad_features = grad_weight = None
-        if ctx.needs_input_grad[0]:
-            grad_features = features.new_zeros(features.shape)
-            _accumulate(grad_features, grad_out, weight, kmap.out_index, kmap.in_index, kmap, True)
-        if ctx.needs_input_grad[1]:
-            grad_weight = torch.zeros_like(weight)
-            if kmap.identity_offset is not None:
-                grad_weight[kmap.identity_offset].addmm_(features.t(), grad_out)
-            for k, start, end in kmap.segments:
-                x = features.index_select(0, kmap.in_index[start:end])
-                g = grad_out.index_select(0, kmap.out_index[start:end])
-                grad_weight[k].addmm_(x.t(), g)
+        need_x, need_w = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
+        grad_features = features.new_zeros(features.shape) if need_x else None
+        grad_weight = torch.zeros_like(weight) if need_w else None
+        k = kmap.identity_offset
+        if k is not None:
+            if need_x:
+                grad_features.addmm_(grad_out, weight[k].t())
+            if need_w:
+                grad_weight[k].addmm_(features.t(), grad_out)
+        # One gather of grad_out per segment serves both gradients.
+        for k, start, end in kmap.segments:
+            g = grad_out.index_select(0, kmap.out_index[start:end])
+            if need_x:
+                grad_features.index_add_(0, kmap.in_index[start:end], g @ weight[k].t())
+            if need_w:
+                grad_weight[k].addmm_(features.index_select(0, kmap.in_index[start:end]).t(), g)
         return grad_features, grad_weight, None
 
 
