@@ -157,3 +157,13 @@ def test_cuda_gives_the_cpu_result(kitti_sweeps):
     gpu = preprocess_sweep(points.cuda(), CFG)
     assert torch.equal(cpu.coords, gpu.coords.cpu())
     assert torch.allclose(cpu.features, gpu.features.cpu(), atol=1e-4)
+
+
+def test_empty_sweeps_and_bad_shapes():
+    from selfvoxelo.errors import SelfVoxeLOError
+    from selfvoxelo.preprocess import voxelize_sweeps
+
+    batch = voxelize_sweeps([np.zeros((0, 4), np.float32), np.array([[500.0, 0, 0, 0]], np.float32)], CFG)
+    assert batch.features.shape == (0, 7) and batch.batch_size == 2
+    with pytest.raises(SelfVoxeLOError, match=r"\[N, 4\] array .* got shape \(5, 3\)"):
+        voxelize_sweeps([np.zeros((5, 3), np.float32)], CFG)

@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from ..config import PreprocessConfig
+from ..errors import SelfVoxeLOError
 from .batch import VoxelBatch
 from .normals import range_image_normals
 from .range_image import RangeImage, project
@@ -26,6 +27,8 @@ def grid_of(cfg: PreprocessConfig) -> VoxelGrid:
 
 def point_normals(xyz: torch.Tensor, cfg: PreprocessConfig) -> torch.Tensor:
     """[N, 3] unit normals facing the sensor, zero where none is found."""
+    if xyz.shape[0] == 0:
+        return xyz.new_zeros((0, 3))
     image = project(xyz, cfg.range_rows, cfg.range_cols, cfg.fov_up_deg, cfg.fov_down_deg)
     return range_image_normals(xyz, image, cfg.normal_max_gap_m, cfg.normal_max_gap_rel, cfg.normal_reach)
 
@@ -36,9 +39,11 @@ def preprocess_sweep(points: torch.Tensor, cfg: PreprocessConfig) -> Voxels:
 
 
 def as_tensor(points, device: torch.device | str) -> torch.Tensor:
+    if points.ndim != 2 or points.shape[1] < 4:
+        raise SelfVoxeLOError(f"a sweep must be an [N, 4] array (x, y, z, reflectance), got shape {tuple(points.shape)}")
     if isinstance(points, np.ndarray):
-        points = torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32))
-    return points.to(device=device, dtype=torch.float32)
+        points = torch.from_numpy(np.ascontiguousarray(points[:, :4], dtype=np.float32))
+    return points[:, :4].to(device=device, dtype=torch.float32)
 
 
 def voxelize_sweeps(sweeps: list, cfg: PreprocessConfig, device: torch.device | str = "cpu") -> VoxelBatch:
