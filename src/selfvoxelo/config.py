@@ -1,6 +1,6 @@
 """Typed configuration: pydantic models with unknown keys refused, loaded from built-in names or YAML.
 
-`Config` has one section per part of the system (`preprocess`, `model`; training adds its own)
+`Config` has one section per part of the system (`preprocess`, `model`, `loss`, `train`)
 and a `name`. The code's defaults are the paper's sizes; `configs/paper.yaml` spells them out and
 `configs/small.yaml` is the light model for 2-core CPU training.
 """
@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .errors import ConfigError
 
@@ -79,10 +79,51 @@ class ModelConfig(Section):
         return self
 
 
+class LossConfig(Section):
+    """The self-supervised objective (Sec. 3.2-3.3, Eq. 2-10) and the ablation switches of Table 3."""
+
+    spherical: bool = Field(True, description="L_sr on (off: no reprojection term)")
+    euclidean: bool = Field(False, description="use L_eu instead of L_sr (ablation)")
+    range_alignment: bool = True
+    transformation_residual: bool = True
+    flow_supervision: bool = True
+    confidence: bool = Field(True, description="weight matches by predicted confidences (off: all 1)")
+    w_sr: float = 1.0
+    w_ra: float = 1.0
+    w_tr: float = 1.0
+    w_fs: float = 1.0
+    gamma: float = Field(0.05, description="weight of -log M in L_ra")
+    epsilon: float = Field(0.1, description="added to normalised ICP weights (paper Eq. 8)")
+    icp_iterations: int = Field(5, description="Gauss-Newton steps of the ICP residual ('a few')")
+    icp_max_distance: float = Field(1.0, description="metres; farther ICP matches are left out")
+    flow_head_weights: tuple[float, ...] = (1.0, 0.5)
+
+
+class TrainConfig(Section):
+    """The training loop (AdamW with a one-cycle schedule)."""
+
+    seed: int = 0
+    batch_size: int = Field(2, ge=1, description="pairs per optimiser step (per rank)")
+    max_steps: int = Field(3000, ge=1)
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    pct_start: float = 0.1
+    grad_clip: float = 10.0
+    gaps: tuple[int, ...] = Field((1, 2), description="pairs (t - gap, t): consecutive and skip-one")
+    max_yaw_deg: float = Field(15.0, description="random rotation of both sweeps of a pair about z")
+    point_dropout: float = Field(0.1, ge=0.0, lt=1.0, description="share of points dropped per sweep")
+    workers: int = Field(1, ge=0, description="DataLoader workers doing the CPU preprocessing")
+    checkpoint_every: int = Field(100, ge=1, description="steps between last.pt writes")
+    validate_every: int = Field(500, ge=0, description="steps between validations (also at each epoch end)")
+    validation_frames: int = Field(300, ge=2, description="frames of the held-out sequence scored")
+
+
 class Config(Section):
     name: str = "custom"
     preprocess: PreprocessConfig = PreprocessConfig()
     model: ModelConfig = ModelConfig()
+    loss: LossConfig = LossConfig()
+    train: TrainConfig = TrainConfig()
 
     def to_dict(self) -> dict:
         return self.model_dump(mode="json")
@@ -110,8 +151,22 @@ def config_from_dict(data: dict, source: str) -> Config:
         raise ConfigError(f"{source}: {_describe(error)}") from None
 
 
+def _merge(base: dict, override: dict) -> dict:
+    out = dict(base)
+    for key, value in override.items():
+        out[key] = _merge(base[key], value) if isinstance(value, dict) and isinstance(base.get(key), dict) else value
+    return out
+
+
 def load_config(name_or_path: str | Path) -> Config:
-    """A built-in config by name (`paper`, `small`) or a YAML file."""
+    """A built-in config by name (`paper`, `small`) or a YAML file.
+
+    A YAML file may start from another config with `base: small` (a built-in name or a path
+    relative to the file) and give only the keys it changes."""
+    return config_from_dict(_load_raw(name_or_path, set()), str(name_or_path))
+
+
+def _load_raw(name_or_path: str | Path, seen: set) -> dict:
     text = str(name_or_path)
     path = Path(text)
     if text in BUILTIN_CONFIGS and not path.exists():
@@ -126,6 +181,15 @@ def load_config(name_or_path: str | Path) -> Config:
         data = yaml.safe_load(raw) or {}
     except yaml.YAMLError as error:
         raise ConfigError(f"{source}: not valid YAML ({str(error).splitlines()[0]})") from None
-    if isinstance(data, dict) and "name" not in data:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping of sections, got {type(data).__name__}")
+    if "name" not in data:
         data = {**data, "name": path.stem}
-    return config_from_dict(data, source)
+    base = data.pop("base", None)
+    if base is not None:
+        if str(base) in seen:
+            raise ConfigError(f"{source}: base {base!r} refers back to itself")
+        base_path = base if str(base) in BUILTIN_CONFIGS else path.parent / str(base)
+        data = _merge(_load_raw(base_path, seen | {text}), data)
+    config_from_dict(data, source)  # name the file whose key is wrong
+    return data

@@ -78,4 +78,5 @@ def make_pose(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
 
 def transform_points(R: torch.Tensor, t: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     """x' = R x + t for [..., N, 3] points with [..., 3, 3] R and [..., 3] t (paper Eq. 1)."""
-    return points @ R.transpose(-1, -2) + t[..., None, :]
+    # contiguous: torch's CPU matmul with a transposed small float64 operand is ~50x slower
+    return points @ R.transpose(-1, -2).contiguous() + t[..., None, :]

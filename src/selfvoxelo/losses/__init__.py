@@ -2,7 +2,8 @@
 
 from .correspondence import nearest_neighbors
 from .flow_supervision import deep_flow_supervision_loss, ego_motion_flow
-from .objective import LossConfig, PairInputs, SelfSupervisedLoss
+from ..config import LossConfig
+from .objective import PairInputs, SelfSupervisedLoss
 from .range_alignment import range_alignment_loss
 from .spherical_reprojection import euclidean_loss, spherical_reprojection_loss
 from .transformation_residual import icp_residual, rectified_motion, transformation_residual_loss

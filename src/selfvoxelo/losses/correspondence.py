@@ -15,16 +15,36 @@ from scipy.spatial import cKDTree
 _CUDA_CHUNK = 8192
 
 
-@torch.no_grad()
+class NeighborIndex:
+    """A search structure over fixed `reference` points [M, 3], queried many times (ICP iterations)."""
+
+    def __init__(self, reference: torch.Tensor):
+        self.device = reference.device
+        if reference.is_cuda:
+            self.reference = reference.detach().float()
+            self.tree = None
+        else:
+            self.tree = cKDTree(np.asarray(reference.detach().cpu(), dtype=np.float64))
+
+    @torch.no_grad()
+    def query(self, points: torch.Tensor, within: float = np.inf) -> tuple[torch.Tensor, torch.Tensor]:
+        """(index [N] int64, found [N] bool): for each row of `points` [N, 3] its nearest reference
+        row; `found` is False where none lies within `within` metres (the index is then 0).
+        A finite `within` also lets the k-d tree prune most of its search."""
+        if self.tree is None:
+            index = torch.empty(len(points), dtype=torch.long, device=self.device)
+            distance = torch.empty(len(points), dtype=torch.float32, device=self.device)
+            for start in range(0, len(points), _CUDA_CHUNK):
+                block = points[start:start + _CUDA_CHUNK].detach().float()
+                distance[start:start + len(block)], index[start:start + len(block)] = torch.cdist(block, self.reference).min(dim=1)
+            return index, distance < within
+        distance, index = self.tree.query(np.asarray(points.detach().cpu(), dtype=np.float64), k=1, workers=-1,
+                                          distance_upper_bound=within)
+        found = np.isfinite(distance)
+        index = np.where(found, index, 0)
+        return torch.from_numpy(index.astype(np.int64)).to(self.device), torch.from_numpy(found).to(self.device)
+
+
 def nearest_neighbors(query: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
-    """For each row of `query` [N, 3], the index of its nearest row of `reference` [M, 3] (int64, same device)."""
-    if query.is_cuda:
-        out = torch.empty(len(query), dtype=torch.long, device=query.device)
-        ref = reference.detach().float()
-        for start in range(0, len(query), _CUDA_CHUNK):
-            block = query[start:start + _CUDA_CHUNK].detach().float()
-            out[start:start + len(block)] = torch.cdist(block, ref).argmin(dim=1)
-        return out
-    tree = cKDTree(np.asarray(reference.detach().cpu(), dtype=np.float64))
-    _, index = tree.query(np.asarray(query.detach().cpu(), dtype=np.float64), k=1, workers=-1)
-    return torch.from_numpy(index.astype(np.int64))
+    """For each row of `query` [N, 3], the index of its nearest row of `reference` [M, 3]."""
+    return NeighborIndex(reference).query(query)[0]

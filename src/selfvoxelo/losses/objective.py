@@ -9,9 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 
+from ..config import LossConfig
 from ..geometry.torch_ops import transform_points
 from .correspondence import nearest_neighbors
 from .flow_supervision import deep_flow_supervision_loss
@@ -19,26 +19,6 @@ from .range_alignment import range_alignment_loss
 from .spherical_reprojection import euclidean_loss, spherical_reprojection_loss
 from .transformation_residual import icp_residual, rectified_motion, transformation_residual_loss
 from .uncertainty import UncertaintyWeight
-
-
-class LossConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    spherical: bool = Field(True, description="L_sr on (off: no reprojection term)")
-    euclidean: bool = Field(False, description="use L_eu instead of L_sr (ablation)")
-    range_alignment: bool = True
-    transformation_residual: bool = True
-    flow_supervision: bool = True
-    confidence: bool = Field(True, description="weight matches by predicted confidences (off: all 1)")
-    w_sr: float = 1.0
-    w_ra: float = 1.0
-    w_tr: float = 1.0
-    w_fs: float = 1.0
-    gamma: float = Field(0.05, description="weight of -log M in L_ra")
-    epsilon: float = Field(0.1, description="added to normalised ICP weights (paper Eq. 8)")
-    icp_iterations: int = 10
-    icp_max_distance: float = Field(1.0, description="metres; farther ICP matches are left out")
-    flow_head_weights: list[float] = [1.0, 0.5]
 
 
 @dataclass

@@ -1,9 +1,10 @@
 """L_tr, the transformation residual loss (paper Eq. 3, 4, 8).
 
 A few Gauss-Newton steps of point-to-plane ICP, without gradient, align P'_t (P_{t-1} moved by
-the prediction) to P_t and give the residual motion (dR, dt). Each P_t point x_t^i is matched to
-its nearest x'_t^j and weighted by M_ij / max M + epsilon (Eq. 8), so low-confidence matches
-(moving objects) barely pull. The rectified motion t* = dR t_pred + dt, R* = dR R_pred is the
+the prediction) to P_t and give the residual motion (dR, dt). Each point of P'_t is matched to its
+nearest x_t^i in P_t, whose normal gives the plane, and weighted by M_ij / max M + epsilon (Eq. 8),
+so low-confidence matches (moving objects) barely pull. Matching from the moving cloud into the
+fixed P_t is classic point-to-plane ICP and lets one k-d tree of P_t serve every iteration. The rectified motion t* = dR t_pred + dt, R* = dR R_pred is the
 target: L_tr = u_alpha(|t* - t_pred|^2) + u_beta(|R* - R_pred|_F^2) with stopped gradients.
 """
 
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from ..geometry.torch_ops import so3_exp
-from .correspondence import nearest_neighbors
+from .correspondence import NeighborIndex
 from .uncertainty import UncertaintyWeight
 
 
@@ -28,7 +29,7 @@ class IcpResidual:
 @torch.no_grad()
 def icp_residual(moved: torch.Tensor, target: torch.Tensor, target_normals: torch.Tensor,
                  confidence_moved: torch.Tensor | None = None, confidence_target: torch.Tensor | None = None,
-                 iterations: int = 10, max_distance: float = 1.0, epsilon: float = 0.1,
+                 iterations: int = 5, max_distance: float = 1.0, epsilon: float = 0.1,
                  damping: float = 1e-6) -> IcpResidual:
     """Residual (dR, dt) with target ~ dR moved + dt, by weighted point-to-plane Gauss-Newton.
 
@@ -39,29 +40,28 @@ def icp_residual(moved: torch.Tensor, target: torch.Tensor, target_normals: torc
     dst = target.detach().double()
     normals = target_normals.detach().double()
     has_normal = normals.norm(dim=1) > 0.5
+    index = NeighborIndex(target)
+    eye = torch.eye(6, dtype=torch.float64, device=src.device)
     R = torch.eye(3, dtype=torch.float64, device=src.device)
     t = torch.zeros(3, dtype=torch.float64, device=src.device)
     inliers = 0
     for _ in range(iterations):
-        current = src @ R.T + t
-        match = nearest_neighbors(dst, current).to(src.device)
-        q = current[match]
-        diff = q - dst
-        valid = has_normal & (diff.norm(dim=1) < max_distance)
+        current = src @ R.T.contiguous() + t  # a transposed 3x3 float64 operand takes a ~50x slower matmul path
+        match, found = index.query(current, within=max_distance)
+        diff = current - dst[match]
+        valid = found & has_normal[match]
         inliers = int(valid.sum())
         if inliers < 6:
             break
-        weight = torch.ones(len(dst), dtype=torch.float64, device=src.device)
+        q, n = current[valid], normals[match[valid]]
+        w = torch.ones(inliers, dtype=torch.float64, device=src.device)
         if confidence_moved is not None and confidence_target is not None:
-            pair = confidence_target.detach().double() * confidence_moved.detach().double()[match]
-            weight = pair / pair[valid].max().clamp_min(1e-12) + epsilon
-        w = weight[valid]
-        n, qv = normals[valid], q[valid]
+            pair = confidence_moved.detach().double()[valid] * confidence_target.detach().double()[match[valid]]
+            w = pair / pair.max().clamp_min(1e-12) + epsilon
         residual = (diff[valid] * n).sum(dim=1)
-        J = torch.cat([torch.cross(qv, n, dim=1), n], dim=1)  # d r / d(omega, dt) for q -> q + omega x q + dt
-        H = (J * w[:, None]).T @ J + damping * torch.eye(6, dtype=torch.float64, device=src.device)
-        g = (J * w[:, None]).T @ residual
-        step = -torch.linalg.solve(H, g)
+        J = torch.cat([torch.cross(q, n, dim=1), n], dim=1)  # d r / d(omega, dt) for q -> q + omega x q + dt
+        H = (J * w[:, None]).T @ J + damping * eye
+        step = -torch.linalg.solve(H, (J * w[:, None]).T @ residual)
         dR = so3_exp(step[:3])
         R, t = dR @ R, dR @ t + step[3:]
         if step.norm() < 1e-7:

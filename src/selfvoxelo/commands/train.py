@@ -1,0 +1,44 @@
+"""The `train` command: self-supervised training of the network on sweeps alone."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from ..cli import app, split_values
+from .odometry import default_threads
+
+
+@app.command()
+def train(
+    config: str = typer.Option(..., "--config", help="built-in config (paper, small) or a YAML file"),
+    data: Path = typer.Option(..., "--data", help="KITTI-layout root (or any layout `odometry` reads)"),
+    sequences: Optional[List[str]] = typer.Option(None, "--sequences", help="training sequences (poses are never read)"),
+    out: Path = typer.Option(..., "--out", help="run folder: config.yaml, checkpoints/, log.csv, tb/"),
+    max_steps: Optional[int] = typer.Option(None, "--max-steps", help="optimiser steps (default: the config's train.max_steps)"),
+    minutes: Optional[float] = typer.Option(None, "--minutes", help="stop after this much training time"),
+    resume: bool = typer.Option(False, "--resume", help="continue from RUN/checkpoints/last.pt"),
+    validation: Optional[str] = typer.Option(None, "--val-sequence", help="held-out sequence under --data for validation"),
+    device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
+    threads: int = typer.Option(default_threads(), "--threads", help="CPU threads of the training process"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+):
+    """Train SelfVoxeLO without ground truth; checkpoints, log.csv and TensorBoard events go to --out."""
+    import torch
+
+    from ..config import load_config
+    from ..datasets import list_sequences
+    from ..training import Trainer
+
+    torch.set_num_threads(threads)
+    cfg = load_config(config)
+    names = split_values(sequences) or [s for s in list_sequences(data) if s != validation] or [None]
+    summary = Trainer(cfg, data, names, out, max_steps=max_steps, minutes=minutes, resume=resume, device=device,
+                      validation=validation, progress=not quiet).run()
+    state = "interrupted" if summary.interrupted else "done"
+    best = f", best validation score {summary.best_score:.4g}" if summary.best_score is not None else ""
+    typer.echo(f"{state}: {summary.steps} steps in {summary.elapsed_s / 60:.1f} min{best}; checkpoints in {summary.last.parent}")
+    if summary.interrupted:
+        raise typer.Exit(130)

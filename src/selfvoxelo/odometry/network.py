@@ -1,0 +1,91 @@
+"""Method `net`: the trained SelfVoxeLO network as a two-frame odometry method.
+
+Each sweep is preprocessed and encoded once; its bird's-eye-view encoding is kept for the next
+pair, so a frame costs one encoder pass and the regression head. The network predicts
+x_t = R x_{t-1} + t; the pipeline's motion inv(T_{t-1}) T_t is its inverse.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..errors import ConfigError
+from ..geometry import inverse_pose, make_pose
+from .method import OdometryMethod, RegistrationFailed, register_method
+from .timing import StageTimer
+
+SHIPPED_MODEL = Path(__file__).resolve().parents[3] / "models" / "selfvoxelo-small-sim.pt"
+
+
+def resolve_checkpoint(checkpoint: str | Path | None) -> Path:
+    if checkpoint:
+        return Path(checkpoint)
+    if SHIPPED_MODEL.is_file():
+        return SHIPPED_MODEL
+    raise ConfigError("method net needs --checkpoint (no shipped model found at models/selfvoxelo-small-sim.pt)")
+
+
+def synchronize(device: torch.device) -> None:
+    """Wait for queued CUDA work so a stage's time is its own."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+class NetworkOdometry(OdometryMethod):
+    name = "net"
+
+    def __init__(self, checkpoint: str | Path | None = None, device: str = "cpu", model=None, **_ignored):
+        from ..model.checkpoint import load_model
+
+        self.device = torch.device(device)
+        if device == "cuda" and not torch.cuda.is_available():
+            raise ConfigError("--device cuda: no CUDA device is available to torch here")
+        self.checkpoint = None if model is not None else resolve_checkpoint(checkpoint)
+        self.model = model if model is not None else load_model(self.checkpoint, device=self.device)
+        self.model.eval()
+        self._previous = None
+
+    def settings(self) -> dict:
+        return {"checkpoint": str(self.checkpoint) if self.checkpoint else "(in memory)",
+                "config": self.model.config.to_dict(), "device": str(self.device)}
+
+    def reset(self) -> None:
+        self._previous = None
+
+    @torch.no_grad()
+    def encode(self, points: np.ndarray, timer: StageTimer) -> torch.Tensor:
+        from ..preprocess import voxelize_sweeps
+
+        with timer.stage("voxelize"):
+            batch = voxelize_sweeps([points], self.model.config.preprocess, self.device)
+            synchronize(self.device)
+        if batch.features.shape[0] < 10:
+            raise RegistrationFailed(f"only {batch.features.shape[0]} voxels inside the network's grid")
+        with timer.stage("features"):
+            bev = self.model.encode(batch).bev
+            synchronize(self.device)
+        return bev
+
+    @torch.no_grad()
+    def predict(self, bev_prev: torch.Tensor, bev_curr: torch.Tensor, timer: StageTimer) -> np.ndarray:
+        """Pose-graph motion inv(T_{t-1}) T_t from two encodings."""
+        with timer.stage("regression"):
+            R, t = self.model.motion_from_bev(bev_prev, bev_curr)
+        return inverse_pose(make_pose(R, t))
+
+    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
+        try:
+            bev = self.encode(points, timer)
+        except RegistrationFailed:
+            self._previous = None
+            raise
+        previous, self._previous = self._previous, bev
+        if previous is None:
+            return None
+        return self.predict(previous, bev, timer)
+
+
+register_method("net")(NetworkOdometry)

@@ -1,0 +1,25 @@
+"""Training augmentation: one random rotation about z applied to both sweeps of a pair (the pair's
+motion stays a rigid motion, conjugated by that rotation), and random point dropout per sweep."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def rotate_about_z(points: np.ndarray, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    out = points.copy()
+    out[:, 0] = c * points[:, 0] - s * points[:, 1]
+    out[:, 1] = s * points[:, 0] + c * points[:, 1]
+    return out
+
+
+def augment_pair(prev: np.ndarray, curr: np.ndarray, rng: np.random.Generator, max_yaw_deg: float,
+                 dropout: float) -> tuple[np.ndarray, np.ndarray]:
+    if max_yaw_deg > 0:
+        angle = np.radians(rng.uniform(-max_yaw_deg, max_yaw_deg))
+        prev, curr = rotate_about_z(prev, angle), rotate_about_z(curr, angle)
+    if dropout > 0:
+        prev = prev[rng.random(len(prev)) >= dropout]
+        curr = curr[rng.random(len(curr)) >= dropout]
+    return prev, curr

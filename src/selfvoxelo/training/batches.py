@@ -1,0 +1,48 @@
+"""From pair indices to network input: read both sweeps, augment, preprocess (normals, voxels),
+collate into two VoxelBatches. Runs in DataLoader workers, on the CPU."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..preprocess import VoxelBatch, grid_of, preprocess_sweep
+from .augment import augment_pair
+from .pairs import SweepPairs
+
+
+class PreprocessedPairs(torch.utils.data.Dataset):
+    """Item (epoch, k) -> (Voxels of sweep t-gap, Voxels of sweep t), augmented by an RNG seeded
+    from (seed, epoch, k) so the result does not depend on which worker made it."""
+
+    def __init__(self, pairs: SweepPairs, preprocess, seed: int, max_yaw_deg: float, dropout: float):
+        self.pairs = pairs
+        self.preprocess = preprocess
+        self.seed = seed
+        self.max_yaw_deg = max_yaw_deg
+        self.dropout = dropout
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def __getitem__(self, item):
+        epoch, k = item
+        prev, curr = self.pairs[k]
+        rng = np.random.default_rng([self.seed, epoch, k])
+        prev, curr = augment_pair(prev, curr, rng, self.max_yaw_deg, self.dropout)
+        return (preprocess_sweep(torch.from_numpy(prev), self.preprocess),
+                preprocess_sweep(torch.from_numpy(curr), self.preprocess))
+
+
+class CollatePairs:
+    def __init__(self, preprocess):
+        self.grid = grid_of(preprocess)
+
+    def __call__(self, items) -> tuple[VoxelBatch, VoxelBatch]:
+        return (VoxelBatch.collate([p for p, _ in items], self.grid),
+                VoxelBatch.collate([c for _, c in items], self.grid))
+
+
+def worker_init(_worker_id: int) -> None:
+    # Workers preprocess one pair at a time; more threads each would only fight the training step.
+    torch.set_num_threads(1)

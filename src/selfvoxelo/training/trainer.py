@@ -1,0 +1,323 @@
+"""The self-supervised training loop. It never reads a ground-truth pose: training sequences are
+opened with `ground_truth=False`; only validation, on a held-out sequence, may score against one.
+
+RUN/ holds `config.yaml`, `checkpoints/{last,best}.pt` (atomic: write, then rename), `log.csv` and
+TensorBoard events under `tb/`. `resume=True` continues from last.pt with the model, optimiser,
+scheduler, loss weights, data position and step, so on the CPU the loss curve is the same as an
+uninterrupted run. Under `torchrun` each rank trains on its own shard of pairs with
+DistributedDataParallel (NCCL on GPUs, gloo on CPUs); rank 0 alone writes.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .. import atomic
+from ..config import Config
+from ..errors import ConfigError, SelfVoxeLOError, log
+from ..losses import SelfSupervisedLoss
+from ..model.checkpoint import load_checkpoint, save_checkpoint
+from ..model.network import SelfVoxeLONet
+from .batches import CollatePairs, PreprocessedPairs, worker_init
+from .objective_module import SelfSupervisedModel
+from .pairs import SweepPairs, open_training_sequences
+from .sampler import ResumableSampler
+from .validation import Validator
+
+LOSS_TERMS = ("total", "sr", "eu", "ra", "tr", "fs")
+
+
+@dataclass
+class TrainSummary:
+    steps: int
+    interrupted: bool
+    elapsed_s: float
+    best_score: float | None
+    last: Path
+    best: Path
+
+
+class Distributed:
+    """Rank, world size and the process group, from torchrun's environment (a single process otherwise)."""
+
+    def __init__(self, device: torch.device):
+        self.world_size = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.active = self.world_size > 1
+        if self.active and not torch.distributed.is_initialized():
+            backend = "nccl" if device.type == "cuda" else "gloo"
+            torch.distributed.init_process_group(backend)
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    def any(self, flag: bool, device: torch.device) -> bool:
+        """True on every rank when any rank says True (to stop together)."""
+        if not self.active:
+            return flag
+        value = torch.tensor([1.0 if flag else 0.0], device=device)
+        torch.distributed.all_reduce(value)
+        return bool(value.item() > 0)
+
+    def barrier(self) -> None:
+        if self.active:
+            torch.distributed.barrier()
+
+
+class Trainer:
+    def __init__(self, config: Config, data: str | Path, sequences: list[str | None], out: str | Path,
+                 max_steps: int | None = None, minutes: float | None = None, resume: bool = False,
+                 device: str = "cpu", validation: str | None = None, progress: bool = True):
+        self.config = config
+        self.train_cfg = config.train
+        self.out = Path(out)
+        self.device = torch.device(device)
+        if self.device.type == "cuda":
+            if not torch.cuda.is_available():
+                raise ConfigError("--device cuda: no CUDA device is available to torch here")
+            local = int(os.environ.get("LOCAL_RANK", "0"))
+            self.device = torch.device("cuda", local)
+            torch.cuda.set_device(self.device)
+        self.dist = Distributed(self.device)
+        self.minutes = minutes
+        self.resume = resume
+        self.progress = progress and self.dist.is_main
+        self.last_path = self.out / "checkpoints" / "last.pt"
+        self.best_path = self.out / "checkpoints" / "best.pt"
+        if self.last_path.exists() and not resume:
+            raise ConfigError(f"{self.out}: already holds a training run; pass --resume to continue it or choose another --out")
+        if resume and not self.last_path.exists():
+            raise ConfigError(f"{self.last_path}: no checkpoint to resume from")
+        self.resume_state = load_checkpoint(self.last_path, self.device) if resume else None
+        self.max_steps = max_steps or self.train_cfg.max_steps
+        if self.resume_state is not None:
+            scheduled = self.resume_state["training"]["total_steps"]
+            if max_steps and max_steps != scheduled:
+                raise ConfigError(f"{self.out}: this run's one-cycle schedule spans {scheduled} steps; resume with "
+                                  f"--max-steps {scheduled} (or leave it out), or start a new run")
+            self.max_steps = scheduled
+        self.pairs = SweepPairs(open_training_sequences(data, sequences), tuple(self.train_cfg.gaps))
+        if len(self.pairs) < self.train_cfg.batch_size * self.dist.world_size:
+            raise ConfigError(f"{data}: {len(self.pairs)} training pairs, fewer than one batch "
+                              f"({self.train_cfg.batch_size} pairs x {self.dist.world_size} rank(s))")
+        self.validator = Validator(data, validation, config, self.device) if validation else None
+
+    # ---- building ----------------------------------------------------------------------------
+
+    def _build(self):
+        torch.manual_seed(self.train_cfg.seed)
+        net = SelfVoxeLONet(self.config).to(self.device)
+        loss = SelfSupervisedLoss(self.config.loss).to(self.device)
+        model = SelfSupervisedModel(net, loss)
+        wrapped = model
+        if self.dist.active:
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            wrapped = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids, find_unused_parameters=True)
+        cfg = self.train_cfg
+        optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=cfg.lr, total_steps=self.max_steps,
+                                                        pct_start=cfg.pct_start)
+        return model, wrapped, optimizer, scheduler
+
+    def _loader(self, sampler: ResumableSampler):
+        cfg = self.train_cfg
+        dataset = PreprocessedPairs(self.pairs, self.config.preprocess, cfg.seed, cfg.max_yaw_deg, cfg.point_dropout)
+        return torch.utils.data.DataLoader(dataset, batch_size=cfg.batch_size, sampler=sampler, drop_last=True,
+                                           num_workers=cfg.workers, collate_fn=CollatePairs(self.config.preprocess),
+                                           worker_init_fn=worker_init, persistent_workers=False)
+
+    # ---- checkpoints ---------------------------------------------------------------------------
+
+    def _save(self, path: Path, model, optimizer, scheduler, state: dict) -> None:
+        try:
+            save_checkpoint(path, model.net, loss=model.loss.state_dict(), optimizer=optimizer.state_dict(),
+                            scheduler=scheduler.state_dict(), training=state,
+                            rng={"torch": torch.get_rng_state()})
+        except OSError as error:
+            raise SelfVoxeLOError(f"{path}: could not save the checkpoint ({error.strerror or error}); "
+                                  f"the previous one is intact") from None
+
+    def _restore(self, model, optimizer, scheduler) -> dict:
+        state = self.resume_state
+        stored = state["config"]
+        mine = self.config.to_dict()
+        differing = [k for k in ("preprocess", "model") if stored.get(k) != mine.get(k)]
+        if differing:
+            raise ConfigError(f"{self.last_path}: checkpoint was trained with config {stored.get('name')!r}, which differs "
+                              f"from config {self.config.name!r} in {', '.join(differing)}")
+        model.net.load_state_dict(state["model"])
+        model.loss.load_state_dict(state["loss"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        torch.set_rng_state(state["rng"]["torch"])
+        return state["training"]
+
+    # ---- the loop ------------------------------------------------------------------------------
+
+    def run(self) -> TrainSummary:
+        model, wrapped, optimizer, scheduler = self._build()
+        self.model = model
+        state = {"step": 0, "epoch": 0, "position": 0, "elapsed_s": 0.0, "best_score": None, "total_steps": self.max_steps}
+        if self.resume:
+            state = self._restore(model, optimizer, scheduler)
+            if state["step"] >= self.max_steps:
+                log.info("training already reached %d steps", state["step"])
+        if self.dist.is_main:
+            self.out.mkdir(parents=True, exist_ok=True)
+            atomic.write_text(self.out / "config.yaml", self.config.to_yaml())
+        logger = TrainingLog(self.out, resume_step=state["step"]) if self.dist.is_main else None
+        sampler = ResumableSampler(len(self.pairs), self.train_cfg.seed, self.dist.rank, self.dist.world_size)
+        batches_per_epoch = sampler.per_rank() // self.train_cfg.batch_size
+        budget_s = self.minutes * 60.0 if self.minutes else math.inf
+        stop = StopRequest()
+        bar = tqdm(total=self.max_steps, initial=state["step"], unit="step", disable=not self.progress, dynamic_ncols=True)
+        start = time.perf_counter() - state["elapsed_s"]
+        model.train()
+        try:
+            while state["step"] < self.max_steps:
+                sampler.set_position(state["epoch"], state["position"] * self.train_cfg.batch_size)
+                tick = time.perf_counter()
+                for prev, curr in self._loader(sampler):
+                    losses = wrapped(prev.to(self.device), curr.to(self.device))
+                    optimizer.zero_grad(set_to_none=True)
+                    losses["total"].backward()
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), self.train_cfg.grad_clip)
+                    optimizer.step()
+                    scheduler.step()
+                    state["step"] += 1
+                    state["position"] += 1
+                    now = time.perf_counter()
+                    state["elapsed_s"] = now - start
+                    pairs_per_s = self.train_cfg.batch_size * self.dist.world_size / max(now - tick, 1e-9)
+                    tick = now
+                    values = {k: float(losses[k].detach()) for k in LOSS_TERMS if k in losses}
+                    if logger:
+                        logger.add(state, scheduler.get_last_lr()[0], values, pairs_per_s)
+                    bar.update(1)
+                    bar.set_postfix({k: f"{v:.4g}" for k, v in values.items()}, refresh=False)
+                    self._maybe_checkpoint(state, model, optimizer, scheduler, batches_per_epoch)
+                    out_of_time = state["elapsed_s"] >= budget_s
+                    if self.dist.any(out_of_time or stop.requested, self.device) or state["step"] >= self.max_steps:
+                        break
+                else:
+                    state["epoch"] += 1
+                    state["position"] = 0
+                    self._validate(state, model, optimizer, scheduler, why=f"epoch {state['epoch']}")
+                    continue
+                if state["position"] >= batches_per_epoch:
+                    state["epoch"] += 1
+                    state["position"] = 0
+                if stop.requested:
+                    break
+                if state["elapsed_s"] >= budget_s:
+                    log.info("time budget of %.1f min reached at step %d", self.minutes, state["step"])
+                    break
+        finally:
+            bar.close()
+            stop.restore()
+        interrupted = stop.requested
+        if interrupted:
+            log.warning("interrupted at step %d; saving %s (continue with --resume)", state["step"], self.last_path)
+        if self.dist.is_main:
+            self._save(self.last_path, model, optimizer, scheduler, state)
+            if logger:
+                logger.close()
+        if not interrupted:
+            self._validate(state, model, optimizer, scheduler, why="end of training")
+        self.dist.barrier()
+        return TrainSummary(state["step"], interrupted, state["elapsed_s"], state["best_score"], self.last_path, self.best_path)
+
+    def _maybe_checkpoint(self, state, model, optimizer, scheduler, batches_per_epoch) -> None:
+        cfg = self.train_cfg
+        if self.dist.is_main and state["step"] % cfg.checkpoint_every == 0:
+            self._save(self.last_path, model, optimizer, scheduler, state)
+        if cfg.validate_every and state["step"] % cfg.validate_every == 0:
+            self._validate(state, model, optimizer, scheduler, why=f"step {state['step']}")
+
+    def _validate(self, state, model, optimizer, scheduler, why: str) -> None:
+        """Score on the held-out sequence (rank 0) and keep best.pt; without one, best.pt follows last."""
+        if not self.dist.is_main:
+            self.dist.barrier()
+            return
+        if self.validator is None:
+            self._save(self.best_path, model, optimizer, scheduler, state)
+        else:
+            model.eval()
+            score, summary = self.validator.score(model)
+            model.train()
+            log.info("validation (%s) on %s: %s", why, self.validator.name, summary)
+            if state["best_score"] is None or score < state["best_score"]:
+                state["best_score"] = score
+                self._save(self.best_path, model, optimizer, scheduler, state)
+        self.dist.barrier()
+
+
+class StopRequest:
+    """Ctrl-C (SIGINT) and kill (SIGTERM) ask the loop to stop after the step in progress, so the
+    checkpoint it then saves is consistent (optimiser, scheduler and step counter agree)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.requested = False
+        self._previous = {}
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+
+    def _handle(self, signum, frame):
+        if self.requested:  # a second Ctrl-C: stop now
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def restore(self) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+
+
+class TrainingLog:
+    """log.csv (one row per step) and TensorBoard scalars; a resumed run drops rows past its step."""
+
+    COLUMNS = ("step", "epoch", "lr", *LOSS_TERMS, "pairs_per_s", "elapsed_s")
+
+    def __init__(self, out: Path, resume_step: int):
+        self.path = out / "log.csv"
+        rows = []
+        if resume_step and self.path.is_file():
+            with open(self.path) as f:
+                rows = [r for r in csv.DictReader(f) if int(r["step"]) <= resume_step]
+        with open(self.path, "w", newline="") as f:
+            writer = csv.DictWriter(f, self.COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+        self.file = open(self.path, "a", newline="")
+        self.writer = csv.DictWriter(self.file, self.COLUMNS)
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.tensorboard = SummaryWriter(str(out / "tb"), purge_step=resume_step + 1 if resume_step else None)
+
+    def add(self, state: dict, lr: float, values: dict, pairs_per_s: float) -> None:
+        row = {"step": state["step"], "epoch": state["epoch"], "lr": f"{lr:.6g}", "pairs_per_s": f"{pairs_per_s:.3f}",
+               "elapsed_s": f"{state['elapsed_s']:.2f}"}
+        row.update({k: f"{v:.8g}" for k, v in values.items()})
+        self.writer.writerow(row)
+        self.file.flush()
+        for k, v in values.items():
+            self.tensorboard.add_scalar(f"loss/{k}", v, state["step"])
+        self.tensorboard.add_scalar("train/lr", lr, state["step"])
+        self.tensorboard.add_scalar("train/pairs_per_s", pairs_per_s, state["step"])
+
+    def close(self) -> None:
+        self.file.close()
+        self.tensorboard.close()

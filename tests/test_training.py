@@ -1,0 +1,175 @@
+"""Training: resume reproduces the uninterrupted loss curve, ground truth is never read, two gloo
+ranks stay identical, the trained net runs as odometry method `net`, and bad input gets one line."""
+
+import csv
+import errno
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from conftest import REPO, shared_path
+from selfvoxelo.config import load_config
+from selfvoxelo.errors import ConfigError, DataError, SelfVoxeLOError
+from selfvoxelo.training import Trainer
+from selfvoxelo.training import trainer as trainer_module
+
+TEST_CONFIG = """\
+base: small
+name: test-small
+train:
+  batch_size: 1
+  checkpoint_every: 1
+  validate_every: 0
+  workers: {workers}
+  validation_frames: 5
+"""
+
+
+@pytest.fixture(scope="module")
+def kitti_copy(tmp_path_factory):
+    """KITTI 00 (11 real sweeps) in a fresh root we may delete poses from."""
+    source = shared_path("kitti_sweeps")
+    root = tmp_path_factory.mktemp("kitti")
+    seq = root / "sequences" / "00"
+    seq.mkdir(parents=True)
+    (seq / "velodyne").symlink_to(source / "sequences" / "00" / "velodyne")
+    for name in ("calib.txt", "times.txt"):
+        shutil.copy(source / "sequences" / "00" / name, seq / name)
+    (root / "poses").mkdir()
+    shutil.copy(source / "poses" / "00.txt", root / "poses" / "00.txt")
+    return root
+
+
+def config_file(tmp_path, workers=0):
+    path = tmp_path / "test-small.yaml"
+    path.write_text(TEST_CONFIG.format(workers=workers))
+    return load_config(path)
+
+
+def losses(run: Path) -> list[dict]:
+    with open(run / "log.csv") as f:
+        return [{k: float(v) for k, v in row.items() if k in ("step", "total", "sr", "ra", "tr", "fs")} for row in csv.DictReader(f)]
+
+
+def test_resume_gives_the_same_loss_curve(kitti_copy, tmp_path, monkeypatch):
+    config = config_file(tmp_path, workers=1)
+    straight = Trainer(config, kitti_copy, ["00"], tmp_path / "straight", max_steps=4, progress=False).run()
+    assert straight.steps == 4 and not straight.interrupted
+
+    # Interrupt the second run with a real SIGINT after step 2, then resume it.
+    original = trainer_module.TrainingLog.add
+
+    def add_then_interrupt(self, state, *args):
+        original(self, state, *args)
+        if state["step"] == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(trainer_module.TrainingLog, "add", add_then_interrupt)
+    first = Trainer(config, kitti_copy, ["00"], tmp_path / "resumed", max_steps=4, progress=False).run()
+    assert first.interrupted and first.steps == 2
+    monkeypatch.setattr(trainer_module.TrainingLog, "add", original)
+    second = Trainer(config, kitti_copy, ["00"], tmp_path / "resumed", max_steps=4, resume=True, progress=False).run()
+    assert second.steps == 4
+    a, b = losses(tmp_path / "straight"), losses(tmp_path / "resumed")
+    assert [r["step"] for r in b] == [1, 2, 3, 4]
+    for row_a, row_b in zip(a, b):
+        for key in row_a:
+            assert row_b[key] == pytest.approx(row_a[key], rel=1e-5, abs=1e-7), (row_a, row_b)
+    for name in ("last.pt", "best.pt"):
+        assert (tmp_path / "resumed" / "checkpoints" / name).is_file()
+    assert (tmp_path / "resumed" / "config.yaml").read_text().startswith("name: test-small")
+    assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "resumed" / "tb").iterdir())
+
+
+def test_ground_truth_is_never_read(kitti_copy, tmp_path):
+    config = config_file(tmp_path)
+    with_poses = Trainer(config, kitti_copy, ["00"], tmp_path / "with", max_steps=3, progress=False)
+    with_poses.run()
+    no_poses = tmp_path / "no_poses"
+    shutil.copytree(kitti_copy, no_poses, symlinks=True)
+    shutil.rmtree(no_poses / "poses")
+    Trainer(config, no_poses, ["00"], tmp_path / "without", max_steps=3, progress=False).run()
+    assert losses(tmp_path / "with") == losses(tmp_path / "without")
+
+
+def test_trained_net_runs_as_odometry_method(kitti_copy, tmp_path):
+    config = config_file(tmp_path)
+    run = tmp_path / "run"
+    Trainer(config, kitti_copy, ["00"], run, max_steps=2, validation="00", progress=False).run()
+    out = subprocess.run([sys.executable, "-m", "selfvoxelo", "odometry", "--data", str(kitti_copy), "--sequence", "00",
+                          "--method", "net", "--checkpoint", str(run / "checkpoints" / "best.pt"), "--out",
+                          str(tmp_path / "odo"), "--quiet"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    import json
+
+    timing = json.loads((tmp_path / "odo" / "timing.json").read_text())
+    assert timing["frames"] == 11
+    for stage in ("voxelize", "features", "regression"):
+        assert timing["ms_per_frame"][stage] > 0
+    assert (tmp_path / "odo" / "00.txt").is_file() and (tmp_path / "odo" / "metrics.json").is_file()
+
+
+def test_bad_input(kitti_copy, tmp_path, monkeypatch):
+    config = config_file(tmp_path)
+    with pytest.raises(ConfigError, match="nope: not a config file, nor a built-in config"):
+        load_config("nope")
+    one = tmp_path / "one_sweep"
+    (one / "sequences" / "00" / "velodyne").mkdir(parents=True)
+    shutil.copy(kitti_copy / "sequences" / "00" / "calib.txt", one / "sequences" / "00")
+    shutil.copy(kitti_copy / "sequences" / "00" / "velodyne" / "000000.bin", one / "sequences" / "00" / "velodyne")
+    with pytest.raises(DataError, match="holds 1 sweep\\(s\\); training needs at least 2"):
+        Trainer(config, one, ["00"], tmp_path / "r1", max_steps=1, progress=False)
+
+    run = tmp_path / "r2"
+    Trainer(config, kitti_copy, ["00"], run, max_steps=1, progress=False).run()
+    with pytest.raises(ConfigError, match="already holds a training run; pass --resume"):
+        Trainer(config, kitti_copy, ["00"], run, max_steps=2, progress=False)
+    other = load_config("paper")
+    with pytest.raises(ConfigError, match="trained with config 'test-small', which differs from config 'paper'"):
+        Trainer(other, kitti_copy, ["00"], run, resume=True, progress=False).run()
+    with pytest.raises(ConfigError, match="schedule spans 1 steps; resume with --max-steps 1"):
+        Trainer(config, kitti_copy, ["00"], run, max_steps=2, resume=True, progress=False)
+
+    # A full disk while saving: one clear line, and the previous checkpoint stays loadable.
+    before = (run / "checkpoints" / "last.pt").read_bytes()
+
+    def no_space(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", no_space)
+    with pytest.raises(SelfVoxeLOError, match="last.pt: could not save the checkpoint \\(No space left on device\\); the previous one is intact"):
+        Trainer(config, kitti_copy, ["00"], run, resume=True, progress=False).run()
+    assert (run / "checkpoints" / "last.pt").read_bytes() == before
+    assert not [p for p in (run / "checkpoints").iterdir() if p.name.endswith(".tmp")]
+
+
+def test_cli_unknown_config_is_one_line(kitti_copy, tmp_path):
+    out = subprocess.run([sys.executable, "-m", "selfvoxelo", "train", "--config", "huge", "--data", str(kitti_copy),
+                          "--sequences", "00", "--out", str(tmp_path / "r")], capture_output=True, text=True)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.strip() == "error: huge: not a config file, nor a built-in config (paper, small)"
+
+
+def test_two_gloo_ranks_hold_identical_weights(kitti_copy, tmp_path):
+    config = tmp_path / "test-small.yaml"
+    config.write_text(TEST_CONFIG.format(workers=0))
+    worker = Path(__file__).with_name("ddp_worker.py")
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src"), "OMP_NUM_THREADS": "1"}
+    out = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",
+                          str(worker), str(config), str(kitti_copy), str(tmp_path / "ddp")],
+                         capture_output=True, text=True, env=env, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    rank0 = torch.load(tmp_path / "ddp" / "rank0.pt")
+    rank1 = torch.load(tmp_path / "ddp" / "rank1.pt")
+    assert rank0.keys() == rank1.keys()
+    for key in rank0:
+        assert torch.equal(rank0[key], rank1[key]), key
+    initial = torch.load(tmp_path / "ddp" / "initial.pt")
+    assert any(not torch.equal(initial[k], rank0[k]) for k in rank0)  # they trained, identically
+    assert (tmp_path / "ddp" / "run" / "checkpoints" / "last.pt").is_file()
