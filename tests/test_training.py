@@ -57,6 +57,15 @@ def losses(run: Path) -> list[dict]:
         return [{k: float(v) for k, v in row.items() if k in ("step", "total", "sr", "ra", "tr", "fs")} for row in csv.DictReader(f)]
 
 
+def assert_same_curve(a: list[dict], b: list[dict]) -> None:
+    # Equal to float32 noise: a CPU run is deterministic, but thread scheduling may reorder a reduction.
+    assert len(a) == len(b)
+    for row_a, row_b in zip(a, b):
+        assert row_a.keys() == row_b.keys()
+        for key in row_a:
+            assert row_b[key] == pytest.approx(row_a[key], rel=1e-5, abs=1e-7), (row_a, row_b)
+
+
 def test_resume_gives_the_same_loss_curve(kitti_copy, tmp_path, monkeypatch):
     config = config_file(tmp_path, workers=1)
     straight = Trainer(config, kitti_copy, ["00"], tmp_path / "straight", max_steps=4, progress=False).run()
@@ -78,9 +87,7 @@ def test_resume_gives_the_same_loss_curve(kitti_copy, tmp_path, monkeypatch):
     assert second.steps == 4
     a, b = losses(tmp_path / "straight"), losses(tmp_path / "resumed")
     assert [r["step"] for r in b] == [1, 2, 3, 4]
-    for row_a, row_b in zip(a, b):
-        for key in row_a:
-            assert row_b[key] == pytest.approx(row_a[key], rel=1e-5, abs=1e-7), (row_a, row_b)
+    assert_same_curve(a, b)
     for name in ("last.pt", "best.pt"):
         assert (tmp_path / "resumed" / "checkpoints" / name).is_file()
     assert (tmp_path / "resumed" / "config.yaml").read_text().startswith("name: test-small")
@@ -95,7 +102,7 @@ def test_ground_truth_is_never_read(kitti_copy, tmp_path):
     shutil.copytree(kitti_copy, no_poses, symlinks=True)
     shutil.rmtree(no_poses / "poses")
     Trainer(config, no_poses, ["00"], tmp_path / "without", max_steps=3, progress=False).run()
-    assert losses(tmp_path / "with") == losses(tmp_path / "without")
+    assert_same_curve(losses(tmp_path / "with"), losses(tmp_path / "without"))
 
 
 def test_trained_net_runs_as_odometry_method(kitti_copy, tmp_path):
