@@ -1,0 +1,216 @@
+"""One simulated sequence: the world, the drive, the agents and the sensor, sweep by sweep.
+
+`SequenceSimulator(seed, sequence, frames, config).sweep(i)` renders sweep i, a pure function of
+(seed, sequence, config, i): the world is tiled deterministically, the trajectory and agents are
+planned up front from their own random streams, and each sweep's noise has its own stream.
+
+Ground truth: the pose of sweep i is the LiDAR pose at its reference time i / 10 s (beams facing
+forward). By default a sweep is motion-compensated: every beam is cast from that pose, which is
+what a perfect deskew of a real sweep gives; agents still move during the sweep (each is drawn
+where it is when the beams pass over it). With `rolling`, each column is cast from the pose at its
+own firing time and its points stay in that moment's sensor frame (a raw, distorted sweep), and
+per-point times are returned.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..geometry import inverse_pose
+from .agents import AgentSet
+from .primitives import MeshPart
+from .profiles import PROFILES
+from .random_streams import Stream, generator
+from .ray_caster import RayScene, require_embree
+from .returns import Hits, apply_textures, measure
+from .road_grid import RoadGrid
+from .route import build_route
+from .sensor import Hdl64, SensorConfig, wrap_angle
+from .terrain import Terrain
+from .tiles import TiledWorld
+from .trajectory import Trajectory
+
+FRAME_RATE = 10.0
+ROUTE_MARGIN = 400.0  # metres of route beyond the farthest the car can drive in the sequence
+AGENT_ELEVATION_MARGIN = np.radians(4.0)  # body pitch and roll tilt the beams
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    profile: str = "urban"
+    agents: float = 1.0  # density factor of dynamic agents; 0 for a static world
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    terrain: bool = True  # False: flat ground at z = 0
+    suspension: bool = True  # False: no pitch/roll from braking, turning or bumps
+
+    def __post_init__(self):
+        if self.profile not in PROFILES:
+            raise ConfigError(f"--profile: unknown profile '{self.profile}' (choose from {', '.join(PROFILES)})")
+        if not self.agents >= 0:
+            raise ConfigError(f"--agents: density must be >= 0, got {self.agents}")
+        s = self.sensor
+        if not 0.01 <= s.azimuth_step_deg <= 10.0:
+            raise ConfigError(f"--azimuth-step: {s.azimuth_step_deg} deg is outside [0.01, 10]")
+        if not s.range_noise >= 0:
+            raise ConfigError(f"--noise: must be >= 0, got {s.range_noise}")
+
+
+@dataclass
+class Sweep:
+    points: np.ndarray  # float32 [N, 4]: x, y, z, reflectance in the LiDAR frame
+    times: np.ndarray  # float32 [N]: firing time relative to the sweep's reference time (s)
+    labels: np.ndarray  # uint32 [N]: SemanticKITTI label | instance << 16
+    pose: np.ndarray  # 4x4 LiDAR pose in the sequence frame (first sweep: identity)
+
+
+class StageClock:
+    """Wall time per named stage, summed over sweeps."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = defaultdict(float)
+        self._last = time.perf_counter()
+
+    def start(self) -> None:
+        self._last = time.perf_counter()
+
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.seconds[stage] += now - self._last
+        self._last = now
+
+
+class SequenceSimulator:
+    def __init__(self, seed: int, sequence: int, frames: int, config: SimulationConfig = SimulationConfig()):
+        require_embree()
+        self.seed, self.sequence, self.frames, self.config = int(seed), int(sequence), int(frames), config
+        profile = PROFILES[config.profile]
+        self.profile = profile
+        self.sensor = Hdl64(config.sensor)
+        self.grid = RoadGrid(profile, self.seed, self.sequence)
+        amplitude = profile.terrain_amplitude if config.terrain else 0.0
+        self.terrain = Terrain(amplitude, profile.terrain_wavelength, self.seed, self.sequence)
+        self.duration = (self.frames - 1) / FRAME_RATE
+        top_speed = max(max(d.cruise_speed[1] for d in self.grid.districts), 1.0)
+        length = self.duration * top_speed + ROUTE_MARGIN
+        self.route = build_route(self.grid, profile, self.seed, self.sequence, length)
+        self.trajectory = Trajectory(self.route, profile.driving, self.terrain, self.seed, self.sequence,
+                                     self.duration + 0.2, config.sensor.mount_height, config.suspension)
+        self.agents = AgentSet(self.grid, self.terrain, self.route, self.trajectory, profile.agents, config.agents,
+                               self.seed, self.sequence, self.duration)
+        self.world = TiledWorld(self.grid, self.terrain, config.sensor.max_range)
+        self.times = np.arange(self.frames) / FRAME_RATE
+        self.world_poses = self.trajectory.poses(self.times)
+        self.origin = self.world_poses[0]
+        self.poses = inverse_pose(self.origin) @ self.world_poses  # the sequence frame: first sweep at identity
+        self.clock = StageClock()
+
+    def __len__(self) -> int:
+        return self.frames
+
+    # --- one sweep -----------------------------------------------------------------------------
+    def sweep(self, index: int) -> Sweep:
+        if not 0 <= index < self.frames:
+            raise IndexError(f"sweep {index} out of range for {self.frames} sweeps")
+        clock, sensor, config = self.clock, self.sensor, self.config.sensor
+        clock.start()
+        rng = generator(self.seed, self.sequence, Stream.SWEEP, index)
+        t_ref = self.times[index]
+        azimuths = sensor.azimuths(rng.random())
+        offsets = sensor.firing_offsets(azimuths)
+        local = sensor.directions(azimuths)  # [L, C, 3] sensor frame
+        live = ~sensor.body_shadow  # [L, C]
+        lasers, columns = np.nonzero(live)
+        reference = self.world_poses[index]
+        if config.rolling:  # every column from the pose at its own firing time
+            column_poses = self.trajectory.poses(t_ref + offsets)  # [C, 4, 4]
+            directions = np.einsum("lcj,cij->lci", local, column_poses[:, :3, :3])[lasers, columns]
+            origins = column_poses[columns, :3, 3]
+        else:
+            directions = local[lasers, columns] @ reference[:3, :3].T
+            origins = np.broadcast_to(reference[:3, 3], directions.shape)
+        static = self.world.scene_at(reference[0, 3], reference[1, 3])
+        clock.lap("world")
+
+        distance, face = static.cast(origins, directions)
+        clock.lap("raycast")
+        agent_scene, agent_rays = self._agents_scene(reference, t_ref, live)
+        clock.lap("agents")
+        from_agent = np.zeros(len(distance), dtype=bool)
+        agent_face = np.full(len(distance), -1, dtype=np.int64)
+        if agent_rays is not None:
+            pick = np.flatnonzero(agent_rays[lasers, columns])
+            d_agent, f_agent = agent_scene.cast(origins[pick], directions[pick])
+            nearer = d_agent < distance[pick]
+            distance[pick[nearer]] = d_agent[nearer]
+            from_agent[pick[nearer]] = True
+            agent_face[pick[nearer]] = f_agent[nearer]
+        clock.lap("raycast")
+
+        hit = np.isfinite(distance)
+        hits = self._hits(static, agent_scene, face, agent_face, from_agent, hit, origins, directions, distance)
+        apply_textures(self.grid, hits)
+        seen, measured, reflectance = measure(hits, config, rng)
+        keep = np.flatnonzero(hit)[seen]  # ray indices in KITTI order (laser-major, then azimuth)
+        ray_l, ray_c = lasers[keep], columns[keep]
+        points = np.empty((len(keep), 4), dtype=np.float32)
+        points[:, :3] = local[ray_l, ray_c] * measured[seen][:, None]
+        points[:, 3] = reflectance[seen]
+        labels = hits.label[seen].astype(np.uint32) | (hits.instance[seen].astype(np.uint32) << 16)
+        times = offsets[ray_c].astype(np.float32)
+        clock.lap("returns")
+        return Sweep(points=points, times=times, labels=labels, pose=self.poses[index])
+
+    def _agents_scene(self, reference: np.ndarray, t_ref: float, live: np.ndarray):
+        """The agents in range as one small scene, each posed when the beams pass it, and the rays
+        (a [lasers, columns] mask) that may hit them."""
+        config, sensor = self.config.sensor, self.sensor
+        x, y, z = reference[:3, 3]
+        near = self.agents.near(t_ref, x, y, config.max_range + 15.0)
+        if len(near) == 0:
+            return None, None
+        ax, ay, _, _ = self.agents.world_positions(np.full(len(near), t_ref), near)
+        heading = np.arctan2(reference[1, 0], reference[0, 0])
+        t_seen = t_ref + sensor.firing_offsets(np.arctan2(ay - y, ax - x) - heading)
+        mesh = self.agents.meshes(near, t_seen)
+        scene = RayScene(mesh)
+        # rays that may meet an agent: within its angular box as seen from the sensor
+        ax, ay, az, _ = self.agents.world_positions(t_seen, near)
+        radius, height = self.agents.extents(near)
+        radius = radius + self.trajectory.speed(t_ref) * config.period  # the sensor moves during a rolling sweep
+        dist = np.hypot(ax - x, ay - y)
+        bearing = np.arctan2(ay - y, ax - x) - heading
+        half = np.where(dist > radius, np.arcsin(np.clip(radius / np.maximum(dist, 1e-6), 0, 1)), np.pi)
+        near_d = np.maximum(dist - radius, 0.3)
+        low = np.arctan2(az - z, near_d) - AGENT_ELEVATION_MARGIN
+        high = np.arctan2(az + height - z, near_d) + AGENT_ELEVATION_MARGIN
+        column_az = np.arange(sensor.columns) * sensor.step
+        mask = np.zeros_like(live)
+        for b, h, lo, hi in zip(bearing, half, low, high):  # a few dozen agents
+            cols = np.abs(wrap_angle(column_az - b)) <= h + sensor.step
+            rows = (sensor.elevations >= lo) & (sensor.elevations <= hi)
+            mask |= rows[:, None] & cols[None, :]
+        return scene, mask & live
+
+    def _hits(self, static: RayScene, agent_scene: RayScene | None, face, agent_face, from_agent, hit, origins,
+              directions, distance) -> Hits:
+        idx = np.flatnonzero(hit)
+        f = face[idx]
+        agent_rows = np.flatnonzero(from_agent[idx])
+        f[agent_rows] = 0  # gathered from the static scene first, overwritten below
+        part = static.part
+        normal = static.normals[f]
+        fields = {name: getattr(part, name)[f] for name in ("material", "albedo", "label", "instance", "windows")}
+        if agent_scene is not None and len(agent_rows):
+            fa = agent_face[idx[agent_rows]]
+            normal[agent_rows] = agent_scene.normals[fa]
+            for name, values in fields.items():
+                values[agent_rows] = getattr(agent_scene.part, name)[fa]
+        d = directions[idx]
+        cos = np.abs(np.einsum("ij,ij->i", normal, d))
+        point = origins[idx] + d * distance[idx][:, None]
+        return Hits(distance=distance[idx], cos_incidence=cos, point=point, **fields)
