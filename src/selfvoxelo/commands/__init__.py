@@ -1,3 +1,3 @@
 """One module per CLI command; importing this package registers them all on `selfvoxelo.cli.app`."""
 
-from . import benchmark, evaluate, info, odometry  # noqa: F401
+from . import benchmark, evaluate, info, odometry, show, simulate  # noqa: F401

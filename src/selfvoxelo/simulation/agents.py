@@ -76,7 +76,7 @@ class AgentSet:
     def __init__(self, grid: RoadGrid, terrain: Terrain, route: Route, trajectory: Trajectory, rates: AgentRates,
                  density: float, seed: int, sequence: int, duration: float):
         self.grid, self.terrain, self.rates = grid, terrain, rates
-        self.rng = generator(seed, sequence, Stream.AGENTS)
+        self.seed, self.sequence = seed, sequence
         rows: list[dict] = []
         if density > 0:
             self._plan(route, trajectory, density, duration, rows)
@@ -94,7 +94,8 @@ class AgentSet:
                          albedo=float(albedo(Material.CAR_PAINT, rng.random())), on_sidewalk=False))
 
     def _plan(self, route: Route, trajectory: Trajectory, density: float, duration: float, rows: list[dict]) -> None:
-        rng, rates, grid = self.rng, self.rates, self.grid
+        """Agents for every run of edges on one line that starts within the sequence."""
+        rates, grid = self.rates, self.grid
         edges = route.edges
         # runs: consecutive edges on one line in one direction
         runs, start = [], 0
@@ -103,12 +104,13 @@ class AgentSet:
                     edges[start].axis, edges[start].line, edges[start].direction):
                 runs.append((start, k - 1))
                 start = k
-        for first, last in runs:
+        for number, (first, last) in enumerate(runs):
             e0, e1 = edges[first], edges[last]
             t_start = float(trajectory.time_at(e0.s_range[0]))
             if t_start > duration + 1.0:
                 break
-            t_end = min(float(trajectory.time_at(e1.node_s)), duration + 2.0)
+            t_end = float(trajectory.time_at(e1.node_s))
+            self.rng = rng = generator(self.seed, self.sequence, Stream.AGENTS, number)  # one stream per run
             if t_end - t_start < 1.0:
                 continue
             axis, line, d = e0.axis, e0.line, e0.direction

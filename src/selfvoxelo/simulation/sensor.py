@@ -30,7 +30,7 @@ FRONT_SHADOW = ([21.5, 21.7, 24.8], [0.0, 11.0, 20.5])
 
 @dataclass(frozen=True)
 class SensorConfig:
-    azimuth_step_deg: float = 0.18  # 2000 columns: ~128k beams a sweep, ~120k returns in town
+    azimuth_step_deg: float = 0.172  # 2093 columns, as KITTI's lower lasers show: ~134k beams, ~120k returns in town
     range_noise: float = 0.02  # metres, sigma along the beam
     max_range: float = 120.0
     min_range: float = 0.9

@@ -112,8 +112,12 @@ class Trajectory:
         return np.interp(np.asarray(t, dtype=np.float64), self.fine_t, self.fine_speed)
 
     def time_at(self, s) -> np.ndarray:
-        """First time the car reaches arclength s."""
-        return np.interp(np.asarray(s, dtype=np.float64), self.knot_s, self.knot_t)
+        """First time the car reaches arclength s (before any wait there)."""
+        s = np.asarray(s, dtype=np.float64)
+        i = np.clip(np.searchsorted(self.knot_s, s, side="left"), 1, len(self.knot_s) - 1)
+        s0, s1, t0, t1 = self.knot_s[i - 1], self.knot_s[i], self.knot_t[i - 1], self.knot_t[i]
+        w = np.clip((s - s0) / np.where(s1 > s0, s1 - s0, 1.0), 0.0, 1.0)
+        return t0 + w * (t1 - t0)
 
     def ground_point(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """World x, y and heading of the car at times t."""

@@ -1,0 +1,20 @@
+"""A simulated Velodyne HDL-64E driving through procedural towns, with exact ground truth.
+
+Modules, one idea each: `random_streams` (determinism), `profiles` (what makes a town urban,
+suburban, a highway or mixed), `terrain`, `road_grid` (the road network), `route` (the ego car's
+path), `trajectory` (speed, stops, 6-DoF poses), `block_layout` (what stands in a block),
+`primitives` and `road_users` (meshes), `tiles` (the lazily tiled static world), `agents` (moving
+cars, cyclists, pedestrians), `sensor` (the HDL-64E), `ray_caster` (Embree), `returns` (texture,
+detection, noise, reflectance), `simulator` (one sequence, sweep by sweep) and `sequence_writer`
+(the KITTI layout on disk).
+"""
+
+from .profiles import PROFILES, Profile
+from .sensor import Hdl64, SensorConfig
+from .sequence_writer import KITTI_PROJECTIONS, KITTI_TR, refuse_existing, write_sequence
+from .simulator import SequenceSimulator, SimulationConfig, Sweep
+
+__all__ = [
+    "Hdl64", "KITTI_PROJECTIONS", "KITTI_TR", "PROFILES", "Profile", "SensorConfig", "SequenceSimulator",
+    "SimulationConfig", "Sweep", "refuse_existing", "write_sequence",
+]

@@ -1,0 +1,335 @@
+"""The simulated HDL-64E: determinism, geometry against independent facts (flat ground, ICP between
+sweeps, real KITTI sweeps), moving agents, the KITTI layout on disk and the CLI."""
+
+import glob
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import small_gicp
+
+from conftest import REPO
+from selfvoxelo.datasets import open_dataset
+from selfvoxelo.geometry import inverse_pose, se3_log
+from selfvoxelo.simulation import PROFILES, SensorConfig, SequenceSimulator, SimulationConfig
+from selfvoxelo.simulation.agents import AgentSet
+from selfvoxelo.simulation.materials import MOVING_LABELS, Label
+from selfvoxelo.simulation.profiles import DISTRICTS
+from selfvoxelo.simulation.route import build_route
+from selfvoxelo.simulation.tiles import TileBuilder
+
+COARSE = SensorConfig(azimuth_step_deg=1.0)  # 360 columns: for facts that do not need the full sensor
+GROUND_LABELS = (Label.ROAD, Label.LANE_MARKING, Label.SIDEWALK, Label.TERRAIN, Label.PARKING)
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "selfvoxelo", *args], capture_output=True, text=True, env=env)
+
+
+@pytest.fixture(scope="module")
+def urban():
+    """The default sensor in the default town, with agents."""
+    return SequenceSimulator(7, 0, 320, SimulationConfig(profile="urban"))
+
+
+@pytest.fixture(scope="module")
+def urban_sweeps(urban):
+    return {i: urban.sweep(i) for i in (40, 150, 300)}
+
+
+def range_statistics(points: np.ndarray) -> np.ndarray:
+    r = np.linalg.norm(points[:, :3], axis=1)
+    return np.array([np.median(r), (r > 40).mean(), (r < 10).mean()])
+
+
+def rotation_deg(T: np.ndarray) -> float:
+    return float(np.degrees(np.linalg.norm(se3_log(T)[3:])))
+
+
+# --- determinism -------------------------------------------------------------------------------
+def test_reruns_are_bit_identical_and_depend_on_the_seed(tmp_path):
+    args = ["--frames", "3", "--azimuth-step", "2", "--rolling", "--labels", "--sequences", "03"]
+    for name, seed in (("a", "7"), ("b", "7"), ("c", "8")):
+        assert run_cli("simulate", str(tmp_path / name), "--seed", seed, *args).returncode == 0
+    files = sorted(p.relative_to(tmp_path / "a") for p in (tmp_path / "a").rglob("*") if p.is_file())
+    assert len(files) == 3 * 3 + 3  # per sweep: bin, point times, labels; calib.txt, times.txt, poses
+    for rel in files:
+        assert (tmp_path / "a" / rel).read_bytes() == (tmp_path / "b" / rel).read_bytes(), rel
+    sweep = Path("sequences/03/velodyne/000002.bin")
+    assert (tmp_path / "a" / sweep).read_bytes() != (tmp_path / "c" / sweep).read_bytes()
+
+
+def test_a_sequence_is_its_own_world_and_longer_runs_start_the_same():
+    """World, drive and noise of a sequence are fixed by (seed, sequence): a longer run starts with
+    the same sweeps (agents are planned for the drive asked for, so this holds without them)."""
+    config = SimulationConfig(agents=0.0, sensor=COARSE)
+    short, long, other = SequenceSimulator(7, 4, 30, config), SequenceSimulator(7, 4, 400, config), SequenceSimulator(7, 5, 30, config)
+    np.testing.assert_array_equal(short.poses, long.poses[:30])
+    np.testing.assert_array_equal(short.sweep(29).points, long.sweep(29).points)
+    assert not np.array_equal(short.sweep(29).points[:1000], other.sweep(29).points[:1000])
+
+
+def test_tiles_do_not_depend_on_build_order():
+    sim = SequenceSimulator(7, 0, 10, SimulationConfig(profile="suburban", sensor=COARSE))
+    first, second = TileBuilder(sim.grid, sim.terrain), TileBuilder(sim.grid, sim.terrain)
+    a = [first.tile(0, 0), first.tile(3, -2)]
+    b = [second.tile(3, -2), second.tile(0, 0)][::-1]
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x.vertices, y.vertices)
+        np.testing.assert_array_equal(x.faces, y.faces)
+        np.testing.assert_array_equal(x.albedo, y.albedo)
+
+
+# --- geometry against independent facts -------------------------------------------------------
+def test_ground_lies_at_the_mount_height_on_flat_ground():
+    config = SimulationConfig(agents=0.0, terrain=False, suspension=False, sensor=SensorConfig(azimuth_step_deg=0.5))
+    sim = SequenceSimulator(7, 0, 40, config)
+    sweep = sim.sweep(30)
+    labels = sweep.labels & 0xFFFF
+    road = np.isin(labels, [Label.ROAD, Label.LANE_MARKING])
+    z = sweep.points[road, 2]
+    assert road.sum() > 10000
+    # range noise of 2 cm along beams 2-25 deg below the horizon: a few mm vertically
+    assert abs(z.mean() + 1.73) < 0.003
+    assert z.std() < 0.012
+    assert np.abs(z + 1.73).max() < 0.06
+    sidewalk = labels == Label.SIDEWALK
+    assert np.median(sweep.points[sidewalk, 2]) > -1.73 + 0.08  # curbs raise the sidewalks
+
+
+@pytest.mark.slow
+def test_icp_between_sweeps_recovers_the_ground_truth():
+    """Point-to-plane ICP (small_gicp) between consecutive sweeps of a static town, started from
+    the identity, finds the simulator's relative motion within 3 cm and 0.1 deg."""
+    sim = SequenceSimulator(7, 0, 80, SimulationConfig(profile="urban", agents=0.0))
+    frames = [30, 31, 32, 33, 60, 61]
+    sweeps = {i: sim.sweep(i).points[:, :3].astype(np.float64) for i in frames}
+    for a, b in [(30, 31), (31, 32), (32, 33), (60, 61)]:
+        truth = inverse_pose(sim.poses[a]) @ sim.poses[b]
+        assert np.linalg.norm(truth[:3, 3]) > 0.3  # the car is moving
+        result = small_gicp.align(sweeps[a], sweeps[b], registration_type="PLANE_ICP", downsampling_resolution=0.25,
+                                  max_correspondence_distance=1.0, num_threads=2, max_iterations=50)
+        error = inverse_pose(truth) @ result.T_target_source
+        assert result.converged
+        assert np.linalg.norm(error[:3, 3]) < 0.03, (a, b)
+        assert rotation_deg(error) < 0.1, (a, b)
+
+
+def test_points_per_sweep_in_town(urban_sweeps):
+    for sweep in urban_sweeps.values():
+        assert 100_000 <= len(sweep.points) <= 130_000
+        assert sweep.points.dtype == np.float32 and np.isfinite(sweep.points).all()
+        assert 0.0 <= sweep.points[:, 3].min() and sweep.points[:, 3].max() <= 1.0
+        assert np.linalg.norm(sweep.points[:, :3], axis=1).max() <= 120.5
+
+
+def test_range_distribution_like_real_kitti(urban_sweeps, kitti_sweeps):
+    """Median range, share beyond 40 m and share within 10 m of simulated town sweeps against the
+    16 real KITTI sweeps (00 and 07): inside the real spread widened by a stated tolerance."""
+    real = np.array([range_statistics(np.fromfile(f, np.float32).reshape(-1, 4))
+                     for f in sorted(glob.glob(str(kitti_sweeps / "sequences/*/velodyne/*.bin")))])
+    sim = np.array([range_statistics(s.points) for s in urban_sweeps.values()]).mean(0)
+    low = real.min(0) * np.array([0.8, 0.5, 1.0]) - np.array([0, 0, 0.08])
+    high = real.max(0) * np.array([1.2, 2.0, 1.0]) + np.array([0, 0, 0.08])
+    print("\n                    median m   >40 m    <10 m")
+    print(f"KITTI (mean of {len(real)})   {real[:, 0].mean():7.2f}  {real[:, 1].mean():7.3f}  {real[:, 2].mean():7.3f}")
+    print(f"KITTI min..max      {real[:, 0].min():5.2f}..{real[:, 0].max():5.2f} {real[:, 1].min():.3f}..{real[:, 1].max():.3f} "
+          f"{real[:, 2].min():.3f}..{real[:, 2].max():.3f}")
+    print(f"simulated (mean of 3) {sim[0]:5.2f}  {sim[1]:7.3f}  {sim[2]:7.3f}")
+    print(f"tolerance           {low[0]:5.2f}..{high[0]:5.2f} {low[1]:.3f}..{high[1]:.3f} {low[2]:.3f}..{high[2]:.3f}")
+    assert np.all(sim >= low) and np.all(sim <= high)
+
+
+def laser_rings(points: np.ndarray) -> list[np.ndarray]:
+    """Split a sweep in file order wherever the azimuth jumps back from ~360 to ~0 deg."""
+    azimuth = np.degrees(np.arctan2(points[:, 1], points[:, 0])) % 360
+    cuts = np.flatnonzero(np.diff(azimuth) < -90) + 1
+    return np.split(np.arange(len(points)), cuts)
+
+
+def test_points_in_the_order_of_real_kitti_files(urban_sweeps, kitti_sweeps):
+    """Real KITTI .bin files hold 64 runs, one per laser from the top down, each by azimuth from
+    0 to 360 deg; the simulator writes the same order."""
+    real = np.fromfile(kitti_sweeps / "sequences/07/velodyne/000000.bin", np.float32).reshape(-1, 4)
+    for points in (real, urban_sweeps[150].points):
+        rings = laser_rings(points)
+        assert len(rings) == 64
+        elevation = [np.median(np.arctan2(points[r, 2], np.hypot(points[r, 0], points[r, 1]))) for r in rings]
+        assert np.all(np.diff(elevation)[:28] < 0)  # upper block strictly downwards
+        assert elevation[0] > np.radians(1.0) and elevation[-1] < np.radians(-20.0)
+        for r in rings:
+            azimuth = np.degrees(np.arctan2(points[r, 1], points[r, 0])) % 360
+            assert (np.diff(azimuth) >= -1.0).mean() > 0.99
+
+
+# --- ground truth on disk ----------------------------------------------------------------------
+def test_written_sequence_reads_back_with_lidar_ground_truth(tmp_path):
+    out = tmp_path / "sim"
+    assert run_cli("simulate", str(out), "--sequences", "02", "--frames", "4", "--azimuth-step", "2").returncode == 0
+    seq = open_dataset(out, "02")
+    sim = SequenceSimulator(7, 2, 4, SimulationConfig(sensor=SensorConfig(azimuth_step_deg=2.0)))
+    assert len(seq) == 4
+    np.testing.assert_allclose(seq.poses, sim.poses, atol=1e-9)
+    np.testing.assert_allclose(seq.timestamps, np.arange(4) / 10.0)
+    np.testing.assert_array_equal(seq[3], sim.sweep(3).points)
+    first_camera_pose = np.loadtxt(out / "poses/02.txt")[0]
+    np.testing.assert_allclose(first_camera_pose, np.eye(4)[:3].ravel(), atol=1e-12)
+
+
+def test_rolling_sweeps_keep_per_point_times_and_the_distortion(tmp_path):
+    """Points of a rolling sweep, moved into the reference frame with the trajectory at each
+    point's firing time, lie on the world's surfaces as seen from the reference pose; left raw,
+    those behind the car (fired up to 50 ms off the reference time) are off by the distance driven."""
+    sim = SequenceSimulator(7, 0, 120, SimulationConfig(agents=0.0, sensor=SensorConfig(azimuth_step_deg=0.5, rolling=True)))
+    frame = 110
+    assert sim.trajectory.speed(sim.times[frame]) > 5.0
+    raw = sim.sweep(frame)
+    assert np.all(np.abs(raw.times) <= 0.05 + 1e-6)
+    reference = sim.world_poses[frame]
+    to_reference = inverse_pose(reference) @ sim.trajectory.poses(sim.times[frame] + raw.times.astype(np.float64))
+    deskewed = np.einsum("nij,nj->ni", to_reference[:, :3, :3], raw.points[:, :3]) + to_reference[:, :3, 3]
+    azimuth = np.arctan2(raw.points[:, 1], raw.points[:, 0])
+    solid = np.isin(raw.labels & 0xFFFF, [Label.BUILDING, Label.FENCE, Label.POLE, Label.TRUNK, Label.CAR])
+    behind = solid & (np.abs(azimuth) > np.radians(150))
+    assert behind.sum() > 300
+
+    def residual(points):  # distance along the beam from the reference pose to the surface
+        distance = np.linalg.norm(points, axis=1)
+        world_direction = points @ reference[:3, :3].T / distance[:, None]
+        surface, _ = sim.world.scene.cast(reference[:3, 3], world_direction)
+        return np.median(np.abs(surface - distance))
+    assert residual(deskewed[behind]) < 0.03  # range noise
+    assert residual(raw.points[behind, :3].astype(np.float64)) > 0.15
+
+    out = tmp_path / "rolling"
+    assert run_cli("simulate", str(out), "--frames", "2", "--azimuth-step", "2", "--rolling").returncode == 0
+    times = np.load(out / "sequences/00/point_times/000001.npy")
+    points = open_dataset(out, "00")[1]
+    assert times.dtype == np.float32 and len(times) == len(points)
+
+
+# --- agents ------------------------------------------------------------------------------------
+def test_every_agent_moves_and_is_seen(urban, urban_sweeps):
+    agents = urban.agents
+    assert len(agents.plans) > 10
+    kinds = set(agents.plans.kind.tolist())
+    assert {0, 2, 3} <= kinds  # cars, cyclists and pedestrians
+    for k in range(0, 300, 7):
+        x0, y0, _, _ = agents.world_positions(np.full(len(agents.plans), k / 10))
+        x1, y1, _, _ = agents.world_positions(np.full(len(agents.plans), (k + 1) / 10))
+        assert np.all(np.hypot(x1 - x0, y1 - y0) > 0.05)
+    seen = set()
+    for sweep in urban_sweeps.values():
+        moving = np.isin(sweep.labels & 0xFFFF, MOVING_LABELS)
+        seen |= set((sweep.labels[moving] >> 16).tolist())
+    assert len(seen) >= 3  # several agents in the sweeps: the world is not static
+
+
+def test_no_agents_at_zero_density():
+    sim = SequenceSimulator(7, 0, 200, SimulationConfig(agents=0.0, sensor=COARSE))
+    assert len(sim.agents.plans) == 0
+    labels = sim.sweep(150).labels & 0xFFFF
+    assert not np.isin(labels, MOVING_LABELS).any()
+
+
+def test_following_cars_keep_their_distance():
+    sim = SequenceSimulator(7, 1, 600, SimulationConfig(profile="urban", agents=3.0, sensor=COARSE))
+    ego = sim.world_poses[:, :2, 3]
+    for k, t in enumerate(sim.times):
+        x, y, _, _ = sim.agents.world_positions(np.full(len(sim.agents.plans), t))
+        cars = sim.agents.plans.kind <= 1
+        assert np.hypot(x[cars] - ego[k, 0], y[cars] - ego[k, 1]).min() > 2.0
+
+
+# --- the drive and the profiles ----------------------------------------------------------------
+def test_the_drive_accelerates_stops_turns_and_tilts():
+    sim = SequenceSimulator(7, 0, 3000, SimulationConfig(profile="urban", sensor=COARSE))
+    t = np.arange(0, sim.duration, 0.05)
+    speed = sim.trajectory.speed(t)
+    assert speed.max() <= 25.0 and speed[0] == 0.0
+    moving_then_stopped = (speed[1:] < 0.05) & (np.maximum.accumulate(speed)[:-1] > 5.0)
+    assert moving_then_stopped.any()  # a stop at an intersection
+    heading = np.unwrap(np.arctan2(sim.poses[:, 1, 0], sim.poses[:, 0, 0]))
+    assert np.ptp(heading) > np.radians(80)  # at least one turn
+    pitch = np.degrees(np.arcsin(-sim.world_poses[:, 2, 0]))
+    roll = np.degrees(np.arctan2(sim.world_poses[:, 2, 1], sim.world_poses[:, 2, 2]))
+    assert 0.2 < np.abs(pitch).max() < 6.0 and 0.1 < np.abs(roll).max() < 6.0
+    flat = SequenceSimulator(7, 0, 300, SimulationConfig(terrain=False, suspension=False, sensor=COARSE))
+    np.testing.assert_allclose(flat.world_poses[:, 2, :3], [[0, 0, 1]] * 300, atol=1e-12)
+    np.testing.assert_allclose(flat.world_poses[:, 2, 3], 1.73)
+
+
+def test_highway_has_little_beside_the_road():
+    def structure_share(profile):
+        sim = SequenceSimulator(7, 0, 300, SimulationConfig(profile=profile, agents=0.0, sensor=COARSE))
+        labels = np.concatenate([sim.sweep(i).labels & 0xFFFF for i in (100, 200, 299)])
+        return np.isin(labels, GROUND_LABELS, invert=True).mean()
+    highway, urban = structure_share("highway"), structure_share("urban")
+    assert highway < 0.5 * urban
+
+
+def test_mixed_profile_changes_district_along_the_route():
+    sim = SequenceSimulator(7, 0, 10, SimulationConfig(profile="mixed", sensor=COARSE))
+    route = build_route(sim.grid, PROFILES["mixed"], 7, 0, 4000.0)
+    assert {route.edges[k].district for k in range(len(route.edges))} == {0, 1, 2}
+    assert [DISTRICTS[n].name for n in PROFILES["mixed"].districts] == ["urban", "suburban", "rural"]
+
+
+def test_world_memory_is_bounded_on_long_drives():
+    sim = SequenceSimulator(7, 0, 2500, SimulationConfig(profile="urban", sensor=SensorConfig(azimuth_step_deg=10.0)))
+    sizes = []
+    for k in range(0, 2500, 10):
+        sim.sweep(k)
+        sizes.append(len(sim.world.tiles))
+    assert sim.world.rebuilds > 20  # the car drove through many tile sets
+    assert max(sizes) <= 80  # ... and kept only those around it
+    assert len(sim.world.builder._blocks) <= 64
+
+
+def test_agent_plans_are_reproducible():
+    sim = SequenceSimulator(7, 0, 100, SimulationConfig(sensor=COARSE))
+    again = AgentSet(sim.grid, sim.terrain, sim.route, sim.trajectory, sim.profile.agents, 1.0, 7, 0, sim.duration)
+    np.testing.assert_array_equal(sim.agents.plans.along0, again.plans.along0)
+
+
+# --- the command line --------------------------------------------------------------------------
+@pytest.mark.parametrize("args, message", [
+    (["--profile", "rural"], "--profile: unknown profile 'rural'"),
+    (["--frames", "1"], "--frames: a sequence needs at least 2 sweeps"),
+    (["--seed", "7.5"], "--seed: '7.5' is not an integer"),
+    (["--sequences", "x1"], "--sequences: 'x1' is not a sequence number"),
+])
+def test_bad_input_is_one_clear_line(tmp_path, args, message):
+    result = run_cli("simulate", str(tmp_path / "out"), *args)
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and message in lines[0]
+    assert not (tmp_path / "out" / "sequences").exists()
+
+
+def test_existing_sequence_is_refused_unless_overwrite(tmp_path):
+    out = tmp_path / "sim"
+    args = ["simulate", str(out), "--frames", "2", "--azimuth-step", "3"]
+    assert run_cli(*args).returncode == 0
+    result = run_cli(*args)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.stderr.strip().count("\n") == 0 and "already holds this sequence" in result.stderr
+    assert run_cli(*args, "--overwrite", "--frames", "3").returncode == 0
+    assert len(open_dataset(out, "00")) == 3
+
+
+def test_show_draws_simulated_and_real_sweeps(tmp_path, kitti_sweeps):
+    out = tmp_path / "sim"
+    assert run_cli("simulate", str(out), "--frames", "2", "--azimuth-step", "1").returncode == 0
+    for path, extra in ((out, ["--color", "reflectance"]), (kitti_sweeps, ["--sequence", "07", "--frame", "4"])):
+        png = tmp_path / f"{path.name}.png"
+        result = run_cli("show", str(path), "--out", str(png), *extra)
+        assert result.returncode == 0, result.stderr
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    result = run_cli("show", str(out), "--frame", "5")
+    assert result.returncode == 2 and "--frame: 5 is out of range" in result.stderr
