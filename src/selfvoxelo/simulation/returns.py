@@ -21,10 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .block_layout import block_rect
 from .materials import LABEL, RESPONSE, Label, Material, Response, albedo
 from .random_streams import Stream, hash_uniform
-from .road_grid import AXIS_U, AXIS_V, CrossSection, RoadGrid
+from .road_grid import AXIS_U, AXIS_V, LineTable, RoadGrid
 from .sensor import SensorConfig
 
 GAMMA = 0.5  # incidence exponent of the received power
@@ -50,7 +49,7 @@ class Hits:
     albedo: np.ndarray  # float32
     label: np.ndarray  # uint16
     instance: np.ndarray  # uint16
-    windows: np.ndarray  # [n, 6] float32
+    surface: np.ndarray  # [n, 6] float32: the face's surface frame (see primitives.MeshPart)
 
 
 def _dashed(along: np.ndarray, dash: tuple[float, float]) -> np.ndarray:
@@ -58,38 +57,37 @@ def _dashed(along: np.ndarray, dash: tuple[float, float]) -> np.ndarray:
 
 
 @dataclass
-class _Blocks:
-    """Per hit: its block's rectangle, district and the cross-sections of the block's four lines
-    (looked up once per distinct block)."""
+class _RoadFrame:
+    """Where ground hits lie on the road grid: grid coordinates, distances to the nearest u-line and
+    v-line, those lines' cross-section fields, and whether their block has curbs."""
 
     u: np.ndarray
     v: np.ndarray
-    rect: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
-    lines_u: tuple[np.ndarray, np.ndarray]  # positions of the west and east lines
-    lines_v: tuple[np.ndarray, np.ndarray]  # of the south and north lines
-    sections_u: tuple[CrossSection, CrossSection]
-    sections_v: tuple[CrossSection, CrossSection]
+    du: np.ndarray
+    dv: np.ndarray
+    line_u: dict[str, np.ndarray]
+    line_v: dict[str, np.ndarray]
+    curbs: np.ndarray
     district: np.ndarray
 
 
-def _blocks(grid: RoadGrid, point: np.ndarray) -> _Blocks:
-    u, v = grid.to_grid(point[:, 0], point[:, 1])
-    i, j = grid.cell_index(AXIS_U, u), grid.cell_index(AXIS_V, v)
-    keys, inverse = np.unique((i << 32) + (j & 0xFFFFFFFF), return_inverse=True)
-    bi, bj = keys >> 32, (keys & 0xFFFFFFFF).astype(np.uint32).astype(np.int32).astype(np.int64)
-    rect = tuple(r[inverse] for r in block_rect(grid, bi, bj))
-    return _Blocks(
-        u=u, v=v, rect=rect,
-        lines_u=(grid.line_position(AXIS_U, bi)[inverse], grid.line_position(AXIS_U, bi + 1)[inverse]),
-        lines_v=(grid.line_position(AXIS_V, bj)[inverse], grid.line_position(AXIS_V, bj + 1)[inverse]),
-        sections_u=(grid.section(AXIS_U, bi).take(inverse), grid.section(AXIS_U, bi + 1).take(inverse)),
-        sections_v=(grid.section(AXIS_V, bj).take(inverse), grid.section(AXIS_V, bj + 1).take(inverse)),
-        district=grid.district(bi, bj)[inverse])
-
-
-def _nearer(first: CrossSection, second: CrossSection, take_second: np.ndarray) -> CrossSection:
-    return CrossSection(**{name: np.where(take_second, getattr(second, name), getattr(first, name))
-                           for name in CrossSection.__dataclass_fields__})
+def _road_frame(grid: RoadGrid, hits: Hits, idx: np.ndarray, fields: tuple[str, ...]) -> _RoadFrame:
+    frame = hits.surface[idx].astype(np.float64)  # the face's affine map world -> grid
+    x, y = hits.point[idx, 0], hits.point[idx, 1]
+    u = frame[:, 0] * x + frame[:, 1] * y + frame[:, 2]
+    v = frame[:, 3] * x + frame[:, 4] * y + frame[:, 5]
+    lines_u, lines_v = LineTable(grid, AXIS_U, u), LineTable(grid, AXIS_V, v)
+    west, east = lines_u.position[lines_u.cell], lines_u.position[lines_u.cell + 1]
+    south, north = lines_v.position[lines_v.cell], lines_v.position[lines_v.cell + 1]
+    to_east, to_north = east - u < u - west, north - v < v - south
+    near_u, near_v = lines_u.cell + to_east, lines_v.cell + to_north
+    bi = lines_u.first + np.arange(len(lines_u.position))[:, None]
+    bj = lines_v.first + np.arange(len(lines_v.position))[None, :]
+    district = grid.district(*np.broadcast_arrays(bi, bj))[lines_u.cell, lines_v.cell]
+    curbs = np.array([d.curbs for d in grid.districts])[district]
+    return _RoadFrame(u=u, v=v, du=np.where(to_east, east - u, u - west), dv=np.where(to_north, north - v, v - south),
+                      line_u={n: lines_u.field(n, near_u) for n in fields},
+                      line_v={n: lines_v.field(n, near_v) for n in fields}, curbs=curbs, district=district)
 
 
 def ground_texture(grid: RoadGrid, hits: Hits, select: np.ndarray) -> None:
@@ -97,25 +95,16 @@ def ground_texture(grid: RoadGrid, hits: Hits, select: np.ndarray) -> None:
     if not select.any():
         return
     idx = np.flatnonzero(select)
-    b = _blocks(grid, hits.point[idx])
-    u, v = b.u, b.v
-    u0, u1, v0, v1 = b.rect
-    off_road = (u > u0) & (u < u1) & (v > v0) & (v < v1)
-    patch = hash_uniform(grid.seed, grid.sequence, Stream.SWEEP, 7, np.floor(u / 1.5), np.floor(v / 1.5))
-    material = np.full(len(idx), Material.ASPHALT, dtype=np.uint8)
-    alb = albedo(Material.ASPHALT, 0.25 + 0.5 * patch)
-
-    # the road a hit lies on: the nearer of the nearest u-line and the nearest v-line
-    east = b.lines_u[1] - u < u - b.lines_u[0]
-    north = b.lines_v[1] - v < v - b.lines_v[0]
-    du = np.where(east, b.lines_u[1] - u, u - b.lines_u[0])
-    dv = np.where(north, b.lines_v[1] - v, v - b.lines_v[0])
-    sec_u, sec_v = _nearer(*b.sections_u, east), _nearer(*b.sections_v, north)
-    in_junction = (du < sec_u.curb_offset + 1.0) & (dv < sec_v.curb_offset + 1.0)
-    section = _nearer(sec_v, sec_u, du < dv)
-    lateral = np.minimum(du, dv)
-    along = np.where(du < dv, v, u)
-    median, lanes, lane_w = section.median, section.lanes, section.lane_width
+    f = _road_frame(grid, hits, idx, ("curb_offset", "shoulder_edge", "lanes", "lane_width", "median", "markings"))
+    edge_u = np.where(f.curbs, f.line_u["curb_offset"], f.line_u["shoulder_edge"])
+    edge_v = np.where(f.curbs, f.line_v["curb_offset"], f.line_v["shoulder_edge"])
+    off_road = (f.du > edge_u) & (f.dv > edge_v)
+    in_junction = (f.du < f.line_u["curb_offset"] + 1.0) & (f.dv < f.line_v["curb_offset"] + 1.0)
+    on_u = f.du < f.dv  # the road a hit lies on: the nearer line
+    lateral = np.minimum(f.du, f.dv)
+    along = np.where(on_u, f.v, f.u)
+    line = {name: np.where(on_u, f.line_u[name], f.line_v[name]) for name in ("lanes", "lane_width", "median", "markings")}
+    median, lanes, lane_w = line["median"], line["lanes"], line["lane_width"]
     highway = median > 0
     dash = np.where(highway, _dashed(along, HIGHWAY_DASH), _dashed(along, DASH))
     paint = (median == 0) & (lateral < MARKING_HALF_WIDTH) & dash  # centre line
@@ -124,13 +113,15 @@ def ground_texture(grid: RoadGrid, hits: Hits, select: np.ndarray) -> None:
         paint |= (lanes > k) & (np.abs(lateral - (median / 2 + k * lane_w)) < MARKING_HALF_WIDTH) & dash
     edge_line = (lanes > 1) | highway
     paint |= edge_line & (np.abs(lateral - (median / 2 + lanes * lane_w + 0.15)) < MARKING_HALF_WIDTH + 0.03)
-    paint &= section.markings & ~in_junction & ~off_road
+    paint &= line["markings"] & ~in_junction & ~off_road
+
+    patch = hash_uniform(grid.seed, grid.sequence, Stream.SWEEP, 7, np.floor(f.u / 1.5), np.floor(f.v / 1.5))
+    material = np.full(len(idx), Material.ASPHALT, dtype=np.uint8)
     material[paint] = Material.MARKING
-    alb = np.where(paint, albedo(Material.MARKING, patch), alb)
     material[off_road] = Material.GRASS
-    alb = np.where(off_road, albedo(Material.GRASS, patch), alb)
     hits.material[idx] = material
-    hits.albedo[idx] = alb
+    hits.albedo[idx] = np.select([paint, off_road], [albedo(Material.MARKING, patch), albedo(Material.GRASS, patch)],
+                                 albedo(Material.ASPHALT, 0.25 + 0.5 * patch))
     hits.label[idx] = LABEL[material]
 
 
@@ -139,27 +130,20 @@ def slab_texture(grid: RoadGrid, hits: Hits, select: np.ndarray) -> None:
     if not select.any():
         return
     idx = np.flatnonzero(select)
-    b = _blocks(grid, hits.point[idx])
-    u, v = b.u, b.v
-    u0, u1, v0, v1 = b.rect
-    inside = np.stack([v - v0, u1 - u, v1 - v, u - u0], axis=-1)  # sides S, E, N, W
-    walks = np.stack([b.sections_v[0].sidewalk, b.sections_u[1].sidewalk, b.sections_v[1].sidewalk,
-                      b.sections_u[0].sidewalk], axis=-1)
-    nearest = np.argmin(inside, axis=-1)
-    depth = np.take_along_axis(inside, nearest[:, None], 1)[:, 0]
-    walk = np.take_along_axis(walks, nearest[:, None], 1)[:, 0]
-    paved_district = np.array([d.buildings == "facades" for d in grid.districts])[b.district]
-    lawn = (depth > walk) & ~paved_district
-    patch = hash_uniform(grid.seed, grid.sequence, Stream.SWEEP, 8, np.floor(u), np.floor(v))
-    material = np.where(lawn, Material.GRASS, Material.PAVING).astype(np.uint8)
-    hits.material[idx] = material
+    f = _road_frame(grid, hits, idx, ("curb_offset", "sidewalk"))
+    depth_u, depth_v = f.du - f.line_u["curb_offset"], f.dv - f.line_v["curb_offset"]  # behind the curb
+    walk = np.where(depth_u < depth_v, f.line_u["sidewalk"], f.line_v["sidewalk"])
+    paved_district = np.array([d.buildings == "facades" for d in grid.districts])[f.district]
+    lawn = (np.minimum(depth_u, depth_v) > walk) & ~paved_district
+    patch = hash_uniform(grid.seed, grid.sequence, Stream.SWEEP, 8, np.floor(f.u), np.floor(f.v))
+    hits.material[idx] = np.where(lawn, Material.GRASS, Material.PAVING).astype(np.uint8)
     hits.albedo[idx] = np.where(lawn, albedo(Material.GRASS, patch), albedo(Material.PAVING, patch))
     hits.label[idx] = np.where(lawn, Label.TERRAIN, Label.SIDEWALK)
 
 
 def facade_texture(hits: Hits, select: np.ndarray) -> None:
     """Windows: glass in a floor-by-bay grid on facades."""
-    w = hits.windows
+    w = hits.surface
     select = select & (w[:, 4] > 0)
     if not select.any():
         return

@@ -70,14 +70,50 @@ def _between(u: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
 UNIQUE_ABOVE = 64  # look-ups over more indices than this hash each distinct index once
 
 
+def unique_inverse(index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.unique(index, return_inverse=True) in O(n) for integers of a small span (line and block
+    indices of one sweep's hits span a few values)."""
+    index = np.asarray(index, dtype=np.int64).ravel()
+    if index.size == 0:
+        return index, index
+    low = index.min()
+    span = int(index.max() - low) + 1
+    if span > 4 * index.size + 1024:
+        return np.unique(index, return_inverse=True)
+    shifted = index - low
+    present = np.flatnonzero(np.bincount(shifted, minlength=span))
+    table = np.empty(span, dtype=np.int64)
+    table[present] = np.arange(len(present))
+    return present + low, table[shifted]
+
+
 def _per_unique(index: np.ndarray, compute):
     """`compute(index)` evaluated once per distinct index (hits of a sweep share a few lines)."""
     if index.size <= UNIQUE_ABOVE:
         return compute(index)
-    unique, inverse = np.unique(index, return_inverse=True)
+    unique, inverse = unique_inverse(index)
     result = compute(unique)
     inverse = inverse.reshape(index.shape)
     return result.take(inverse) if isinstance(result, CrossSection) else result[inverse]
+
+
+class LineTable:
+    """The lines of one axis around many coordinates (the hits of a sweep span a few blocks), in
+    small tables: positions, cross-sections, and for each coordinate the table index `cell` of the
+    line below it. Table index t is grid line `first + t`."""
+
+    def __init__(self, grid: "RoadGrid", axis: int, coords: np.ndarray):
+        base = np.floor(coords / grid.spacing[axis]).astype(np.int64)
+        self.first = int(base.min()) - 1 if base.size else 0
+        count = (int(base.max()) - self.first + 3) if base.size else 3
+        lines = self.first + np.arange(count)
+        self.position = grid.line_position(axis, lines)
+        self.section = grid.section(axis, lines)
+        local = base - self.first  # >= 1; the line below is local - 1, local or local + 1
+        self.cell = local - 1 + (self.position[local] <= coords) + (self.position[local + 1] <= coords)
+
+    def field(self, name: str, table_index: np.ndarray) -> np.ndarray:
+        return np.asarray(getattr(self.section, name))[table_index]
 
 
 class RoadGrid:
@@ -117,7 +153,7 @@ class RoadGrid:
         """The i with U_i <= coord < U_{i+1} (jitter below half a block keeps it among 3 candidates)."""
         coord = np.asarray(coord, dtype=np.float64)
         base = np.floor(coord / self.spacing[axis]).astype(np.int64)
-        bases, inverse = np.unique(base, return_inverse=True)
+        bases, inverse = unique_inverse(base)
         inverse = inverse.reshape(base.shape)
         index = base - 1
         for step in (0, 1):
@@ -147,8 +183,12 @@ class RoadGrid:
         n = len(self.districts)
         if n == 1:
             return np.zeros(i.shape, dtype=np.int64)
-        key = (i << 32) + (j & 0xFFFFFFFF)  # one look-up per distinct block
-        return _per_unique(key, lambda k: self._district(k >> 32, (k & 0xFFFFFFFF).astype(np.uint32).astype(np.int32)))
+        if i.size <= UNIQUE_ABOVE:
+            return self._district(i, j)
+        i0, j0 = i.min(), j.min()  # one look-up per distinct block
+        width = int(j.max() - j0) + 1
+        blocks, inverse = unique_inverse((i - i0) * width + (j - j0))
+        return self._district(blocks // width + i0, blocks % width + j0)[inverse].reshape(i.shape)
 
     def _district(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         n = len(self.districts)

@@ -64,7 +64,8 @@ class SequenceSummary:
     mean_points: float
     path_length: float
     seconds: float
-    stage_seconds: dict[str, float]
+    stage_seconds: dict[str, float]  # totals
+    sweep_stages: list[dict[str, float]]  # seconds per stage of each (recent) sweep
 
 
 def sequence_folder(root: Path, name: str) -> Path:
@@ -120,4 +121,5 @@ def write_sequence(root: Path, name: str, frames: int, seed: int, config: Simula
     positions = simulator.poses[:, :3, 3]
     return SequenceSummary(name=name, frames=frames, mean_points=total_points / frames,
                            path_length=float(np.linalg.norm(np.diff(positions, axis=0), axis=1).sum()),
-                           seconds=time.perf_counter() - start, stage_seconds=dict(clock.seconds))
+                           seconds=time.perf_counter() - start, stage_seconds=dict(clock.seconds),
+                           sweep_stages=[dict(record) for record in clock.sweeps])

@@ -15,7 +15,7 @@ per-point times are returned.
 from __future__ import annotations
 
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,6 +25,7 @@ from ..geometry import inverse_pose
 from .agents import AgentSet
 from .primitives import MeshPart
 from .profiles import PROFILES
+from .materials import Material
 from .random_streams import Stream, generator
 from .ray_caster import RayScene, require_embree
 from .returns import Hits, apply_textures, measure
@@ -38,6 +39,7 @@ from .trajectory import Trajectory
 FRAME_RATE = 10.0
 ROUTE_MARGIN = 400.0  # metres of route beyond the farthest the car can drive in the sequence
 AGENT_ELEVATION_MARGIN = np.radians(4.0)  # body pitch and roll tilt the beams
+TEXTURED = (Material.GROUND, Material.SLAB, Material.FACADE)
 
 
 @dataclass(frozen=True)
@@ -69,11 +71,16 @@ class Sweep:
 
 
 class StageClock:
-    """Wall time per named stage, summed over sweeps."""
+    """Wall time per named stage: totals, and one record per recent sweep (`sweeps`, bounded)."""
 
-    def __init__(self):
+    def __init__(self, keep: int = 10000):
         self.seconds: dict[str, float] = defaultdict(float)
+        self.sweeps: deque[dict[str, float]] = deque(maxlen=keep)
         self._last = time.perf_counter()
+
+    def new_sweep(self) -> None:
+        self.sweeps.append(defaultdict(float))
+        self.start()
 
     def start(self) -> None:
         self._last = time.perf_counter()
@@ -81,6 +88,8 @@ class StageClock:
     def lap(self, stage: str) -> None:
         now = time.perf_counter()
         self.seconds[stage] += now - self._last
+        if self.sweeps:
+            self.sweeps[-1][stage] += now - self._last
         self._last = now
 
 
@@ -117,7 +126,7 @@ class SequenceSimulator:
         if not 0 <= index < self.frames:
             raise IndexError(f"sweep {index} out of range for {self.frames} sweeps")
         clock, sensor, config = self.clock, self.sensor, self.config.sensor
-        clock.start()
+        clock.new_sweep()
         rng = generator(self.seed, self.sequence, Stream.SWEEP, index)
         t_ref = self.times[index]
         azimuths = sensor.azimuths(rng.random())
@@ -204,12 +213,17 @@ class SequenceSimulator:
         f[agent_rows] = 0  # gathered from the static scene first, overwritten below
         part = static.part
         normal = static.normals[f]
-        fields = {name: getattr(part, name)[f] for name in ("material", "albedo", "label", "instance", "windows")}
+        fields = {name: getattr(part, name)[f] for name in ("material", "albedo", "label", "instance")}
         if agent_scene is not None and len(agent_rows):
             fa = agent_face[idx[agent_rows]]
             normal[agent_rows] = agent_scene.normals[fa]
             for name, values in fields.items():
                 values[agent_rows] = getattr(agent_scene.part, name)[fa]
+        # surface frames only where a texture reads them (agents have none)
+        textured = np.flatnonzero(np.isin(fields["material"], TEXTURED))
+        surface = np.zeros((len(idx), part.surface.shape[1]), np.float32)
+        surface[textured] = part.surface[f[textured]]
+        fields["surface"] = surface
         d = directions[idx]
         cos = np.abs(np.einsum("ij,ij->i", normal, d))
         point = origins[idx] + d * distance[idx][:, None]

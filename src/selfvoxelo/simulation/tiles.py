@@ -60,7 +60,7 @@ class TileBuilder:
         nv = max(int(np.ceil((v1 - v0) / GROUND_STEP)), 1) + 1
         u, v = np.meshgrid(np.linspace(u0, u1, nu), np.linspace(v0, v1, nv), indexing="ij")
         x, y, z = self._ground_z(u, v)
-        return height_field(x, y, z + lift, material, 0.2)
+        return height_field(x, y, z + lift, material, 0.2, grid_uv=(u, v))
 
     def tile(self, ti: int, tj: int) -> MeshPart:
         grid = self.grid
