@@ -26,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.simulation import SequenceSimulator, SimulationConfig, write_sequence  # noqa: E402
+from selfvoxelo.simulation.primitives import to_trimesh  # noqa: E402
 from selfvoxelo.simulation.ray_caster import THREADS  # noqa: E402
 
 STAGES = ("world", "raycast", "agents", "returns", "write")
@@ -69,21 +70,23 @@ def throughput(profiles: list[str], frames: int, seed: int) -> dict[str, np.ndar
 
 
 def peer(seed: int, repeats: int = 5) -> None:
-    """Our cast (Embree first hit on THREADS threads + float64 plane distance) against
-    trimesh's intersects_location(multiple_hits=False) on one thread, same scene and beams."""
+    """Our cast (embreex first hit on THREADS threads + float64 plane distance) against
+    trimesh's intersects_location(multiple_hits=False) (embreex too, one thread), same scene and beams."""
     sim = SequenceSimulator(seed, 0, 200, SimulationConfig(profile="urban"))
     sim.sweep(150)
     scene, pose = sim.world.scene, sim.world_poses[150]
     local = sim.sensor.directions(sim.sensor.azimuths(0.0))[~sim.sensor.body_shadow]
     directions = local @ pose[:3, :3].T
     origins = np.broadcast_to(pose[:3, 3], directions.shape).copy()
+    mesh = to_trimesh(scene.part)
+    mesh.ray.intersects_first(origins[:1], directions[:1])  # build its BVH outside the timing
     ours, theirs = [], []
     for _ in range(repeats):
         t = time.perf_counter()
-        distance, _ = scene.cast(origins, directions)
+        distance, _, _ = scene.cast(origins, directions)
         ours.append(time.perf_counter() - t)
         t = time.perf_counter()
-        locations, index_ray, _ = scene.mesh.ray.intersects_location(origins, directions, multiple_hits=False)
+        locations, index_ray, _ = mesh.ray.intersects_location(origins, directions, multiple_hits=False)
         theirs.append(time.perf_counter() - t)
     reference = np.full(len(directions), np.inf)
     reference[index_ray] = np.linalg.norm(locations - origins[index_ray], axis=1)

@@ -200,7 +200,7 @@ def test_rolling_sweeps_keep_per_point_times_and_the_distortion(tmp_path):
     def residual(points):  # distance along the beam from the reference pose to the surface
         distance = np.linalg.norm(points, axis=1)
         world_direction = points @ reference[:3, :3].T / distance[:, None]
-        surface, _ = sim.world.scene.cast(reference[:3, 3], world_direction)
+        surface, _, _ = sim.world.scene.cast(reference[:3, 3], world_direction)
         return np.median(np.abs(surface - distance))
     assert residual(deskewed[behind]) < 0.03  # range noise
     assert residual(raw.points[behind, :3].astype(np.float64)) > 0.15

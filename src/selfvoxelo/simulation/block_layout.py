@@ -30,6 +30,8 @@ STRIP_PROFILES = {
 PROFILE_NAMES = tuple(STRIP_PROFILES)
 EMBANKMENT_RAMP = (1.5, 9.0)  # metres inside the road edge where the side slope starts, and its width
 SINK = 1.0  # metres buildings reach below their ground point, so slopes never show a gap
+DASH = (3.0, 9.0)  # town lane lines: 3 m of paint every 9 m
+HIGHWAY_DASH = (6.0, 18.0)
 
 
 class Columns:
@@ -73,13 +75,16 @@ class BlockLayout:
     i: int
     j: int
     style: DistrictStyle
+    cell: tuple[float, float, float, float]  # u0, u1, v0, v1 of the grid cell (road centre lines)
     rect: tuple[float, float, float, float]  # u0, u1, v0, v1 of the curb (or asphalt edge) rectangle
     curb_height: float
+    sidewalks: tuple[float, float, float, float]  # widths along the sides S, E, N, W (towns)
     boxes: dict = field(default_factory=dict)
     cylinders: dict = field(default_factory=dict)
     blobs: dict = field(default_factory=dict)
     strips: dict = field(default_factory=dict)
     cars: dict = field(default_factory=dict)
+    markings: dict = field(default_factory=dict)  # painted lines: axis, cross, start, end, width
 
 
 def block_rect(grid: RoadGrid, i, j) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -139,6 +144,7 @@ class _BlockBuilder:
             Side(np.array([u0, v1]), np.array([0.0, -1.0]), np.array([1.0, 0.0]), v1 - v0, sec(AXIS_U, i), AXIS_U, i),
         ]
         self.boxes, self.cylinders, self.blobs, self.strips, self.cars = Columns(), Columns(), Columns(), Columns(), Columns()
+        self.markings = Columns()
         self.blob_count = 0
 
     # --- object helpers (grid coordinates; z above the local ground) ------------------------------
@@ -208,8 +214,13 @@ class _BlockBuilder:
         if style.curbs and style.yard_trees > 0:
             self.backyards()
         self.median_barriers()
-        return BlockLayout(self.i, self.j, style, self.rect, self.curb_height, self.boxes.arrays(),
-                           self.cylinders.arrays(), self.blobs.arrays(), self.strips.arrays(), self.cars.arrays())
+        self.road_markings()
+        cell = (float(self.grid.line_position(AXIS_U, self.i)), float(self.grid.line_position(AXIS_U, self.i + 1)),
+                float(self.grid.line_position(AXIS_V, self.j)), float(self.grid.line_position(AXIS_V, self.j + 1)))
+        return BlockLayout(self.i, self.j, style, cell, self.rect, self.curb_height,
+                           tuple(float(side.section.sidewalk) for side in self.sides), self.boxes.arrays(),
+                           self.cylinders.arrays(), self.blobs.arrays(), self.strips.arrays(), self.cars.arrays(),
+                           self.markings.arrays())
 
     def curb(self, side: Side) -> None:
         self.strip(side, 0.0, side.length, 0.0, 0.0, 1.0, self.curb_height, "curb", Material.CURB)
@@ -389,19 +400,54 @@ class _BlockBuilder:
             for a in np.arange(rng.uniform(5, 30), min(300.0, length), rng.uniform(40, 60)):
                 self.lamp(side, a, 2.0, 0.0)
 
-    def median_barriers(self) -> None:
-        """Highway medians of the block's south and west lines (each line segment has one owner)."""
+    def _owned_segments(self):
+        """The block's south and west line segments between the junctions (each has one owner):
+        (axis of the line, its index, along-axis of the strip, start, end)."""
         grid = self.grid
-        if not grid.profile.road.median_barrier:
+        for axis, line, cross_axis, first in ((AXIS_V, self.j, AXIS_U, self.i), (AXIS_U, self.i, AXIS_V, self.j)):
+            def junction(k):  # half-width of the crossing road
+                section = grid.section(cross_axis, k)
+                return max(float(section.curb_offset), float(section.shoulder_edge))
+            lo = float(grid.line_position(cross_axis, first)) + junction(first)
+            hi = float(grid.line_position(cross_axis, first + 1)) - junction(first + 1)
+            yield axis, line, 0 if axis == AXIS_V else 1, lo, hi
+
+    def road_markings(self) -> None:
+        """Centre lines, lane lines (dashed) and edge lines (solid) of the owned segments."""
+        for axis, line, run_axis, lo, hi in self._owned_segments():
+            section = self.grid.section(axis, line)
+            lo, hi = lo + 1.0, hi - 1.0
+            if not bool(section.markings) or hi - lo < 2.0:
+                continue
+            centre = float(self.grid.line_position(axis, line))
+            median, lanes, lane_w = float(section.median), int(section.lanes), float(section.lane_width)
+            highway = median > 0
+            on, period = HIGHWAY_DASH if highway else DASH
+            paint = [] if highway else [(0.0, True)]
+            for k in range(1, lanes):
+                paint += [(s * (median / 2 + k * lane_w), True) for s in (-1, 1)]
+            if highway:
+                paint += [(s * (median / 2 + 0.15), False) for s in (-1, 1)]
+            if highway or lanes > 1:
+                paint += [(s * (median / 2 + lanes * lane_w + 0.15), False) for s in (-1, 1)]
+            for lateral, dashed in paint:
+                width = 0.15 if dashed else 0.2
+                if dashed:  # dashes in phase along the whole line
+                    for start in np.arange(np.ceil(lo / period) * period, hi, period):
+                        self.markings.add(axis=run_axis, cross=centre + lateral, start=start, end=min(start + on, hi),
+                                          width=width)
+                else:
+                    self.markings.add(axis=run_axis, cross=centre + lateral, start=lo, end=hi, width=width)
+
+    def median_barriers(self) -> None:
+        """Highway medians of the block's south and west line segments."""
+        if not self.grid.profile.road.median_barrier:
             return
-        for axis, line, cross_lo, cross_hi in ((AXIS_V, self.j, AXIS_U, self.i), (AXIS_U, self.i, AXIS_V, self.j)):
-            lo = float(grid.line_position(cross_lo, cross_hi)) + float(grid.section(cross_lo, cross_hi).shoulder_edge) + 8.0
-            hi = float(grid.line_position(cross_lo, cross_hi + 1)) - float(grid.section(cross_lo, cross_hi + 1).shoulder_edge) - 8.0
-            across = float(grid.line_position(axis, line))
-            run_axis = 0 if axis == AXIS_V else 1
+        for axis, line, run_axis, lo, hi in self._owned_segments():
+            lo, hi = lo + 8.0, hi - 8.0  # a gap at junctions
             if hi - lo > 1.0:
-                self.strips.add(axis=run_axis, cross=across, start=lo, end=hi, z=0.0, thickness=0.6,
-                                height=0.85, profile=PROFILE_NAMES.index("barrier"),
+                self.strips.add(axis=run_axis, cross=float(self.grid.line_position(axis, line)), start=lo, end=hi, z=0.0,
+                                thickness=0.6, height=0.85, profile=PROFILE_NAMES.index("barrier"),
                                 material=int(Material.CONCRETE), albedo=float(albedo(Material.CONCRETE, self.rng.random())))
 
 

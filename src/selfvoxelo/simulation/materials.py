@@ -3,7 +3,7 @@
 A material sets the physics (`Response`: diffuse, vegetation that the beam penetrates, glass that
 mostly swallows it, retro-reflectors that shine whatever the angle) and a typical albedo range;
 labels follow SemanticKITTI's ids so label files read in its tools. Ground and sidewalk faces get
-their final material per hit (asphalt, lane marking, grass...) from `surface_texture`.
+facades get glass per hit where a window is (`returns.window_texture`).
 """
 
 from __future__ import annotations
@@ -51,33 +51,29 @@ MOVING_LABELS = (Label.MOVING_CAR, Label.MOVING_BICYCLIST, Label.MOVING_PERSON, 
 
 
 class Material(enum.IntEnum):
-    GROUND = 0  # road-level surface: asphalt, markings or grass, decided per hit
-    SLAB = 1  # top of a raised block: sidewalk paving or lawn, decided per hit
-    CURB = 2
-    FACADE = 3  # walls with windows, decided per hit
-    ROOF = 4
-    WALL = 5
-    FENCE = 6
-    FOLIAGE = 7
-    TRUNK = 8
-    POLE = 9
-    SIGN = 10
-    CAR_PAINT = 11
-    GLASS = 12
-    GUARD_RAIL = 13
-    CONCRETE = 14
-    CLOTHING = 15
-    TIRE = 16
-    ASPHALT = 17
-    MARKING = 18
-    GRASS = 19
-    PAVING = 20
+    ASPHALT = 0
+    MARKING = 1
+    GRASS = 2
+    PAVING = 3
+    CURB = 4
+    FACADE = 5  # walls with windows, decided per hit
+    ROOF = 6
+    WALL = 7
+    FENCE = 8
+    FOLIAGE = 9
+    TRUNK = 10
+    POLE = 11
+    SIGN = 12
+    CAR_PAINT = 13
+    GLASS = 14
+    GUARD_RAIL = 15
+    CONCRETE = 16
+    CLOTHING = 17
+    TIRE = 18
 
 
 # material -> (response, albedo low, albedo high, label)
 _TABLE: dict[Material, tuple[Response, float, float, Label]] = {
-    Material.GROUND: (Response.DIFFUSE, 0.24, 0.36, Label.ROAD),
-    Material.SLAB: (Response.DIFFUSE, 0.3, 0.45, Label.SIDEWALK),
     Material.CURB: (Response.DIFFUSE, 0.32, 0.5, Label.SIDEWALK),
     Material.FACADE: (Response.DIFFUSE, 0.25, 0.6, Label.BUILDING),
     Material.ROOF: (Response.DIFFUSE, 0.15, 0.35, Label.BUILDING),
@@ -99,7 +95,7 @@ _TABLE: dict[Material, tuple[Response, float, float, Label]] = {
     Material.PAVING: (Response.DIFFUSE, 0.3, 0.45, Label.SIDEWALK),
 }
 
-RESPONSE = np.array([_TABLE[m][0] for m in Material], dtype=np.uint8)
+RESPONSE = np.array([_TABLE[m][0] for m in Material], dtype=np.uint8)  # tables indexed by material id
 ALBEDO_RANGE = np.array([[_TABLE[m][1], _TABLE[m][2]] for m in Material], dtype=np.float32)
 LABEL = np.array([_TABLE[m][3] for m in Material], dtype=np.uint16)
 

@@ -1,8 +1,8 @@
 """Triangle meshes of the simple shapes a town is made of, built for many instances at once.
 
 Every builder takes arrays of instance parameters in world coordinates and returns one `MeshPart`:
-vertices, faces and per-face attributes (material, albedo, label, instance id and a small
-surface frame: the window pattern of facades, the map back to grid coordinates of ground patches). Boxes may taper towards the top (a ridge roof is a box whose
+vertices, faces and per-face attributes (material, albedo, label, instance id and, for facades,
+the frame of their window pattern). Boxes may taper towards the top (a ridge roof is a box whose
 top shrinks to a line); cylinders are n-gon prisms; blobs are icospheres with a per-vertex radial
 noise (canopies, bushes); strips sweep a 2D profile along a polyline (curbs, walls, rails);
 height fields cover ground patches.
@@ -15,12 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from .materials import LABEL, Material
+from .materials import LABEL
 
 _BOX_FACES = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7],
                        [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]])
 _BOX_CORNERS = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
-SURFACE_FIELDS = 6
+WINDOW_FIELDS = 6  # tangent x, tangent y, along offset, base z, floor height, bay width
 
 
 @dataclass
@@ -31,15 +31,14 @@ class MeshPart:
     albedo: np.ndarray  # [F] float32
     label: np.ndarray  # [F] uint16 (SemanticKITTI)
     instance: np.ndarray  # [F] uint16 (0: none)
-    # [F, 6] float32 surface frame. Facades: window pattern (tangent x, tangent y, along offset,
-    # base z, floor height, bay width; floor height 0: no windows). Ground patches: the face's
-    # affine map from world (x, y) to grid (u, v): u = s0 x + s1 y + s2, v = s3 x + s4 y + s5.
-    surface: np.ndarray
+    # [F, 6] float32 window pattern of facades: tangent x, tangent y, along offset, base z,
+    # floor height, bay width (floor height 0: no windows)
+    windows: np.ndarray
 
     @staticmethod
     def empty() -> "MeshPart":
         return MeshPart(np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, np.uint8), np.zeros(0, np.float32),
-                        np.zeros(0, np.uint16), np.zeros(0, np.uint16), np.zeros((0, SURFACE_FIELDS), np.float32))
+                        np.zeros(0, np.uint16), np.zeros(0, np.uint16), np.zeros((0, WINDOW_FIELDS), np.float32))
 
     @property
     def triangle_count(self) -> int:
@@ -58,7 +57,7 @@ class MeshPart:
             albedo=np.concatenate([p.albedo for p in parts]),
             label=np.concatenate([p.label for p in parts]),
             instance=np.concatenate([p.instance for p in parts]),
-            surface=np.concatenate([p.surface for p in parts]))
+            windows=np.concatenate([p.windows for p in parts]))
 
     def without_degenerate_faces(self) -> "MeshPart":
         tri = self.vertices[self.faces]
@@ -67,7 +66,7 @@ class MeshPart:
         if keep.all():
             return self
         return MeshPart(self.vertices, self.faces[keep], self.material[keep], self.albedo[keep], self.label[keep],
-                        self.instance[keep], self.surface[keep])
+                        self.instance[keep], self.windows[keep])
 
 
 def _attributes(count: int, per_instance_faces: int, material, albedo, label=None, instance=None):
@@ -110,7 +109,7 @@ def boxes(centre: np.ndarray, z_base: np.ndarray, size: np.ndarray, yaw: np.ndar
     vertices = np.concatenate([xy, z[..., None]], axis=-1).reshape(-1, 3)
     faces = (_BOX_FACES[None] + 8 * np.arange(n)[:, None, None]).reshape(-1, 3)
     mat, alb, lab, inst = _attributes(n, 12, material, albedo, label, instance)
-    windows = np.zeros((n, 12, SURFACE_FIELDS), np.float32)
+    windows = np.zeros((n, 12, WINDOW_FIELDS), np.float32)
     floor_height = np.broadcast_to(np.asarray(floor_height, dtype=np.float64), (n,))
     if np.any(floor_height > 0):
         corners = xy[:, :4]
@@ -122,7 +121,7 @@ def boxes(centre: np.ndarray, z_base: np.ndarray, size: np.ndarray, yaw: np.ndar
                          np.repeat(floor_height[:, None], 4, 1),
                          np.repeat(np.broadcast_to(np.asarray(bay_width, np.float64), (n,))[:, None], 4, 1)], axis=-1)
         windows[:, 4:] = np.repeat(side, 2, axis=1) * (floor_height[:, None, None] > 0)
-    return MeshPart(vertices, faces, mat, alb, lab, inst, windows.reshape(-1, SURFACE_FIELDS)).without_degenerate_faces()
+    return MeshPart(vertices, faces, mat, alb, lab, inst, windows.reshape(-1, WINDOW_FIELDS)).without_degenerate_faces()
 
 
 def cylinders(centre: np.ndarray, z_base: np.ndarray, radius: np.ndarray, height: np.ndarray, material, albedo,
@@ -148,7 +147,7 @@ def cylinders(centre: np.ndarray, z_base: np.ndarray, radius: np.ndarray, height
     template = np.concatenate([side_faces, cap])
     faces = (template[None] + 2 * sides * np.arange(n)[:, None, None]).reshape(-1, 3)
     mat, alb, lab, inst = _attributes(n, len(template), material, albedo, label, instance)
-    return MeshPart(vertices, faces, mat, alb, lab, inst, np.zeros((len(faces), SURFACE_FIELDS), np.float32))
+    return MeshPart(vertices, faces, mat, alb, lab, inst, np.zeros((len(faces), WINDOW_FIELDS), np.float32))
 
 
 _SPHERES: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -177,7 +176,7 @@ def blobs(centre: np.ndarray, z_centre: np.ndarray, radii: np.ndarray, radial_no
     vertices = (local + origin[:, None, :]).reshape(-1, 3)
     faces = (template[None] + len(unit) * np.arange(n)[:, None, None]).reshape(-1, 3)
     mat, alb, lab, inst = _attributes(n, len(template), material, albedo, label, instance)
-    return MeshPart(vertices, faces, mat, alb, lab, inst, np.zeros((len(faces), SURFACE_FIELDS), np.float32))
+    return MeshPart(vertices, faces, mat, alb, lab, inst, np.zeros((len(faces), WINDOW_FIELDS), np.float32))
 
 
 def sphere_vertex_count(subdivisions: int) -> int:
@@ -203,13 +202,12 @@ def strip(points_xy: np.ndarray, ground_z: np.ndarray, normals_xy: np.ndarray, p
         faces.append(np.concatenate([np.stack([i00, i10, i11], -1), np.stack([i00, i11, i01], -1)], axis=0).reshape(-1, 3))
     faces = np.concatenate(faces)
     mat, alb, lab, inst = _attributes(1, len(faces), material, albedo, label)
-    return MeshPart(vertices, faces, mat, alb, lab, inst, np.zeros((len(faces), SURFACE_FIELDS), np.float32))
+    return MeshPart(vertices, faces, mat, alb, lab, inst, np.zeros((len(faces), WINDOW_FIELDS), np.float32))
 
 
-def height_field(x: np.ndarray, y: np.ndarray, z: np.ndarray, material, albedo, label=None,
-                 grid_uv: tuple[np.ndarray, np.ndarray] | None = None) -> MeshPart:
-    """A ground patch from [a, b] grids of vertex coordinates; with the vertices' grid coordinates
-    `grid_uv`, each face carries its affine map world -> grid (exact within the triangle)."""
+def height_field(x: np.ndarray, y: np.ndarray, z: np.ndarray, material, albedo, label=None) -> MeshPart:
+    """A ground patch from [a, b] grids of vertex coordinates; faces are ordered quad by quad, the
+    first triangle of every quad first, then the second ones."""
     a, b = x.shape
     if a < 2 or b < 2:
         return MeshPart.empty()
@@ -218,19 +216,7 @@ def height_field(x: np.ndarray, y: np.ndarray, z: np.ndarray, material, albedo, 
     q00, q01, q10, q11 = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
     faces = np.concatenate([np.stack([q00, q10, q11], 1), np.stack([q00, q11, q01], 1)])
     mat, alb, lab, inst = _attributes(1, len(faces), material, albedo, label)
-    surface = np.zeros((len(faces), SURFACE_FIELDS), np.float32)
-    if grid_uv is not None:
-        surface[:] = affine_maps(vertices[faces, :2], np.stack(grid_uv, -1).reshape(-1, 2)[faces])
-    return MeshPart(vertices, faces, mat, alb, lab, inst, surface)
-
-
-def affine_maps(world: np.ndarray, grid: np.ndarray) -> np.ndarray:
-    """Per triangle ([F, 3, 2] world xy, [F, 3, 2] grid uv) the affine map world -> grid, [F, 6]."""
-    e = np.stack([world[:, 1] - world[:, 0], world[:, 2] - world[:, 0]], -1)  # columns: edge vectors
-    g = np.stack([grid[:, 1] - grid[:, 0], grid[:, 2] - grid[:, 0]], -1)
-    A = g @ np.linalg.inv(e)
-    b = grid[:, 0] - np.einsum("fij,fj->fi", A, world[:, 0])
-    return np.concatenate([A[:, 0], b[:, 0:1], A[:, 1], b[:, 1:2]], 1)
+    return MeshPart(vertices, faces, mat, alb, lab, inst, np.zeros((len(faces), WINDOW_FIELDS), np.float32))
 
 
 def to_trimesh(part: MeshPart) -> trimesh.Trimesh:

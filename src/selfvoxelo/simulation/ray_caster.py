@@ -1,8 +1,9 @@
-"""Ray casting against a triangle mesh with Embree (through trimesh + embreex).
+"""Ray casting against a triangle mesh with Embree (embreex, the engine behind trimesh's fast rays).
 
-Embree gives the first triangle each ray hits; the distance is then computed in float64 from that
-triangle's plane (Embree works in float32). Rays are split over a small thread pool: embreex
-releases the GIL, so two cores cast twice as fast.
+Embree gives the first triangle each ray hits within a maximum distance; the distance is then
+computed in float64 from that triangle's plane (Embree works in float32, in coordinates centred
+on the scene so they stay small). Rays are split over a small thread pool: embreex releases the
+GIL, so two cores cast twice as fast.
 """
 
 from __future__ import annotations
@@ -14,10 +15,11 @@ import numpy as np
 import trimesh
 
 from ..errors import SelfVoxeLOError
-from .primitives import MeshPart, to_trimesh
+from .primitives import MeshPart
 
 THREADS = max(1, min(4, os.cpu_count() or 1))
 _POOL = ThreadPoolExecutor(THREADS, thread_name_prefix="raycast") if THREADS > 1 else None
+CHUNK = 8192  # fewer rays are cast on the calling thread
 
 
 def require_embree() -> None:
@@ -33,41 +35,56 @@ class RayScene:
         self.empty = part.triangle_count == 0
         if self.empty:
             return
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
         triangles = part.vertices[part.faces]
         normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
         self.normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
         self.plane = (self.normals * triangles[:, 0]).sum(1)
-        self.mesh = to_trimesh(part)
-        self.mesh.ray.intersects_first(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]))  # build the BVH now
+        self.centre = part.vertices.mean(0)
+        self.scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(scene=self.scene, vertices=(part.vertices - self.centre).astype(np.float32),
+                     indices=part.faces.astype(np.int32))
+        self.scene.run(np.zeros((1, 3), np.float32), np.array([[0.0, 0.0, 1.0]], np.float32))  # commit (builds the BVH)
 
     @property
     def triangle_count(self) -> int:
         return self.part.triangle_count
 
-    def _first(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
-        return self.mesh.ray.intersects_first(origins, directions)
+    def _first(self, origins: np.ndarray, directions: np.ndarray, reach: np.ndarray) -> np.ndarray:
+        return self.scene.run(origins, directions, dists=reach)
 
-    def cast(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Distance along unit `directions` to the first hit (inf where none) and the face (-1)."""
+    def cast(self, origins: np.ndarray, directions: np.ndarray, max_distance: float = np.inf
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distance along unit `directions` to the first hit within `max_distance` (inf where none),
+        the face hit (-1) and the cosine of the incidence angle (0 where none)."""
         n = len(directions)
-        origins = np.broadcast_to(np.asarray(origins, dtype=np.float64), (n, 3))
         if self.empty or n == 0:
-            return np.full(n, np.inf), np.full(n, -1, dtype=np.int64)
-        if _POOL is None or n < 4096:
-            face = self._first(origins, directions)
+            return np.full(n, np.inf), np.full(n, -1, dtype=np.int64), np.zeros(n)
+        origins = np.asarray(origins, dtype=np.float64)
+        local_origins = np.ascontiguousarray(np.broadcast_to((origins - self.centre).astype(np.float32), (n, 3)))
+        local_directions = np.ascontiguousarray(directions, dtype=np.float32)
+        reach = np.full(n, min(max_distance, 1e30), dtype=np.float32)
+        if _POOL is None or n < 2 * CHUNK:
+            face = self._first(local_origins, local_directions, reach)
         else:
             bounds = np.linspace(0, n, THREADS + 1).astype(int)
-            chunks = [(origins[a:b], directions[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
+            chunks = [(local_origins[a:b], local_directions[a:b], reach[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
             face = np.concatenate(list(_POOL.map(lambda c: self._first(*c), chunks)))
         face = np.asarray(face, dtype=np.int64)
-        hit = face >= 0
-        distance = np.full(n, np.inf)
+        hit = np.flatnonzero(face >= 0)
         f = face[hit]
         normal = self.normals[f]
-        denominator = (normal * directions[hit]).sum(1)
+        d = directions[hit]
+        denominator = np.einsum("ij,ij->i", normal, d)
+        o = origins if origins.ndim == 1 else origins[hit]
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = (self.plane[f] - (normal * origins[hit]).sum(1)) / denominator
-        t = np.where(np.isfinite(t) & (t > 0), t, np.inf)
-        distance[hit] = t
-        face[~np.isfinite(distance)] = -1
-        return distance, face
+            t = (self.plane[f] - (normal @ o if origins.ndim == 1 else np.einsum("ij,ij->i", normal, o))) / denominator
+        good = np.isfinite(t) & (t > 0)
+        distance = np.full(n, np.inf)
+        distance[hit[good]] = t[good]
+        cos = np.zeros(n)
+        cos[hit[good]] = np.abs(denominator[good])
+        face[hit[~good]] = -1
+        return distance, face, cos

@@ -67,7 +67,8 @@ def _between(u: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
     return bounds[0] + u * (bounds[1] - bounds[0])
 
 
-UNIQUE_ABOVE = 64  # look-ups over more indices than this hash each distinct index once
+UNIQUE_ABOVE = 64  # look-ups over more blocks than this hash each distinct block once
+LINE_CACHE = 100_000  # remembered grid lines per axis (a few hundred bytes each)
 
 
 def unique_inverse(index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -87,33 +88,7 @@ def unique_inverse(index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return present + low, table[shifted]
 
 
-def _per_unique(index: np.ndarray, compute):
-    """`compute(index)` evaluated once per distinct index (hits of a sweep share a few lines)."""
-    if index.size <= UNIQUE_ABOVE:
-        return compute(index)
-    unique, inverse = unique_inverse(index)
-    result = compute(unique)
-    inverse = inverse.reshape(index.shape)
-    return result.take(inverse) if isinstance(result, CrossSection) else result[inverse]
-
-
-class LineTable:
-    """The lines of one axis around many coordinates (the hits of a sweep span a few blocks), in
-    small tables: positions, cross-sections, and for each coordinate the table index `cell` of the
-    line below it. Table index t is grid line `first + t`."""
-
-    def __init__(self, grid: "RoadGrid", axis: int, coords: np.ndarray):
-        base = np.floor(coords / grid.spacing[axis]).astype(np.int64)
-        self.first = int(base.min()) - 1 if base.size else 0
-        count = (int(base.max()) - self.first + 3) if base.size else 3
-        lines = self.first + np.arange(count)
-        self.position = grid.line_position(axis, lines)
-        self.section = grid.section(axis, lines)
-        local = base - self.first  # >= 1; the line below is local - 1, local or local + 1
-        self.cell = local - 1 + (self.position[local] <= coords) + (self.position[local + 1] <= coords)
-
-    def field(self, name: str, table_index: np.ndarray) -> np.ndarray:
-        return np.asarray(getattr(self.section, name))[table_index]
+_SECTION_FIELDS = tuple(CrossSection.__dataclass_fields__)
 
 
 class RoadGrid:
@@ -130,6 +105,7 @@ class RoadGrid:
         self.district_angles = rng.uniform(0.0, np.pi, 2)
         self.district_phases = rng.uniform(0.0, 2.0 * np.pi, 2)
         self.districts: tuple[DistrictStyle, ...] = tuple(DISTRICTS[name] for name in profile.districts)
+        self._line_cache: tuple[dict, dict] = ({}, {})
 
     # --- grid lines -------------------------------------------------------------------------
     def _hash(self, channel: int, *indices) -> np.ndarray:
@@ -143,11 +119,25 @@ class RoadGrid:
             for a in (AXIS_U, AXIS_V):
                 out[axis == a] = self.line_position(a, index[axis == a])
             return out
+        return self._line_rows(int(axis), index)[..., 0]
 
-        def compute(idx):
-            jitter = (2.0 * self._hash(1, int(axis), idx) - 1.0) * self.profile.line_jitter
-            return (idx + jitter) * self.spacing[int(axis)]
-        return _per_unique(index, compute)
+    def _line_rows(self, axis: int, index: np.ndarray) -> np.ndarray:
+        """[..., 1 + fields] rows (position, then the cross-section fields) of lines `index`,
+        hashed once per line and remembered: sweeps ask about the same few lines again and again."""
+        unique, inverse = unique_inverse(index)
+        cache = self._line_cache[axis]
+        missing = [k for k in unique.tolist() if k not in cache]
+        if missing:
+            if len(cache) > LINE_CACHE:
+                cache.clear()
+            fresh = np.asarray(missing, dtype=np.int64)
+            jitter = (2.0 * self._hash(1, axis, fresh) - 1.0) * self.profile.line_jitter
+            section = self._section(axis, fresh)
+            rows = np.stack([(fresh + jitter) * self.spacing[axis]]
+                            + [np.asarray(getattr(section, name), dtype=np.float64) for name in _SECTION_FIELDS], 1)
+            cache.update(zip(missing, rows))
+        table = np.stack([cache[k] for k in unique.tolist()]) if len(unique) else np.zeros((0, 1 + len(_SECTION_FIELDS)))
+        return table[inverse].reshape(index.shape + (table.shape[1],))
 
     def cell_index(self, axis: int, coord) -> np.ndarray:
         """The i with U_i <= coord < U_{i+1} (jitter below half a block keeps it among 3 candidates)."""
@@ -162,7 +152,12 @@ class RoadGrid:
         return index
 
     def section(self, axis: int, index) -> CrossSection:
-        return _per_unique(np.asarray(index, dtype=np.int64), lambda idx: self._section(axis, idx))
+        rows = self._line_rows(axis, np.asarray(index, dtype=np.int64))
+        fields = {name: rows[..., 1 + k] for k, name in enumerate(_SECTION_FIELDS)}
+        fields["lanes"] = fields["lanes"].astype(np.int64)
+        fields["parking"] = fields["parking"] > 0.5
+        fields["markings"] = fields["markings"] > 0.5
+        return CrossSection(**fields)
 
     def _section(self, axis: int, index: np.ndarray) -> CrossSection:
         road = self.profile.road

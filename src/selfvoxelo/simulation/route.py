@@ -16,7 +16,7 @@ import numpy as np
 
 from .profiles import Profile
 from .random_streams import Stream, generator
-from .road_grid import AXIS_U, AXIS_V, RoadGrid
+from .road_grid import AXIS_V, RoadGrid
 
 STEP = 0.25  # metres between path samples (grid coordinates)
 LANE_CHANGE_LENGTH = (40.0, 70.0)

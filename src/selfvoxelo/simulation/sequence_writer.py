@@ -64,8 +64,7 @@ class SequenceSummary:
     mean_points: float
     path_length: float
     seconds: float
-    stage_seconds: dict[str, float]  # totals
-    sweep_stages: list[dict[str, float]]  # seconds per stage of each (recent) sweep
+    sweep_stages: list[dict[str, float]]  # seconds per stage of each sweep (a few floats each)
 
 
 def sequence_folder(root: Path, name: str) -> Path:
@@ -94,8 +93,9 @@ def _save_npy(path: Path, array: np.ndarray) -> None:
 
 
 def write_sequence(root: Path, name: str, frames: int, seed: int, config: SimulationConfig, overwrite: bool = False,
-                   labels: bool = False, progress: Callable[[int], None] | None = None) -> SequenceSummary:
-    """Simulate sequence `name` (digits) and write it under `root`."""
+                   labels: bool = False, progress: Callable[[int], None] | None = None,
+                   workers: int = 2) -> SequenceSummary:
+    """Simulate sequence `name` (digits) and write it under `root` (`workers` sweeps in flight)."""
     start = time.perf_counter()
     simulator = SequenceSimulator(seed, int(name), frames, config)
     writer = KittiWriter(root, name, KITTI_TR, KITTI_PROJECTIONS, overwrite=overwrite)
@@ -103,17 +103,15 @@ def write_sequence(root: Path, name: str, frames: int, seed: int, config: Simula
     times_dir, labels_dir = folder / POINT_TIMES, folder / LABELS
     _clear(times_dir, "*.npy")
     _clear(labels_dir, "*.label")
-    clock = simulator.clock
-    total_points = 0
-    for index in range(frames):
-        sweep = simulator.sweep(index)
-        clock.start()
+    total_points, stage_records = 0, []
+    for index, sweep in enumerate(simulator.sweeps(workers=workers)):
+        started = time.perf_counter()
         writer.add(sweep.points, float(simulator.times[index]), sweep.pose)
         if config.sensor.rolling:
             atomic.write_with(times_dir / f"{index:06d}.npy", lambda tmp: _save_npy(tmp, sweep.times))
         if labels:
             atomic.write_with(labels_dir / f"{index:06d}.label", lambda tmp: sweep.labels.tofile(tmp))
-        clock.lap("write")
+        stage_records.append({**sweep.stages, "write": time.perf_counter() - started})
         total_points += len(sweep.points)
         if progress:
             progress(1)
@@ -121,5 +119,4 @@ def write_sequence(root: Path, name: str, frames: int, seed: int, config: Simula
     positions = simulator.poses[:, :3, 3]
     return SequenceSummary(name=name, frames=frames, mean_points=total_points / frames,
                            path_length=float(np.linalg.norm(np.diff(positions, axis=0), axis=1).sum()),
-                           seconds=time.perf_counter() - start, stage_seconds=dict(clock.seconds),
-                           sweep_stages=[dict(record) for record in clock.sweeps])
+                           seconds=time.perf_counter() - start, sweep_stages=stage_records)

@@ -14,21 +14,23 @@ per-point times are returned.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import defaultdict, deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Iterator
 
 import numpy as np
 
 from ..errors import ConfigError
 from ..geometry import inverse_pose
 from .agents import AgentSet
-from .primitives import MeshPart
 from .profiles import PROFILES
 from .materials import Material
 from .random_streams import Stream, generator
 from .ray_caster import RayScene, require_embree
-from .returns import Hits, apply_textures, measure
+from .returns import Hits, measure, window_texture
 from .road_grid import RoadGrid
 from .route import build_route
 from .sensor import Hdl64, SensorConfig, wrap_angle
@@ -39,7 +41,6 @@ from .trajectory import Trajectory
 FRAME_RATE = 10.0
 ROUTE_MARGIN = 400.0  # metres of route beyond the farthest the car can drive in the sequence
 AGENT_ELEVATION_MARGIN = np.radians(4.0)  # body pitch and roll tilt the beams
-TEXTURED = (Material.GROUND, Material.SLAB, Material.FACADE)
 
 
 @dataclass(frozen=True)
@@ -68,28 +69,19 @@ class Sweep:
     times: np.ndarray  # float32 [N]: firing time relative to the sweep's reference time (s)
     labels: np.ndarray  # uint32 [N]: SemanticKITTI label | instance << 16
     pose: np.ndarray  # 4x4 LiDAR pose in the sequence frame (first sweep: identity)
+    stages: dict[str, float] = field(default_factory=dict)  # seconds spent per stage
 
 
 class StageClock:
-    """Wall time per named stage: totals, and one record per recent sweep (`sweeps`, bounded)."""
+    """Wall time per named stage of one sweep."""
 
-    def __init__(self, keep: int = 10000):
+    def __init__(self):
         self.seconds: dict[str, float] = defaultdict(float)
-        self.sweeps: deque[dict[str, float]] = deque(maxlen=keep)
-        self._last = time.perf_counter()
-
-    def new_sweep(self) -> None:
-        self.sweeps.append(defaultdict(float))
-        self.start()
-
-    def start(self) -> None:
         self._last = time.perf_counter()
 
     def lap(self, stage: str) -> None:
         now = time.perf_counter()
         self.seconds[stage] += now - self._last
-        if self.sweeps:
-            self.sweeps[-1][stage] += now - self._last
         self._last = now
 
 
@@ -116,7 +108,7 @@ class SequenceSimulator:
         self.world_poses = self.trajectory.poses(self.times)
         self.origin = self.world_poses[0]
         self.poses = inverse_pose(self.origin) @ self.world_poses  # the sequence frame: first sweep at identity
-        self.clock = StageClock()
+        self._world_lock = threading.Lock()  # sweeps may render in parallel; the tiled world is shared
 
     def __len__(self) -> int:
         return self.frames
@@ -125,8 +117,7 @@ class SequenceSimulator:
     def sweep(self, index: int) -> Sweep:
         if not 0 <= index < self.frames:
             raise IndexError(f"sweep {index} out of range for {self.frames} sweeps")
-        clock, sensor, config = self.clock, self.sensor, self.config.sensor
-        clock.new_sweep()
+        clock, sensor, config = StageClock(), self.sensor, self.config.sensor
         rng = generator(self.seed, self.sequence, Stream.SWEEP, index)
         t_ref = self.times[index]
         azimuths = sensor.azimuths(rng.random())
@@ -141,11 +132,11 @@ class SequenceSimulator:
             origins = column_poses[columns, :3, 3]
         else:
             directions = local[lasers, columns] @ reference[:3, :3].T
-            origins = np.broadcast_to(reference[:3, 3], directions.shape)
+            origins = reference[:3, 3]  # one origin for every beam
         static = self.world.scene_at(reference[0, 3], reference[1, 3])
         clock.lap("world")
 
-        distance, face = static.cast(origins, directions)
+        distance, face, cos = static.cast(origins, directions, config.max_range + 1.0)
         clock.lap("raycast")
         agent_scene, agent_rays = self._agents_scene(reference, t_ref, live)
         clock.lap("agents")
@@ -153,16 +144,18 @@ class SequenceSimulator:
         agent_face = np.full(len(distance), -1, dtype=np.int64)
         if agent_rays is not None:
             pick = np.flatnonzero(agent_rays[lasers, columns])
-            d_agent, f_agent = agent_scene.cast(origins[pick], directions[pick])
+            d_agent, f_agent, cos_agent = agent_scene.cast(origins if origins.ndim == 1 else origins[pick],
+                                                           directions[pick], config.max_range + 1.0)
             nearer = d_agent < distance[pick]
             distance[pick[nearer]] = d_agent[nearer]
+            cos[pick[nearer]] = cos_agent[nearer]
             from_agent[pick[nearer]] = True
             agent_face[pick[nearer]] = f_agent[nearer]
         clock.lap("raycast")
 
         hit = np.isfinite(distance)
-        hits = self._hits(static, agent_scene, face, agent_face, from_agent, hit, origins, directions, distance)
-        apply_textures(self.grid, hits)
+        hits = self._hits(static, agent_scene, face, agent_face, from_agent, hit, origins, directions, distance, cos)
+        window_texture(hits)
         seen, measured, reflectance = measure(hits, config, rng)
         keep = np.flatnonzero(hit)[seen]  # ray indices in KITTI order (laser-major, then azimuth)
         ray_l, ray_c = lasers[keep], columns[keep]
@@ -172,7 +165,23 @@ class SequenceSimulator:
         labels = hits.label[seen].astype(np.uint32) | (hits.instance[seen].astype(np.uint32) << 16)
         times = offsets[ray_c].astype(np.float32)
         clock.lap("returns")
-        return Sweep(points=points, times=times, labels=labels, pose=self.poses[index])
+        return Sweep(points=points, times=times, labels=labels, pose=self.poses[index], stages=dict(clock.seconds))
+
+    def sweeps(self, indices=None, workers: int = 2) -> Iterator[Sweep]:
+        """Sweeps in order, `workers` rendered at a time: one sweep's NumPy work runs while another's
+        beams are cast (both release the GIL); at most `workers` + 1 sweeps are held."""
+        indices = list(range(self.frames) if indices is None else indices)
+        if workers <= 1:
+            yield from (self.sweep(i) for i in indices)
+            return
+        with ThreadPoolExecutor(workers, thread_name_prefix="sweep") as pool:
+            pending = deque()
+            for i in indices:
+                pending.append(pool.submit(self.sweep, i))
+                if len(pending) > workers:
+                    yield pending.popleft().result()
+            while pending:
+                yield pending.popleft().result()
 
     def _agents_scene(self, reference: np.ndarray, t_ref: float, live: np.ndarray):
         """The agents in range as one small scene, each posed when the beams pass it, and the rays
@@ -206,25 +215,21 @@ class SequenceSimulator:
         return scene, mask & live
 
     def _hits(self, static: RayScene, agent_scene: RayScene | None, face, agent_face, from_agent, hit, origins,
-              directions, distance) -> Hits:
+              directions, distance, cos) -> Hits:
         idx = np.flatnonzero(hit)
         f = face[idx]
         agent_rows = np.flatnonzero(from_agent[idx])
         f[agent_rows] = 0  # gathered from the static scene first, overwritten below
         part = static.part
-        normal = static.normals[f]
         fields = {name: getattr(part, name)[f] for name in ("material", "albedo", "label", "instance")}
         if agent_scene is not None and len(agent_rows):
             fa = agent_face[idx[agent_rows]]
-            normal[agent_rows] = agent_scene.normals[fa]
             for name, values in fields.items():
                 values[agent_rows] = getattr(agent_scene.part, name)[fa]
-        # surface frames only where a texture reads them (agents have none)
-        textured = np.flatnonzero(np.isin(fields["material"], TEXTURED))
-        surface = np.zeros((len(idx), part.surface.shape[1]), np.float32)
-        surface[textured] = part.surface[f[textured]]
-        fields["surface"] = surface
+        # window patterns only for facades (agents have none)
+        facade = np.flatnonzero(fields["material"] == Material.FACADE)
+        windows = np.zeros((len(idx), part.windows.shape[1]), np.float32)
+        windows[facade] = part.windows[f[facade]]
         d = directions[idx]
-        cos = np.abs(np.einsum("ij,ij->i", normal, d))
-        point = origins[idx] + d * distance[idx][:, None]
-        return Hits(distance=distance[idx], cos_incidence=cos, point=point, **fields)
+        point = (origins if origins.ndim == 1 else origins[idx]) + d * distance[idx][:, None]
+        return Hits(distance=distance[idx], cos_incidence=cos[idx], point=point, windows=windows, **fields)

@@ -1,8 +1,10 @@
 """The static world, generated lazily in square tiles along the route, with bounded memory.
 
-A tile is a square of grid coordinates (`TILE_SIZE`). Its mesh holds the ground patch (with
-country embankments), the raised slabs and curbs of the blocks it overlaps, every object of those
-blocks anchored inside it, and the parts of strips (walls, rails, barriers) that cross it. Tiles
+A tile is a square of grid coordinates (`TILE_SIZE`). Its mesh holds the ground of the blocks it
+overlaps, cut to the square: asphalt strips, lane markings, raised sidewalks with curbs and paved
+or green block interiors in towns, grass with embankments in the country; every object of those
+blocks anchored inside it, and the parts of strips (walls, rails, barriers) that cross it. The
+ground is made of separate patches per surface, so every face has its final material. Tiles
 depend only on (seed, sequence, tile), never on the order they are built in.
 
 `TiledWorld` keeps one Embree scene of every tile within reach of the sensor plus a margin, and
@@ -18,8 +20,8 @@ from collections import OrderedDict
 import numpy as np
 
 from .block_layout import (PROFILE_NAMES, SINK, STRIP_PROFILES, BlockLayout, build_block, ground_offset)
-from .materials import Material
-from .primitives import MeshPart, blobs, boxes, cylinders, height_field, sphere_vertex_count, strip
+from .materials import LABEL, Material, albedo
+from .primitives import WINDOW_FIELDS, MeshPart, blobs, boxes, cylinders, height_field, sphere_vertex_count, strip
 from .random_streams import Stream, hash_uniform
 from .ray_caster import RayScene
 from .road_grid import AXIS_U, AXIS_V, RoadGrid
@@ -29,6 +31,7 @@ from .terrain import Terrain
 TILE_SIZE = 64.0
 GROUND_STEP = 8.0  # metres between ground vertices (the terrain bends over hundreds of metres)
 STRIP_STEP = 4.0
+MARKING_LIFT = 0.01  # paint lies just above the asphalt so beams find it first
 OBJECT_REACH = 25.0  # the farthest an object reaches beyond its anchor (long buildings)
 WARP_SLACK = 1.15  # grid distances may differ from world distances by the warp's stretch
 HYSTERESIS = 35.0  # metres the car drives before the scene is rebuilt
@@ -55,29 +58,51 @@ class TileBuilder:
         x, y = self.grid.to_world(u, v)
         return x, y, self.terrain.height(x, y) + ground_offset(self.grid, u, v)
 
-    def _patch(self, u0, u1, v0, v1, lift: float, material) -> MeshPart:
+    def _patch(self, rect, square, lift: float, material: Material, embankment: bool = False) -> MeshPart:
+        """A ground patch over rect ∩ square (grid coordinates), following the terrain, each face
+        with its own albedo (a patchwork of asphalt, paving or grass)."""
+        u0, u1 = max(rect[0], square[0]), min(rect[1], square[1])
+        v0, v1 = max(rect[2], square[2]), min(rect[3], square[3])
+        if u1 - u0 < 0.01 or v1 - v0 < 0.01:
+            return MeshPart.empty()
         nu = max(int(np.ceil((u1 - u0) / GROUND_STEP)), 1) + 1
         nv = max(int(np.ceil((v1 - v0) / GROUND_STEP)), 1) + 1
         u, v = np.meshgrid(np.linspace(u0, u1, nu), np.linspace(v0, v1, nv), indexing="ij")
-        x, y, z = self._ground_z(u, v)
-        return height_field(x, y, z + lift, material, 0.2, grid_uv=(u, v))
+        x, y = self.grid.to_world(u, v)
+        z = self.terrain.height(x, y) + (ground_offset(self.grid, u, v) if embankment else 0.0) + lift
+        part = height_field(x, y, z, material, 0.0)
+        centre_u = np.tile(0.5 * (u[:-1, :-1] + u[1:, 1:]).ravel(), 2)  # both triangles of each quad
+        centre_v = np.tile(0.5 * (v[:-1, :-1] + v[1:, 1:]).ravel(), 2)
+        shade = hash_uniform(self.grid.seed, self.grid.sequence, Stream.BLOCK, 4, int(material),
+                             np.floor(centre_u / 2.0), np.floor(centre_v / 2.0))
+        part.albedo[:] = albedo(material, shade)
+        return part
+
+    def _ground(self, layout: BlockLayout, square) -> list[MeshPart]:
+        """Asphalt around the block (the cell minus its rectangle, as four strips); inside it the
+        raised sidewalks and the paved or green interior of a town block, or the country's grass."""
+        cu0, cu1, cv0, cv1 = layout.cell
+        u0, u1, v0, v1 = layout.rect
+        road = [(cu0, cu1, cv0, v0), (cu0, cu1, v1, cv1), (cu0, u0, v0, v1), (u1, cu1, v0, v1)]
+        parts = [self._patch(r, square, 0.0, Material.ASPHALT) for r in road]
+        if not layout.style.curbs:
+            return parts + [self._patch(layout.rect, square, 0.0, Material.GRASS, embankment=True)]
+        s, e, n, w = layout.sidewalks
+        walks = [(u0, u1, v0, v0 + s), (u0, u1, v1 - n, v1), (u0, u0 + w, v0 + s, v1 - n), (u1 - e, u1, v0 + s, v1 - n)]
+        inner = Material.PAVING if layout.style.buildings == "facades" else Material.GRASS
+        parts += [self._patch(r, square, layout.curb_height, Material.PAVING) for r in walks]
+        return parts + [self._patch((u0 + w, u1 - e, v0 + s, v1 - n), square, layout.curb_height, inner)]
 
     def tile(self, ti: int, tj: int) -> MeshPart:
         grid = self.grid
         u0, v0 = ti * TILE_SIZE, tj * TILE_SIZE
-        u1, v1 = u0 + TILE_SIZE, v0 + TILE_SIZE
-        parts = [self._patch(u0, u1, v0, v1, 0.0, Material.GROUND)]
-        i_range = range(int(grid.cell_index(AXIS_U, u0)), int(grid.cell_index(AXIS_U, u1)) + 1)
-        j_range = range(int(grid.cell_index(AXIS_V, v0)), int(grid.cell_index(AXIS_V, v1)) + 1)
-        for i in i_range:
-            for j in j_range:
+        square = (u0, u0 + TILE_SIZE, v0, v0 + TILE_SIZE)
+        parts = []
+        for i in range(int(grid.cell_index(AXIS_U, square[0])), int(grid.cell_index(AXIS_U, square[1])) + 1):
+            for j in range(int(grid.cell_index(AXIS_V, square[2])), int(grid.cell_index(AXIS_V, square[3])) + 1):
                 layout = self.block(i, j)
-                bu0, bu1, bv0, bv1 = layout.rect
-                if layout.style.curbs:
-                    cu0, cu1, cv0, cv1 = max(bu0, u0), min(bu1, u1), max(bv0, v0), min(bv1, v1)
-                    if cu1 > cu0 and cv1 > cv0:
-                        parts.append(self._patch(cu0, cu1, cv0, cv1, layout.curb_height, Material.SLAB))
-                parts += self._objects(layout, (u0, u1, v0, v1))
+                parts += self._ground(layout, square)
+                parts += self._objects(layout, square)
         return MeshPart.concatenate(parts)
 
     def _anchored(self, columns: dict, square) -> dict:
@@ -125,7 +150,42 @@ class TileBuilder:
             parts.append(car_meshes(centre, z, grid.world_yaw(c["u"], c["v"], c["yaw"]), c["length"], c["width"],
                                     c["height"], c["albedo"]))
         parts += self._strips(layout, square)
+        parts.append(self._markings(layout, square))
         return parts
+
+    def _markings(self, layout: BlockLayout, square) -> MeshPart:
+        """Painted lines as flat ribbons just above the asphalt, cut into pieces of at most
+        GROUND_STEP so they follow the terrain and the bends."""
+        m = layout.markings
+        if not m:
+            return MeshPart.empty()
+        u0, u1, v0, v1 = square
+        along_u = m["axis"] == 0
+        start = np.maximum(m["start"], np.where(along_u, u0, v0))
+        end = np.minimum(m["end"], np.where(along_u, u1, v1))
+        inside = (end > start) & (m["cross"] >= np.where(along_u, v0, u0)) & (m["cross"] < np.where(along_u, v1, u1))
+        if not inside.any():
+            return MeshPart.empty()
+        start, end, cross, width, along_u = start[inside], end[inside], m["cross"][inside], m["width"][inside], along_u[inside]
+        pieces = np.maximum(np.ceil((end - start) / GROUND_STEP).astype(np.int64), 1)
+        owner = np.repeat(np.arange(len(start)), pieces)
+        k = np.arange(len(owner)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+        step = (end - start) / pieces
+        a0 = start[owner] + k * step[owner]
+        a1 = a0 + step[owner]
+        half = 0.5 * width[owner]
+        along = np.stack([a0, a1, a1, a0], 1)
+        across = cross[owner][:, None] + np.stack([-half, -half, half, half], 1)
+        flip = along_u[owner][:, None]
+        u, v = np.where(flip, along, across), np.where(flip, across, along)
+        x, y = self.grid.to_world(u, v)
+        z = self.terrain.height(x, y) + MARKING_LIFT
+        vertices = np.stack([x, y, z], -1).reshape(-1, 3)
+        faces = (np.array([[0, 1, 2], [0, 2, 3]])[None] + 4 * np.arange(len(owner))[:, None, None]).reshape(-1, 3)
+        shade = hash_uniform(self.grid.seed, self.grid.sequence, Stream.BLOCK, 5, layout.i, layout.j, np.arange(len(owner)))
+        return MeshPart(vertices, faces, np.full(len(faces), Material.MARKING, np.uint8),
+                        np.repeat(albedo(Material.MARKING, shade), 2), np.full(len(faces), LABEL[Material.MARKING], np.uint16),
+                        np.zeros(len(faces), np.uint16), np.zeros((len(faces), WINDOW_FIELDS), np.float32))
 
     def _strips(self, layout: BlockLayout, square) -> list[MeshPart]:
         s = layout.strips
