@@ -48,24 +48,27 @@ def range_row(points: np.ndarray) -> tuple[float, ...]:
 
 def throughput(profiles: list[str], frames: int, seed: int) -> dict[str, np.ndarray]:
     print(f"\n## End to end: {frames} sweeps a profile, default sensor, written to disk ({THREADS} ray-casting threads)\n")
-    print("| profile | sweeps/s end to end | sweeps/s steady | points/sweep | Mpoints/s | "
+    print("| profile | sweeps/s, 2 in flight | sweeps/s, 1 at a time | points/sweep | Mpoints/s | "
           + " | ".join(f"{s} ms" for s in STAGES) + " | total ms | peak RSS MB |")
     print("|---|---:|---:|---:|---:|" + "---:|" * len(STAGES) + "---:|---:|")
     sweeps = {}
     with tempfile.TemporaryDirectory() as tmp:
         for profile in profiles:
-            summary = write_sequence(Path(tmp) / profile, "00", frames, seed, SimulationConfig(profile=profile))
-            records = summary.sweep_stages[3:]  # steady state
+            config = SimulationConfig(profile=profile)
+            piped = write_sequence(Path(tmp) / profile, "00", frames, seed, config, workers=2)
+            serial = write_sequence(Path(tmp) / profile, "00", frames, seed, config, workers=1, overwrite=True)
+            records = serial.sweep_stages[3:]  # steady state
             per_stage = {s: 1e3 * np.median([r.get(s, 0.0) for r in records]) for s in STAGES}
-            per_stage["world"] = 1e3 * np.mean([r.get("world", 0.0) for r in summary.sweep_stages])  # amortised
-            total = 1e3 * np.median([sum(r.values()) for r in records])
-            print(f"| {profile} | {frames / summary.seconds:.1f} | {1e3 / total:.1f} | {summary.mean_points:.0f} | "
-                  f"{summary.mean_points * frames / summary.seconds / 1e6:.2f} | "
+            per_stage["world"] = 1e3 * np.mean([r.get("world", 0.0) for r in serial.sweep_stages])  # amortised
+            total = sum(per_stage.values())
+            print(f"| {profile} | {frames / piped.seconds:.1f} | {frames / serial.seconds:.1f} | {piped.mean_points:.0f} | "
+                  f"{piped.mean_points * frames / piped.seconds / 1e6:.2f} | "
                   + " | ".join(f"{per_stage[s]:.1f}" for s in STAGES)
                   + f" | {total:.1f} | {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} |")
             seq = open_dataset(Path(tmp) / profile, "00")
             sweeps[profile] = [seq[i] for i in np.linspace(frames // 3, frames - 1, 3).astype(int)]
-    print("\n(world: mean per sweep, including the tile builds of the first sweep; others: median)")
+    print("\n(sweeps/s: whole runs, world set-up included; stage ms from the 1-at-a-time run: world is the mean per "
+          "sweep, tile builds and scene rebuilds included, the others medians)")
     return sweeps
 
 
@@ -75,7 +78,7 @@ def peer(seed: int, repeats: int = 5) -> None:
     sim = SequenceSimulator(seed, 0, 200, SimulationConfig(profile="urban"))
     sim.sweep(150)
     scene, pose = sim.world.scene, sim.world_poses[150]
-    local = sim.sensor.directions(sim.sensor.azimuths(0.0))[~sim.sensor.body_shadow]
+    local = sim.sensor.directions(sim.sensor.azimuths(0.0))
     directions = local @ pose[:3, :3].T
     origins = np.broadcast_to(pose[:3, 3], directions.shape).copy()
     mesh = to_trimesh(scene.part)
@@ -98,7 +101,9 @@ def peer(seed: int, repeats: int = 5) -> None:
     a, b = 1e3 * np.median(ours), 1e3 * np.median(theirs)
     print(f"| selfvoxelo RayScene.cast ({THREADS} threads) | {a:.1f} | {len(directions) / a / 1e3:.2f} | {b / a:.2f}x faster |")
     print(f"| peer: trimesh intersects_location, first hit | {b:.1f} | {len(directions) / b / 1e3:.2f} | 1.00 |")
-    print(f"\nsame hit/miss on {agree.mean():.4%} of beams; max distance difference {np.abs(distance[both] - reference[both]).max():.2e} m")
+    differ = (np.abs(distance[both] - reference[both]) > 0.01).sum()
+    print(f"\nsame hit/miss on {agree.mean():.4%} of beams; distances differ by more than 1 cm on {differ} beams of "
+          f"{both.sum()} (edge hits that float32 rounding gives to the neighbouring surface)")
 
 
 def memory(seed: int, frames: int) -> None:

@@ -219,18 +219,22 @@ class AgentSet:
             z = z + np.where(on_slab, block_curb_height(self.grid, i, j), 0.0)
         return x, y, z, self.grid.world_yaw(u, v, yaw)
 
-    def near(self, t: float, x: float, y: float, radius: float) -> np.ndarray:
+    def near(self, t: float, x: float, y: float, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Agents within `radius` of (x, y) at time t, with their x, y then."""
         if len(self.plans) == 0:
-            return np.zeros(0, dtype=np.int64)
-        ax, ay, _, _ = self.world_positions(np.full(len(self.plans), t))
-        return np.flatnonzero(np.hypot(ax - x, ay - y) < radius)
+            return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
+        u, v, _ = self.grid_positions(np.full(len(self.plans), t))
+        ax, ay = self.grid.to_world(u, v)
+        index = np.flatnonzero(np.hypot(ax - x, ay - y) < radius)
+        return index, ax[index], ay[index]
 
-    def meshes(self, index: np.ndarray, t: np.ndarray) -> MeshPart:
-        """Meshes of agents `index`, each at its own time t (labels moving-*, instance = index + 1)."""
+    def meshes(self, index: np.ndarray, t: np.ndarray, positions=None) -> MeshPart:
+        """Meshes of agents `index`, each at its own time t (labels moving-*, instance = index + 1);
+        `positions` are their `world_positions` at those times if already known."""
         if len(index) == 0:
             return MeshPart.empty()
         p = self.plans
-        x, y, z, yaw = self.world_positions(t, index)
+        x, y, z, yaw = self.world_positions(t, index) if positions is None else positions
         centre = np.stack([x, y], 1)
         instance = (index + 1).astype(np.uint16)
         kind = p.kind[index]

@@ -43,17 +43,17 @@ class Hits:
     albedo: np.ndarray  # float32
     label: np.ndarray  # uint16
     instance: np.ndarray  # uint16
-    windows: np.ndarray  # [n, 6] float32: the facade's window pattern (see primitives.MeshPart)
+    facade: np.ndarray  # indices of the hits on facades
+    windows: np.ndarray  # [len(facade), 6] float32: their window patterns (see primitives.MeshPart)
 
 
 def window_texture(hits: Hits) -> None:
     """Windows: glass in a floor-by-bay grid on facades."""
-    w = hits.windows
-    select = (hits.material == Material.FACADE) & (w[:, 4] > 0)
-    if not select.any():
+    patterned = hits.windows[:, 4] > 0
+    idx = hits.facade[patterned]
+    if len(idx) == 0:
         return
-    idx = np.flatnonzero(select)
-    w = w[idx].astype(np.float64)
+    w = hits.windows[patterned].astype(np.float64)
     p = hits.point[idx]
     along = p[:, 0] * w[:, 0] + p[:, 1] * w[:, 1] - w[:, 2]
     height = p[:, 2] - w[:, 3]

@@ -1,6 +1,6 @@
 """Meshes of cars, trucks, cyclists and pedestrians, many at once (parked cars and moving agents).
 
-Each is a handful of boxes: a car is a body, a tapered glass cabin and four wheels; a truck a cab
+Each is a handful of boxes: a car is a body, a tapered glass cabin with a roof and its wheels; a truck a cab
 and a cargo box; a cyclist a bicycle and a rider; a pedestrian two legs (swinging with the walk
 phase), a torso and a head. All take world-frame centres (ground point), base heights and yaws.
 """
@@ -36,10 +36,10 @@ def car_meshes(centre: np.ndarray, z: np.ndarray, yaw: np.ndarray, length: np.nd
         boxes(cabin_centre, z + 0.3 + body_h + cabin_h, np.stack([0.41 * length, 0.78 * width, np.full(len(centre), 0.06)], 1),
               yaw, Material.CAR_PAINT, paint, label=lab(Material.CAR_PAINT), instance=instance),
     ]
-    for fx in (-0.33, 0.33):
-        for fy in (-0.42, 0.42):
-            parts.append(boxes(_offset(centre, yaw, fx * length, fy * width), z, np.array([0.62, 0.22, 0.62]), yaw,
-                               Material.TIRE, 0.05, label=lab(Material.TIRE), instance=instance))
+    for fx in (-0.33, 0.33):  # each axle's pair of wheels as one box: its sides are the tyres
+        parts.append(boxes(_offset(centre, yaw, fx * length, zeros), z, np.stack([np.full(len(centre), 0.62),
+                           0.84 * width + 0.22, np.full(len(centre), 0.62)], 1), yaw, Material.TIRE, 0.05,
+                           label=lab(Material.TIRE), instance=instance))
     return MeshPart.concatenate(parts)
 
 

@@ -67,16 +67,19 @@ class Hdl64:
         rear = np.interp(depression, *REAR_SHADOW, left=0.0)
         front = np.interp(depression, *FRONT_SHADOW, left=0.0)
         self.body_shadow = (behind < rear) | (ahead < front)  # [lasers, columns]
+        # the beams that leave the car, laser-major then by azimuth: KITTI's order
+        self.live_lasers, self.live_columns = np.nonzero(~self.body_shadow)
+        self._live_cos = np.cos(self.elevations)[self.live_lasers]
+        self._live_sin = np.sin(self.elevations)[self.live_lasers]
 
     def azimuths(self, phase: float) -> np.ndarray:
         """Column azimuths (counter-clockwise from straight ahead) for a sweep starting at `phase` in [0, 1)."""
         return (np.arange(self.columns) + phase) * self.step
 
     def directions(self, azimuths: np.ndarray) -> np.ndarray:
-        """Unit beam directions in the sensor frame, [lasers, columns, 3]."""
-        ce, se = np.cos(self.elevations)[:, None], np.sin(self.elevations)[:, None]
-        ca, sa = np.cos(azimuths)[None, :], np.sin(azimuths)[None, :]
-        return np.stack(np.broadcast_arrays(ce * ca, ce * sa, se), axis=-1)
+        """Unit directions of the live beams (`live_lasers`, `live_columns`) in the sensor frame, [n, 3]."""
+        ca, sa = np.cos(azimuths)[self.live_columns], np.sin(azimuths)[self.live_columns]
+        return np.stack([self._live_cos * ca, self._live_cos * sa, self._live_sin], axis=-1)
 
     def firing_offsets(self, azimuths: np.ndarray) -> np.ndarray:
         """Time of each column relative to the sweep's reference time (the head spins clockwise)."""

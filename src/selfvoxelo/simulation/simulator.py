@@ -122,28 +122,28 @@ class SequenceSimulator:
         t_ref = self.times[index]
         azimuths = sensor.azimuths(rng.random())
         offsets = sensor.firing_offsets(azimuths)
-        local = sensor.directions(azimuths)  # [L, C, 3] sensor frame
-        live = ~sensor.body_shadow  # [L, C]
-        lasers, columns = np.nonzero(live)
+        local = sensor.directions(azimuths)  # [n, 3] live beams, sensor frame, KITTI order
+        columns = sensor.live_columns
         reference = self.world_poses[index]
         if config.rolling:  # every column from the pose at its own firing time
             column_poses = self.trajectory.poses(t_ref + offsets)  # [C, 4, 4]
-            directions = np.einsum("lcj,cij->lci", local, column_poses[:, :3, :3])[lasers, columns]
+            directions = np.einsum("nij,nj->ni", column_poses[columns, :3, :3], local)
             origins = column_poses[columns, :3, 3]
         else:
-            directions = local[lasers, columns] @ reference[:3, :3].T
+            directions = local @ reference[:3, :3].T
             origins = reference[:3, 3]  # one origin for every beam
-        static = self.world.scene_at(reference[0, 3], reference[1, 3])
+        with self._world_lock:  # sweeps render in parallel; the tiled world is shared
+            static = self.world.scene_at(reference[0, 3], reference[1, 3])
         clock.lap("world")
 
         distance, face, cos = static.cast(origins, directions, config.max_range + 1.0)
         clock.lap("raycast")
-        agent_scene, agent_rays = self._agents_scene(reference, t_ref, live)
+        agent_scene, agent_rays = self._agents_scene(reference, t_ref)
         clock.lap("agents")
         from_agent = np.zeros(len(distance), dtype=bool)
         agent_face = np.full(len(distance), -1, dtype=np.int64)
         if agent_rays is not None:
-            pick = np.flatnonzero(agent_rays[lasers, columns])
+            pick = np.flatnonzero(agent_rays[sensor.live_lasers, columns])
             d_agent, f_agent, cos_agent = agent_scene.cast(origins if origins.ndim == 1 else origins[pick],
                                                            directions[pick], config.max_range + 1.0)
             nearer = d_agent < distance[pick]
@@ -157,13 +157,12 @@ class SequenceSimulator:
         hits = self._hits(static, agent_scene, face, agent_face, from_agent, hit, origins, directions, distance, cos)
         window_texture(hits)
         seen, measured, reflectance = measure(hits, config, rng)
-        keep = np.flatnonzero(hit)[seen]  # ray indices in KITTI order (laser-major, then azimuth)
-        ray_l, ray_c = lasers[keep], columns[keep]
+        keep = np.flatnonzero(hit)[seen]  # beam indices in KITTI order (laser-major, then azimuth)
         points = np.empty((len(keep), 4), dtype=np.float32)
-        points[:, :3] = local[ray_l, ray_c] * measured[seen][:, None]
+        points[:, :3] = local[keep] * measured[seen][:, None]
         points[:, 3] = reflectance[seen]
         labels = hits.label[seen].astype(np.uint32) | (hits.instance[seen].astype(np.uint32) << 16)
-        times = offsets[ray_c].astype(np.float32)
+        times = offsets[columns[keep]].astype(np.float32)
         clock.lap("returns")
         return Sweep(points=points, times=times, labels=labels, pose=self.poses[index], stages=dict(clock.seconds))
 
@@ -183,21 +182,20 @@ class SequenceSimulator:
             while pending:
                 yield pending.popleft().result()
 
-    def _agents_scene(self, reference: np.ndarray, t_ref: float, live: np.ndarray):
+    def _agents_scene(self, reference: np.ndarray, t_ref: float):
         """The agents in range as one small scene, each posed when the beams pass it, and the rays
         (a [lasers, columns] mask) that may hit them."""
         config, sensor = self.config.sensor, self.sensor
         x, y, z = reference[:3, 3]
-        near = self.agents.near(t_ref, x, y, config.max_range + 15.0)
+        near, ax, ay = self.agents.near(t_ref, x, y, config.max_range + 15.0)
         if len(near) == 0:
             return None, None
-        ax, ay, _, _ = self.agents.world_positions(np.full(len(near), t_ref), near)
         heading = np.arctan2(reference[1, 0], reference[0, 0])
         t_seen = t_ref + sensor.firing_offsets(np.arctan2(ay - y, ax - x) - heading)
-        mesh = self.agents.meshes(near, t_seen)
-        scene = RayScene(mesh)
+        positions = self.agents.world_positions(t_seen, near)
+        scene = RayScene(self.agents.meshes(near, t_seen, positions))
         # rays that may meet an agent: within its angular box as seen from the sensor
-        ax, ay, az, _ = self.agents.world_positions(t_seen, near)
+        ax, ay, az, _ = positions
         radius, height = self.agents.extents(near)
         radius = radius + self.trajectory.speed(t_ref) * config.period  # the sensor moves during a rolling sweep
         dist = np.hypot(ax - x, ay - y)
@@ -206,13 +204,14 @@ class SequenceSimulator:
         near_d = np.maximum(dist - radius, 0.3)
         low = np.arctan2(az - z, near_d) - AGENT_ELEVATION_MARGIN
         high = np.arctan2(az + height - z, near_d) + AGENT_ELEVATION_MARGIN
-        column_az = np.arange(sensor.columns) * sensor.step
-        mask = np.zeros_like(live)
-        for b, h, lo, hi in zip(bearing, half, low, high):  # a few dozen agents
-            cols = np.abs(wrap_angle(column_az - b)) <= h + sensor.step
-            rows = (sensor.elevations >= lo) & (sensor.elevations <= hi)
-            mask |= rows[:, None] & cols[None, :]
-        return scene, mask & live
+        # a [lasers, columns] mask: the union of the agents' boxes of rows and (wrapping) columns
+        rows = (sensor.elevations[None, :] >= low[:, None]) & (sensor.elevations[None, :] <= high[:, None])
+        first = np.floor((bearing - half) / sensor.step).astype(np.int64) - 1
+        count = np.minimum(np.ceil(2 * half / sensor.step).astype(np.int64) + 3, sensor.columns)
+        agent, k = np.nonzero(np.arange(sensor.columns)[None, :] < count[:, None])
+        cols = np.zeros((len(near), sensor.columns), dtype=np.float32)
+        cols[agent, np.mod(first[agent] + k, sensor.columns)] = 1.0
+        return scene, rows.T.astype(np.float32) @ cols > 0
 
     def _hits(self, static: RayScene, agent_scene: RayScene | None, face, agent_face, from_agent, hit, origins,
               directions, distance, cos) -> Hits:
@@ -226,10 +225,8 @@ class SequenceSimulator:
             fa = agent_face[idx[agent_rows]]
             for name, values in fields.items():
                 values[agent_rows] = getattr(agent_scene.part, name)[fa]
-        # window patterns only for facades (agents have none)
-        facade = np.flatnonzero(fields["material"] == Material.FACADE)
-        windows = np.zeros((len(idx), part.windows.shape[1]), np.float32)
-        windows[facade] = part.windows[f[facade]]
+        facade = np.flatnonzero(fields["material"] == Material.FACADE)  # agents have no facades
         d = directions[idx]
         point = (origins if origins.ndim == 1 else origins[idx]) + d * distance[idx][:, None]
-        return Hits(distance=distance[idx], cos_incidence=cos[idx], point=point, windows=windows, **fields)
+        return Hits(distance=distance[idx], cos_incidence=cos[idx], point=point, facade=facade,
+                    windows=part.windows[f[facade]], **fields)
