@@ -19,7 +19,7 @@ from selfvoxelo.simulation.agents import AgentSet
 from selfvoxelo.simulation.materials import MOVING_LABELS, Label
 from selfvoxelo.simulation.profiles import DISTRICTS
 from selfvoxelo.simulation.route import build_route
-from selfvoxelo.simulation.tiles import TileBuilder
+from selfvoxelo.simulation.tiles import HYSTERESIS, TileBuilder
 
 COARSE = SensorConfig(azimuth_step_deg=1.0)  # 360 columns: for facts that do not need the full sensor
 GROUND_LABELS = (Label.ROAD, Label.LANE_MARKING, Label.SIDEWALK, Label.TERRAIN, Label.PARKING)
@@ -288,6 +288,24 @@ def test_world_memory_is_bounded_on_long_drives():
     assert sim.world.rebuilds > 20  # the car drove through many tile sets
     assert max(sizes) <= 80  # ... and kept only those around it
     assert len(sim.world.builder._blocks) <= 64
+
+
+@pytest.mark.parametrize("profile", ["urban", "highway"])
+def test_the_scene_holds_everything_within_range(profile):
+    """Tiles left out of the scene have no geometry within the sensor's range, anywhere the car can
+    be before the scene is rebuilt."""
+    sim = SequenceSimulator(7, 0, 10, SimulationConfig(profile=profile, sensor=COARSE))
+    world = sim.world
+    x, y = sim.world_poses[0, :2, 3]
+    kept = set(world.needed_tiles(x, y))
+    u, v = sim.grid.to_grid(x, y)
+    ring = [(i, j) for i in range(int(u // 64) - 6, int(u // 64) + 7) for j in range(int(v // 64) - 6, int(v // 64) + 7)]
+    left_out = [k for k in ring if k not in kept]
+    assert len(left_out) > 20
+    vertices = np.concatenate([world.builder.tile(*k).vertices[:, :2] for k in left_out])
+    for angle in np.linspace(0, 2 * np.pi, 8, endpoint=False):  # the car anywhere within the hysteresis
+        sensor = np.array([x, y]) + HYSTERESIS * np.array([np.cos(angle), np.sin(angle)])
+        assert np.linalg.norm(vertices - sensor, axis=1).min() > sim.config.sensor.max_range
 
 
 def test_agent_plans_are_reproducible():

@@ -183,7 +183,7 @@ PROFILES: dict[str, Profile] = {
         terrain_amplitude=2.5, terrain_wavelength=380.0, road=SUBURBAN_ROAD, driving=TOWN_DRIVING,
         agents=SUBURBAN_AGENTS, districts=("suburban",)),
     "highway": Profile(
-        name="highway", block_size=(2600.0, 2200.0), line_jitter=0.15, bend_amplitude=55.0, bend_wavelength=1900.0,
+        name="highway", block_size=(2600.0, 2200.0), line_jitter=0.15, bend_amplitude=35.0, bend_wavelength=1900.0,
         terrain_amplitude=6.0, terrain_wavelength=1000.0, road=HIGHWAY_ROAD, driving=HIGHWAY_DRIVING,
         agents=HIGHWAY_AGENTS, districts=("highway",)),
     "mixed": Profile(

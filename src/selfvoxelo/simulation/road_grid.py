@@ -213,6 +213,12 @@ class RoadGrid:
             return a0 * k0 * np.cos(k0 * c + p0) + a1 * k1 * np.cos(k1 * c + p1)
         return a0 * np.sin(k0 * c + p0) + a1 * np.sin(k1 * c + p1)
 
+    @property
+    def max_shear(self) -> float:
+        """The largest |da/dv| or |db/du|: grid distances are at most 1 / (1 - max_shear) times the
+        world distances they map to."""
+        return float(max((self.bend_amplitude[k] * self.bend_wavenumber[k]).sum() for k in (0, 1)))
+
     def to_world(self, u, v) -> tuple[np.ndarray, np.ndarray]:
         u, v = np.asarray(u, dtype=np.float64), np.asarray(v, dtype=np.float64)
         return u + self._bend(0, v), v + self._bend(1, u)

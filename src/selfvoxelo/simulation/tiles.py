@@ -7,10 +7,11 @@ blocks anchored inside it, and the parts of strips (walls, rails, barriers) that
 ground is made of separate patches per surface, so every face has its final material. Tiles
 depend only on (seed, sequence, tile), never on the order they are built in.
 
-`TiledWorld` keeps one Embree scene of every tile within reach of the sensor plus a margin, and
-rebuilds it only when the car has moved `HYSTERESIS` metres since the last build (every few
-seconds of driving, never per frame). Tiles that fall out of reach are dropped, so however long
-the sequence, memory holds a disc of ~200 m of town.
+`TiledWorld` keeps one Embree scene of every tile within reach of the sensor (its range, plus how
+far objects reach beyond their anchors, plus `HYSTERESIS`), and rebuilds it only when the car has
+moved `HYSTERESIS` metres since the last build (every few seconds of driving, never per frame).
+Tiles that fall out of reach are dropped, so however long the sequence, memory holds a disc of
+~180 m radius of town.
 """
 
 from __future__ import annotations
@@ -33,7 +34,6 @@ GROUND_STEP = 8.0  # metres between ground vertices (the terrain bends over hund
 STRIP_STEP = 4.0
 MARKING_LIFT = 0.01  # paint lies just above the asphalt so beams find it first
 OBJECT_REACH = 25.0  # the farthest an object reaches beyond its anchor (long buildings)
-WARP_SLACK = 1.15  # grid distances may differ from world distances by the warp's stretch
 HYSTERESIS = 35.0  # metres the car drives before the scene is rebuilt
 BLOCK_CACHE = 64
 
@@ -221,30 +221,33 @@ class TiledWorld:
 
     def __init__(self, grid: RoadGrid, terrain: Terrain, view_range: float):
         self.grid, self.builder = grid, TileBuilder(grid, terrain)
-        self.reach = (view_range + OBJECT_REACH) * WARP_SLACK + HYSTERESIS
+        self.reach = view_range + OBJECT_REACH + HYSTERESIS  # world metres
         self.tiles: dict[tuple[int, int], MeshPart] = {}
         self.scene: RayScene | None = None
         self.centre: np.ndarray | None = None
         self.rebuilds = 0
         self.tiles_built = 0
 
-    def needed_tiles(self, u: float, v: float) -> list[tuple[int, int]]:
-        r = self.reach
-        keys = []
-        for ti in range(int(np.floor((u - r) / TILE_SIZE)), int(np.floor((u + r) / TILE_SIZE)) + 1):
-            for tj in range(int(np.floor((v - r) / TILE_SIZE)), int(np.floor((v + r) / TILE_SIZE)) + 1):
-                du = max(ti * TILE_SIZE - u, 0.0, u - (ti + 1) * TILE_SIZE)
-                dv = max(tj * TILE_SIZE - v, 0.0, v - (tj + 1) * TILE_SIZE)
-                if du * du + dv * dv <= r * r:
-                    keys.append((ti, tj))
-        return keys
+    def needed_tiles(self, x: float, y: float) -> list[tuple[int, int]]:
+        """Tiles whose warped square (its bounding box in the world) comes within `reach` of (x, y)."""
+        u, v = (float(a) for a in self.grid.to_grid(x, y))
+        r = self.reach / (1.0 - self.grid.max_shear) + TILE_SIZE  # in grid metres, generously
+        ti = np.arange(int(np.floor((u - r) / TILE_SIZE)), int(np.floor((u + r) / TILE_SIZE)) + 1)
+        tj = np.arange(int(np.floor((v - r) / TILE_SIZE)), int(np.floor((v + r) / TILE_SIZE)) + 1)
+        ti, tj = (a.ravel() for a in np.meshgrid(ti, tj, indexing="ij"))
+        steps = np.array([0.0, 0.5, 1.0])  # corners and edge midpoints: the bends bulge the edges a little
+        su, sv = (a.ravel() for a in np.meshgrid(steps, steps, indexing="ij"))
+        wx, wy = self.grid.to_world((ti[:, None] + su) * TILE_SIZE, (tj[:, None] + sv) * TILE_SIZE)
+        dx = np.maximum(np.maximum(wx.min(1) - x, x - wx.max(1)), 0.0)
+        dy = np.maximum(np.maximum(wy.min(1) - y, y - wy.max(1)), 0.0)
+        near = np.hypot(dx, dy) <= self.reach + 2.0
+        return [(int(a), int(b)) for a, b in zip(ti[near], tj[near])]
 
     def scene_at(self, x: float, y: float) -> RayScene:
-        u, v = (float(a) for a in self.grid.to_grid(x, y))
-        here = np.array([u, v])
+        here = np.array([x, y], dtype=np.float64)
         if self.scene is not None and np.linalg.norm(here - self.centre) <= HYSTERESIS:
             return self.scene
-        keys = self.needed_tiles(u, v)
+        keys = self.needed_tiles(x, y)
         for key in keys:
             if key not in self.tiles:
                 self.tiles[key] = self.builder.tile(*key)
