@@ -77,5 +77,5 @@ def render(path: str | Path, panels: list[Panel], colour_by: str = "height", ext
     bar = fig.colorbar(image, ax=axes[0].tolist(), fraction=0.025, pad=0.01)
     bar.set_label(label, fontsize=8)
     bar.ax.tick_params(labelsize=7)
-    atomic.write_with(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))
+    atomic.write_with(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight"))
     plt.close(fig)
