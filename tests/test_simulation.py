@@ -73,6 +73,16 @@ def test_a_sequence_is_its_own_world_and_longer_runs_start_the_same():
     assert not np.array_equal(short.sweep(29).points[:1000], other.sweep(29).points[:1000])
 
 
+def test_sweeps_rendered_in_parallel_equal_those_rendered_one_by_one():
+    config = SimulationConfig(sensor=SensorConfig(azimuth_step_deg=2.0))
+    serial, parallel = SequenceSimulator(7, 0, 260, config), SequenceSimulator(7, 0, 260, config)
+    frames = range(150, 260, 2)
+    for a, b in zip((serial.sweep(i) for i in frames), parallel.sweeps(frames, workers=3)):
+        np.testing.assert_array_equal(a.points, b.points)
+        np.testing.assert_array_equal(a.labels, b.labels)
+    assert parallel.world.rebuilds > 2  # the frames straddle scene rebuilds
+
+
 def test_tiles_do_not_depend_on_build_order():
     sim = SequenceSimulator(7, 0, 10, SimulationConfig(profile="suburban", sensor=COARSE))
     first, second = TileBuilder(sim.grid, sim.terrain), TileBuilder(sim.grid, sim.terrain)

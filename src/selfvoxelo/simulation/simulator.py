@@ -26,8 +26,8 @@ import numpy as np
 from ..errors import ConfigError
 from ..geometry import inverse_pose
 from .agents import AgentSet
-from .profiles import PROFILES
 from .materials import Material
+from .profiles import PROFILES
 from .random_streams import Stream, generator
 from .ray_caster import RayScene, require_embree
 from .returns import Hits, measure, window_texture
@@ -35,7 +35,7 @@ from .road_grid import RoadGrid
 from .route import build_route
 from .sensor import Hdl64, SensorConfig, wrap_angle
 from .terrain import Terrain
-from .tiles import TiledWorld
+from .tiles import TiledWorld, scene_centres
 from .trajectory import Trajectory
 
 FRAME_RATE = 10.0
@@ -108,6 +108,7 @@ class SequenceSimulator:
         self.world_poses = self.trajectory.poses(self.times)
         self.origin = self.world_poses[0]
         self.poses = inverse_pose(self.origin) @ self.world_poses  # the sequence frame: first sweep at identity
+        self.scene_centres = scene_centres(self.world_poses[:, :2, 3])
         self._world_lock = threading.Lock()  # sweeps may render in parallel; the tiled world is shared
 
     def __len__(self) -> int:
@@ -133,7 +134,7 @@ class SequenceSimulator:
             directions = local @ reference[:3, :3].T
             origins = reference[:3, 3]  # one origin for every beam
         with self._world_lock:  # sweeps render in parallel; the tiled world is shared
-            static = self.world.scene_at(reference[0, 3], reference[1, 3])
+            static = self.world.scene_around(*self.world_poses[self.scene_centres[index], :2, 3])
         clock.lap("world")
 
         distance, face, cos = static.cast(origins, directions, config.max_range + 1.0)

@@ -7,11 +7,11 @@ blocks anchored inside it, and the parts of strips (walls, rails, barriers) that
 ground is made of separate patches per surface, so every face has its final material. Tiles
 depend only on (seed, sequence, tile), never on the order they are built in.
 
-`TiledWorld` keeps one Embree scene of every tile within reach of the sensor (its range, plus how
-far objects reach beyond their anchors, plus `HYSTERESIS`), and rebuilds it only when the car has
-moved `HYSTERESIS` metres since the last build (every few seconds of driving, never per frame).
-Tiles that fall out of reach are dropped, so however long the sequence, memory holds a disc of
-~180 m radius of town.
+`TiledWorld` builds Embree scenes of every tile within reach of a centre (the sensor's range,
+plus how far objects reach beyond their anchors, plus `HYSTERESIS`); a new centre is taken when
+the car has moved `HYSTERESIS` metres from the last one (every few seconds of driving, never per
+frame). Tiles that fall out of reach of the latest scenes are dropped, so however long the
+sequence, memory holds a disc of ~180 m radius of town.
 """
 
 from __future__ import annotations
@@ -217,14 +217,16 @@ class TileBuilder:
 
 
 class TiledWorld:
-    """The Embree scene of the static world around the sensor, rebuilt as the car moves on."""
+    """Embree scenes of the static world, each holding every tile within `reach` of its centre, so
+    a sensor within HYSTERESIS of the centre sees all it could see."""
 
-    def __init__(self, grid: RoadGrid, terrain: Terrain, view_range: float):
+    def __init__(self, grid: RoadGrid, terrain: Terrain, view_range: float, keep_scenes: int = 2):
         self.grid, self.builder = grid, TileBuilder(grid, terrain)
         self.reach = view_range + OBJECT_REACH + HYSTERESIS  # world metres
+        self.keep_scenes = keep_scenes  # sweeps rendered in parallel may straddle a rebuild
         self.tiles: dict[tuple[int, int], MeshPart] = {}
-        self.scene: RayScene | None = None
-        self.centre: np.ndarray | None = None
+        self.scenes: OrderedDict[tuple[float, float], tuple[RayScene, list]] = OrderedDict()
+        self.scene: RayScene | None = None  # the latest scene handed out
         self.rebuilds = 0
         self.tiles_built = 0
 
@@ -243,19 +245,35 @@ class TiledWorld:
         near = np.hypot(dx, dy) <= self.reach + 2.0
         return [(int(a), int(b)) for a, b in zip(ti[near], tj[near])]
 
-    def scene_at(self, x: float, y: float) -> RayScene:
-        here = np.array([x, y], dtype=np.float64)
-        if self.scene is not None and np.linalg.norm(here - self.centre) <= HYSTERESIS:
-            return self.scene
-        keys = self.needed_tiles(x, y)
-        for key in keys:
-            if key not in self.tiles:
-                self.tiles[key] = self.builder.tile(*key)
-                self.tiles_built += 1
-        wanted = set(keys)
-        for key in [k for k in self.tiles if k not in wanted]:
-            del self.tiles[key]  # out of reach: memory stays bounded
-        self.scene = RayScene(MeshPart.concatenate([self.tiles[k] for k in sorted(keys)]))
-        self.centre = here
-        self.rebuilds += 1
+    def scene_around(self, x: float, y: float) -> RayScene:
+        """The scene centred on (x, y), built once and kept while it is among the latest few."""
+        key = (float(x), float(y))
+        if key not in self.scenes:
+            keys = self.needed_tiles(x, y)
+            for tile in keys:
+                if tile not in self.tiles:
+                    self.tiles[tile] = self.builder.tile(*tile)
+                    self.tiles_built += 1
+            self.scenes[key] = (RayScene(MeshPart.concatenate([self.tiles[k] for k in sorted(keys)])), keys)
+            self.rebuilds += 1
+            while len(self.scenes) > self.keep_scenes:
+                self.scenes.popitem(last=False)
+            wanted = {tile for _, tiles in self.scenes.values() for tile in tiles}
+            for tile in [k for k in self.tiles if k not in wanted]:
+                del self.tiles[tile]  # out of reach: memory stays bounded
+        self.scenes.move_to_end(key)
+        self.scene = self.scenes[key][0]
         return self.scene
+
+
+def scene_centres(positions: np.ndarray) -> np.ndarray:
+    """For each sweep the index of the sweep whose position centres its scene: a new centre each
+    time the car gets HYSTERESIS metres from the last, decided in sweep order, so the scene used for
+    a sweep does not depend on which sweeps were rendered before it or alongside it."""
+    centres = np.empty(len(positions), dtype=np.int64)
+    current = 0
+    for k, p in enumerate(positions):
+        if np.hypot(*(p - positions[current])) > HYSTERESIS:
+            current = k
+        centres[k] = current
+    return centres
