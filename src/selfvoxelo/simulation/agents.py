@@ -63,7 +63,8 @@ class AgentPlans:
     def from_rows(rows: list[dict]) -> "AgentPlans":
         names = AgentPlans.__dataclass_fields__
         if not rows:
-            return AgentPlans(**{n: np.zeros(0) for n in names})
+            return AgentPlans(**{n: np.zeros(0, dtype=bool if n == "on_sidewalk" else np.int64 if n in
+                                            ("kind", "axis", "line", "direction") else np.float64) for n in names})
         return AgentPlans(**{n: np.array([r[n] for r in rows]) for n in names})
 
 
@@ -83,8 +84,7 @@ class AgentSet:
         self.plans = AgentPlans.from_rows(rows)
 
     # --- planning ------------------------------------------------------------------------------
-    def _car(self, rows, axis, line, direction, offset, along0, t0, speed):
-        rng = self.rng
+    def _car(self, rng, rows, axis, line, direction, offset, along0, t0, speed):
         truck = rng.random() < self.rates.truck_share
         rows.append(dict(kind=TRUCK if truck else CAR, axis=axis, line=line, direction=direction, offset=offset,
                          along0=along0, t0=t0, speed=speed,
@@ -110,7 +110,7 @@ class AgentSet:
             if t_start > duration + 1.0:
                 break
             t_end = float(trajectory.time_at(e1.node_s))
-            self.rng = rng = generator(self.seed, self.sequence, Stream.AGENTS, number)  # one stream per run
+            rng = generator(self.seed, self.sequence, Stream.AGENTS, number)  # one stream per run
             if t_end - t_start < 1.0:
                 continue
             axis, line, d = e0.axis, e0.line, e0.direction
@@ -125,23 +125,23 @@ class AgentSet:
             if rng.random() < rates.leader_probability * density:
                 speed = mean_speed * rng.uniform(1.0, 1.15)
                 p0 = rng.uniform(*MIN_GAP) + np.max(progress - speed * (times - t_start))
-                self._car(rows, axis, line, d, ego_offset, along[0] + d * p0, t_start, speed)
+                self._car(rng, rows, axis, line, d, ego_offset, along[0] + d * p0, t_start, speed)
             if rng.random() < rates.follower_probability * density:
                 speed = mean_speed * rng.uniform(0.85, 1.0)
                 p0 = np.min(progress - speed * (times - t_start)) - rng.uniform(*MIN_GAP)
-                self._car(rows, axis, line, d, ego_offset, along[0] + d * p0, t_start, speed)
+                self._car(rng, rows, axis, line, d, ego_offset, along[0] + d * p0, t_start, speed)
             for _ in range(rng.poisson(rates.oncoming_per_100m * density * run_length / 100.0)):
                 t_meet = rng.uniform(t_start, t_end)
                 lane = int(rng.integers(0, int(section.lanes)))
-                self._car(rows, axis, line, -d, float(section.lane_centre(lane)),
+                self._car(rng, rows, axis, line, -d, float(section.lane_centre(lane)),
                           float(_ego_along(route, trajectory, axis, np.array([t_meet]))[0]), t_meet,
                           rng.uniform(*rates.car_speed))
-            self._sidewalk_users(rows, axis, line, d, e0, along, t_start, t_end, run_length, density)
+            self._sidewalk_users(rng, rows, axis, line, d, e0, along, t_start, t_end, run_length, density)
             for k in range(first, last + 1):
-                self._crossing(rows, route, trajectory, edges, k, density)
+                self._crossing(rng, rows, trajectory, edges, k, density)
 
-    def _sidewalk_users(self, rows, axis, line, d, edge, along, t_start, t_end, run_length, density) -> None:
-        rng, rates, grid = self.rng, self.rates, self.grid
+    def _sidewalk_users(self, rng, rows, axis, line, d, edge, along, t_start, t_end, run_length, density) -> None:
+        rates, grid = self.rates, self.grid
         # sidewalks only beside blocks with curbs (checked at the run's start)
         low = min(edge.start_node, edge.end_node)
         blocks = [(low, line - 1), (low, line)] if axis == AXIS_V else [(line - 1, low), (line, low)]
@@ -165,8 +165,8 @@ class AgentSet:
                                      length=0.5 if walker else 1.75, width=0.5, height=rng.uniform(1.55, 1.9),
                                      albedo=float(albedo(Material.CLOTHING, rng.random())), on_sidewalk=True))
 
-    def _crossing(self, rows, route, trajectory, edges, k, density) -> None:
-        rng, rates, grid = self.rng, self.rates, self.grid
+    def _crossing(self, rng, rows, trajectory, edges, k, density) -> None:
+        rates, grid = self.rates, self.grid
         edge = edges[k]
         cross_axis, cross_line = 1 - edge.axis, edge.end_node
         section = grid.section(cross_axis, cross_line)
@@ -187,7 +187,7 @@ class AgentSet:
             else:
                 t_pass = t_out + rng.uniform(*CROSSING_CLEARANCE)
             lane = int(rng.integers(0, int(section.lanes)))
-            self._car(rows, cross_axis, cross_line, direction, float(section.lane_centre(lane)), node_along, t_pass,
+            self._car(rng, rows, cross_axis, cross_line, direction, float(section.lane_centre(lane)), node_along, t_pass,
                       rng.uniform(*rates.car_speed))
 
     # --- motion --------------------------------------------------------------------------------

@@ -33,7 +33,7 @@ from .ray_caster import RayScene, require_embree
 from .returns import Hits, measure, window_texture
 from .road_grid import RoadGrid
 from .route import build_route
-from .sensor import Hdl64, SensorConfig, wrap_angle
+from .sensor import Hdl64, SensorConfig
 from .terrain import Terrain
 from .tiles import TiledWorld, scene_centres
 from .trajectory import Trajectory

@@ -32,7 +32,7 @@ from .terrain import Terrain
 TILE_SIZE = 64.0
 GROUND_STEP = 8.0  # metres between ground vertices (the terrain bends over hundreds of metres)
 STRIP_STEP = 4.0
-MARKING_LIFT = 0.01  # paint lies just above the asphalt so beams find it first
+MARKING_LIFT = 0.02  # paint lies just above the asphalt (above its chords between vertices too)
 OBJECT_REACH = 25.0  # the farthest an object reaches beyond its anchor (long buildings)
 HYSTERESIS = 35.0  # metres the car drives before the scene is rebuilt
 BLOCK_CACHE = 64
