@@ -277,7 +277,7 @@ class _BlockBuilder:
         end = side.length - margin
         while a < end - style.building_width[0]:
             width = min(rng.uniform(*style.building_width), end - a)
-            setback = rng.uniform(*style.setback) if rng.random() < 0.4 else 0.0
+            setback = rng.uniform(*style.setback)
             depth = rng.uniform(*style.building_depth)
             floors = int(rng.integers(int(style.floors[0]), int(style.floors[1]) + 1))
             height = floors * style.floor_height + rng.uniform(0.3, 1.2)

@@ -107,7 +107,7 @@ class Profile:
 
 TOWN_ROAD = RoadStyle(
     lanes_per_direction=(1, 2), lane_probabilities=(0.8, 0.2), lane_width=(3.1, 3.5), median_width=(0.0, 0.0),
-    median_barrier=False, parking_probability=0.75, parking_width=2.2, sidewalk_width=(2.6, 4.5),
+    median_barrier=False, parking_probability=0.6, parking_width=2.2, sidewalk_width=(3.0, 5.0),
     curb_height=(0.11, 0.16), shoulder_width=(0.4, 1.0), centre_line_probability=0.6)
 
 SUBURBAN_ROAD = RoadStyle(
@@ -123,10 +123,10 @@ HIGHWAY_ROAD = RoadStyle(
 DISTRICTS: dict[str, DistrictStyle] = {
     "urban": DistrictStyle(
         name="urban", curbs=True, cruise_speed=(7.0, 12.0), stop_probability=0.3, buildings="facades",
-        building_width=(9.0, 30.0), building_gap_probability=0.25, building_gap=(1.5, 6.0), setback=(0.0, 3.0),
+        building_width=(9.0, 30.0), building_gap_probability=0.25, building_gap=(1.5, 6.0), setback=(0.5, 5.0),
         building_depth=(10.0, 18.0), floors=(2, 7), floor_height=3.1, facade_detail_probability=0.5,
         yard_boundary_probability=0.25, street_tree_probability=0.6, street_tree_spacing=(8.0, 14.0),
-        yard_trees=3.0, bushes=4.0, lamp_spacing=(22.0, 34.0), sign_probability=0.6, parked_car_occupancy=0.7,
+        yard_trees=3.0, bushes=4.0, lamp_spacing=(22.0, 34.0), sign_probability=0.6, parked_car_occupancy=0.45,
         country_trees=0.0, country_band=(0.0, 0.0), guard_rail_probability=0.0, embankment=(0.0, 0.0)),
     "suburban": DistrictStyle(
         name="suburban", curbs=True, cruise_speed=(10.0, 15.0), stop_probability=0.2, buildings="houses",
