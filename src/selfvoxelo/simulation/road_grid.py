@@ -55,9 +55,6 @@ class CrossSection:
     def road_edge(self, curbs: np.ndarray) -> np.ndarray:
         return np.where(curbs, self.curb_offset, self.shoulder_edge)
 
-    def take(self, index: np.ndarray) -> "CrossSection":
-        return CrossSection(**{name: getattr(self, name)[index] for name in self.__dataclass_fields__})
-
     def lane_centre(self, lane: np.ndarray | int) -> np.ndarray:
         """Offset of lane k (0 next to the centre) to the right of the centre line."""
         return self.median / 2 + (np.asarray(lane) + 0.5) * self.lane_width

@@ -55,10 +55,6 @@ class Route:
     edge_index: np.ndarray  # [samples] which edge a sample belongs to
     edges: list[RouteEdge] = field(default_factory=list)
 
-    @property
-    def length(self) -> float:
-        return float(self.s[-1])
-
 
 def heading(axis: int, direction: int) -> np.ndarray:
     """Unit heading in grid coordinates of a drive along a line of `axis`."""

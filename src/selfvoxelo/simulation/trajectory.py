@@ -96,7 +96,6 @@ class Trajectory:
         alpha = 1.0 - np.exp(-1.0 / (FINE_RATE * SUSPENSION_TIME_CONSTANT))
         smooth = lambda a: lfilter([alpha], [1.0, alpha - 1.0], a)  # noqa: E731  (first-order lag)
         gain = 1.0 if suspension else 0.0
-        self.fine_s = s
         self.fine_speed = speed
         self.fine_pitch = gain * -PITCH_PER_ACCELERATION * smooth(longitudinal)
         self.fine_roll = gain * ROLL_PER_ACCELERATION * smooth(lateral)
