@@ -28,3 +28,13 @@ def kitti_sweeps() -> Path:
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def sim_root(tmp_path_factory) -> Path:
+    """A short simulated urban sequence "00" (KITTI layout, with per-point labels), made once per run."""
+    from selfvoxelo.simulation import SimulationConfig, write_sequence
+
+    root = tmp_path_factory.mktemp("sim")
+    write_sequence(root, "00", frames=60, seed=11, config=SimulationConfig(profile="urban"), labels=True)
+    return root

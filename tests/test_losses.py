@@ -1,5 +1,6 @@
-"""Each loss is lower at the true relative motion than at perturbed ones; the ICP residual recovers
-the truth; gradients are finite. Real KITTI 07 pairs here (simulated pairs in test_training.py)."""
+"""Each loss is lower at the true relative motion than at perturbed ones (real KITTI 07 and
+simulated pairs); the ICP residual recovers the truth; gradients are finite; L_ra lowers the
+confidence of a moving car's points."""
 
 import numpy as np
 import pytest
@@ -35,18 +36,47 @@ def downsampled_with_normals(points, voxel=0.15):
     return torch.tensor(p, dtype=torch.float32), torch.tensor(n, dtype=torch.float32)
 
 
+def paper_motion(seq, prev: int, curr: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Paper Eq. 1: x_t = R x_{t-1} + t, i.e. the inverse of the pose motion inv(T_{t-1}) T_t."""
+    motion = g.inverse_pose(g.inverse_pose(seq.poses[prev]) @ seq.poses[curr])
+    return torch.tensor(motion[:3, :3], dtype=torch.float32), torch.tensor(motion[:3, 3], dtype=torch.float32)
+
+
+def pair_of(seq, prev: int, curr: int):
+    p0, _ = downsampled_with_normals(seq[prev])
+    p1, n1 = downsampled_with_normals(seq[curr])
+    return (p0, p1, n1, *paper_motion(seq, prev, curr))
+
+
 @pytest.fixture(scope="module")
 def kitti_pair():
     from conftest import shared_path
 
-    seq = open_dataset(shared_path("kitti_sweeps"), "07")
-    p0, _ = downsampled_with_normals(seq[0])
-    p1, n1 = downsampled_with_normals(seq[1])
-    # Paper Eq. 1: x_t = R x_{t-1} + t, i.e. the inverse of the pose motion inv(T_{t-1}) T_t.
-    motion = g.inverse_pose(g.inverse_pose(seq.poses[0]) @ seq.poses[1])
-    R = torch.tensor(motion[:3, :3], dtype=torch.float32)
-    t = torch.tensor(motion[:3, 3], dtype=torch.float32)
-    return p0, p1, n1, R, t
+    return pair_of(open_dataset(shared_path("kitti_sweeps"), "07"), 0, 1)
+
+
+@pytest.fixture(scope="module")
+def sim_pair(sim_root):
+    """Frames 50-51 of the test sequence: the car drives about 0.65 m a frame through the town."""
+    return pair_of(open_dataset(sim_root, "00"), 50, 51)
+
+
+@pytest.fixture(scope="module")
+def sim_pair_above_ground(sim_root):
+    """Frames 50-51 of the test sequence (the car drives about 0.65 m a frame through the town),
+    above the ground. On flat ground a LiDAR's rings stay at fixed ranges from the sensor, so they
+    move with it: matched nearest neighbours then agree in range best when the previous sweep is
+    moved *less* than the car drove, and L_ra on ground points is lowest at a shorter step (seen
+    here: 0.030 at 0.3 m short against 0.037 at the truth). Above the ground it is lowest at the truth."""
+    seq = open_dataset(sim_root, "00")
+
+    def above_ground(i):
+        points = seq[i]
+        return points[points[:, 2] > -1.4]
+
+    p0, _ = downsampled_with_normals(above_ground(50))
+    p1, n1 = downsampled_with_normals(above_ground(51))
+    return (p0, p1, n1, *paper_motion(seq, 50, 51))
 
 
 def perturbations(R, t):
@@ -79,16 +109,18 @@ def loss_values(p0, p1, n1, R, t):
     return out
 
 
-def test_every_loss_is_lowest_at_the_true_motion_on_real_kitti(kitti_pair):
-    values = loss_values(*kitti_pair)
+@pytest.mark.parametrize("pair", ["kitti_pair", "sim_pair_above_ground"])
+def test_every_loss_is_lowest_at_the_true_motion(pair, request):
+    values = loss_values(*request.getfixturevalue(pair))
     truth = values.pop("truth")
     for label, perturbed in values.items():
         for term in truth:
             assert truth[term] < perturbed[term], f"{term} at truth {truth[term]:.6g} >= at {label} {perturbed[term]:.6g}"
 
 
-def test_icp_residual_recovers_a_large_perturbation_on_real_kitti(kitti_pair):
-    p0, p1, n1, R, t = kitti_pair
+@pytest.mark.parametrize("pair", ["kitti_pair", "sim_pair"])
+def test_icp_residual_recovers_a_large_perturbation(pair, request):
+    p0, p1, n1, R, t = request.getfixturevalue(pair)
     Rc = torch.tensor(g.so3_exp(np.array([0, 0, np.radians(2.0)])), dtype=torch.float32) @ R
     tc = t + torch.tensor([0.4, 0.3, 0.0])  # 0.5 m and 2 deg off
     moved = tg.transform_points(Rc, tc, p0)
@@ -154,3 +186,41 @@ def test_ablation_switches_choose_the_terms(kitti_pair):
     conf = SelfSupervisedLoss(LossConfig(transformation_residual=False, flow_supervision=False))([pair])
     # With confidence 0.5 everywhere, L_sr is scaled by 0.25 against the unweighted one.
     assert conf["sr"].item() == pytest.approx(0.25 * no_conf["sr"].item(), rel=1e-5)
+
+
+MOVING_CAR = 252  # SemanticKITTI id, as the simulator labels moving cars
+
+
+def test_range_alignment_lowers_the_confidence_of_a_moving_car(sim_root):
+    """Free per-voxel confidences trained on one simulated pair with L_sr + L_ra at the true motion
+    end lower on moving cars' voxels than on the rest. Frames 29-30: two cars move towards or away
+    from the sensor, so their matches disagree in range (a car sliding past sideways would not:
+    L_ra sees only the radial part of a motion)."""
+    from selfvoxelo.config import load_config
+    from selfvoxelo.preprocess import preprocess_sweep
+
+    seq = open_dataset(sim_root, "00")
+    cfg = load_config("small").preprocess
+    labels = np.fromfile(sim_root / "sequences" / "00" / "labels" / "000030.label", dtype=np.uint32) & 0xFFFF
+    prev = preprocess_sweep(torch.from_numpy(seq[29]), cfg)
+    curr = preprocess_sweep(torch.from_numpy(seq[30]), cfg)
+    moving_point = labels == MOVING_CAR
+    inside = curr.point_voxel >= 0
+    moving_voxel = torch.zeros(len(curr.features), dtype=torch.bool)
+    moving_voxel[curr.point_voxel[inside & torch.from_numpy(moving_point)]] = True
+    assert moving_voxel.sum() > 200, "the pair must show moving cars"
+
+    R, t = paper_motion(seq, 29, 30)
+    logit_prev = torch.zeros(len(prev.features), requires_grad=True)
+    logit_curr = torch.zeros(len(curr.features), requires_grad=True)
+    loss = SelfSupervisedLoss(LossConfig(transformation_residual=False, flow_supervision=False))
+    optimiser = torch.optim.Adam([logit_prev, logit_curr], lr=0.1)
+    for _ in range(60):
+        pair = PairInputs(prev.features[:, :3], curr.features[:, :3], curr.features[:, 3:6],
+                          torch.sigmoid(logit_prev), torch.sigmoid(logit_curr), R, t)
+        optimiser.zero_grad()
+        loss([pair])["total"].backward()
+        optimiser.step()
+    confidence = torch.sigmoid(logit_curr).detach()
+    moving, static = confidence[moving_voxel].mean().item(), confidence[~moving_voxel].mean().item()
+    assert moving < static - 0.2, (moving, static)
