@@ -7,6 +7,7 @@ is a bug and keeps its traceback.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from typing import List, Optional
 
@@ -32,6 +33,11 @@ def _setup_logging() -> None:
     logger.propagate = False
 
 
+def default_threads() -> int:
+    """The CPU threads a command uses unless told: every core, up to 8."""
+    return max(1, min(os.cpu_count() or 1, 8))
+
+
 def split_values(values: Optional[List[str]]) -> Optional[List[str]]:
     """Accept `--sequences 00 01` (typer gives one per flag) as well as `--sequences 00,01`."""
     if not values:
@@ -54,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
 
 # Options that take several values after one flag (`--sequences 00 01 02`), as DESIGN.md's contract
 # writes them; click wants the flag repeated, so the words are regrouped before parsing.
-MULTI_OPTIONS = ("--sequences", "--methods", "--train", "--test")
+MULTI_OPTIONS = ("--sequences", "--methods", "--train", "--test", "--epsilons")
 
 
 def _expand_multi_options(argv: list[str]) -> list[str]:

@@ -1,3 +1,4 @@
-"""One module per CLI command; importing this package registers them all on `selfvoxelo.cli.app`."""
+"""One module per CLI command; importing this package registers them all on `selfvoxelo.cli.app`,
+in the order of the data flow (which is the order `--help` lists them in)."""
 
-from . import benchmark, evaluate, info, odometry, show, simulate, train  # noqa: F401
+from . import simulate, info, show, train, odometry, benchmark, evaluate, ablate  # noqa: F401  isort: skip

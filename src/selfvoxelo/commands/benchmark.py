@@ -7,8 +7,7 @@ from typing import List, Optional
 
 import typer
 
-from ..cli import app, split_values
-from .odometry import default_threads
+from ..cli import app, default_threads, split_values
 
 
 @app.command()

@@ -2,17 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Optional
 
 import typer
 
-from ..cli import app
-
-
-def default_threads() -> int:
-    return max(1, min(os.cpu_count() or 1, 8))
+from ..cli import app, default_threads
 
 
 @app.command()
