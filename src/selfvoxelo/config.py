@@ -63,6 +63,7 @@ class ModelConfig(Section):
 
     sparse_backend: Literal["torch", "spconv"] = "torch"
     input_scale_m: float = 10.0                       # voxel coordinates enter the net divided by this
+    voxel_offsets: bool = False                       # also feed each mean point's offset from its cell centre
     encoder_channels: tuple[int, int, int, int] = (16, 32, 64, 64)
     encoder_blocks: int = 2                           # SubM convs per level after its (strided) entry conv
     bev_channels: int = 64                            # 1x1 conv after folding z into channels, per sweep
@@ -85,17 +86,22 @@ class LossConfig(Section):
     spherical: bool = Field(True, description="L_sr on (off: no reprojection term)")
     euclidean: bool = Field(False, description="use L_eu instead of L_sr (ablation)")
     range_alignment: bool = True
+    range_alignment_moves_motion: bool = Field(False, description="let L_ra's gradient reach the motion too; off, it "
+                                                 "trains the confidences only (its use in the paper), since range "
+                                                 "residuals of nearest neighbours pull the motion towards zero")
     transformation_residual: bool = True
     flow_supervision: bool = True
     confidence: bool = Field(True, description="weight matches by predicted confidences (off: all 1)")
     w_sr: float = 1.0
     w_ra: float = 1.0
     w_tr: float = 1.0
-    w_fs: float = 1.0
+    w_fs: float = Field(0.1, description="L_fs shares u_alpha with L_tr's translation; at 1 the young flow heads' "
+                                          "large errors would set alpha and mute the translation residual")
     gamma: float = Field(0.05, description="weight of -log M in L_ra")
     epsilon: float = Field(0.1, description="added to normalised ICP weights (paper Eq. 8)")
-    icp_iterations: int = Field(5, description="Gauss-Newton steps of the ICP residual ('a few')")
-    icp_max_distance: float = Field(1.0, description="metres; farther ICP matches are left out")
+    icp_iterations: int = Field(6, description="Gauss-Newton steps of the ICP residual ('a few')")
+    icp_max_distance: float = Field(1.5, description="metres; farther ICP matches are left out (a young network "
+                                                      "is off by about a metre on skip-one pairs)")
     flow_head_weights: tuple[float, ...] = (1.0, 0.5)
 
 
@@ -110,7 +116,7 @@ class TrainConfig(Section):
     pct_start: float = 0.1
     grad_clip: float = 10.0
     gaps: tuple[int, ...] = Field((1, 2), description="pairs (t - gap, t): consecutive and skip-one")
-    max_yaw_deg: float = Field(15.0, description="random rotation of both sweeps of a pair about z")
+    max_yaw_deg: float = Field(5.0, description="random rotation of both sweeps of a pair about z")
     point_dropout: float = Field(0.1, ge=0.0, lt=1.0, description="share of points dropped per sweep")
     workers: int = Field(1, ge=0, description="DataLoader workers doing the CPU preprocessing")
     checkpoint_every: int = Field(100, ge=1, description="steps between last.pt writes")

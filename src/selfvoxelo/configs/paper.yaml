@@ -16,6 +16,7 @@ preprocess:
 model:
   sparse_backend: torch
   input_scale_m: 10.0
+  voxel_offsets: false
   encoder_channels: [16, 32, 64, 64]
   encoder_blocks: 2
   bev_channels: 64

@@ -60,7 +60,8 @@ class SelfSupervisedLoss(nn.Module):
                 terms.setdefault("sr", []).append(spherical_reprojection_loss(pair.points_curr, moved, match, weights))
             if cfg.range_alignment:
                 w = weights if weights is not None else torch.ones_like(pair.points_curr[:, 0])
-                terms.setdefault("ra", []).append(range_alignment_loss(pair.points_curr, moved, match, w, cfg.gamma))
+                partners = moved if cfg.range_alignment_moves_motion else moved.detach()
+                terms.setdefault("ra", []).append(range_alignment_loss(pair.points_curr, partners, match, w, cfg.gamma))
             if cfg.transformation_residual or cfg.flow_supervision:
                 residual = icp_residual(moved, pair.points_curr, pair.normals_curr,
                                         pair.confidence_prev if cfg.confidence else None,

@@ -73,7 +73,8 @@ class VoxelEncoder(nn.Module):
         super().__init__()
         c = cfg.encoder_channels
         self.input_scale = cfg.input_scale_m
-        level0 = subm_block(IN_FEATURES, c[0])
+        self.voxel_offsets = cfg.voxel_offsets
+        level0 = subm_block(IN_FEATURES + (3 if cfg.voxel_offsets else 0), c[0])
         for _ in range(cfg.encoder_blocks - 1):
             level0 += subm_block(c[0], c[0])
         self.levels = nn.ModuleList([SparseSequential(*level0)])
@@ -88,7 +89,15 @@ class VoxelEncoder(nn.Module):
 
     def input_features(self, batch: VoxelBatch) -> torch.Tensor:
         scale = batch.features.new_tensor([1 / self.input_scale] * 3 + [1.0] * 4)
-        return batch.features * scale
+        features = batch.features * scale
+        if not self.voxel_offsets:
+            return features
+        # Where the mean point sits inside its cell, in [-1, 1] per axis: a sub-voxel shift between
+        # two sweeps shows in the first layer's input instead of in the third decimal of x / 10 m.
+        size = batch.features.new_tensor(batch.grid.voxel_size)
+        origin = batch.features.new_tensor(batch.grid.extent_min)
+        centre = origin + (batch.coords[:, 1:].flip(-1).to(features.dtype) + 0.5) * size
+        return torch.cat([features, 2.0 * (batch.points - centre) / size], dim=1)
 
     def forward(self, batch: VoxelBatch) -> Encoding:
         x = SparseTensor(self.input_features(batch), batch.coords, batch.grid.shape, batch.batch_size)
