@@ -112,9 +112,30 @@ class Trainer:
         if len(self.pairs) < self.train_cfg.batch_size * self.dist.world_size:
             raise ConfigError(f"{data}: {len(self.pairs)} training pairs, fewer than one batch "
                               f"({self.train_cfg.batch_size} pairs x {self.dist.world_size} rank(s))")
+        if minutes and not max_steps and self.resume_state is None:
+            self.max_steps = min(self.train_cfg.max_steps, self._steps_in(minutes * 60.0))
         self.validator = Validator(data, validation, config, self.device) if validation else None
 
     # ---- building ----------------------------------------------------------------------------
+
+    def _steps_in(self, seconds: float, trials: int = 3) -> int:
+        """How many steps fit a time budget, timed on a throwaway copy of the model, so that a
+        `--minutes` run's one-cycle schedule ends when its time does (all ranks agree on it)."""
+        model = SelfSupervisedModel(SelfVoxeLONet(self.config), SelfSupervisedLoss(self.config.loss)).to(self.device)
+        sampler = ResumableSampler(len(self.pairs), self.train_cfg.seed + 1, self.dist.rank, self.dist.world_size)
+        times = []
+        for k, (prev, curr) in enumerate(self._loader(sampler)):
+            start = time.perf_counter()
+            model(prev.to(self.device), curr.to(self.device))["total"].backward()
+            times.append(time.perf_counter() - start)
+            if k + 1 >= trials:
+                break
+        per_step = float(np.median(times[1:] if len(times) > 1 else times))
+        steps = torch.tensor([max(1, int(0.9 * seconds / per_step))], device=self.device)
+        if self.dist.active:
+            torch.distributed.all_reduce(steps, op=torch.distributed.ReduceOp.MIN)
+        log.info("about %.2f s a step: scheduling %d steps for %.1f min", per_step, int(steps), seconds / 60)
+        return int(steps)
 
     def _build(self):
         torch.manual_seed(self.train_cfg.seed)
