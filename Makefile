@@ -4,7 +4,7 @@ VENV ?= .venv
 TORCH_SPEC ?= torch==2.13.0
 BIN := $(VENV)/bin
 
-.PHONY: venv test demo bench clean
+.PHONY: venv test demo bench bench-train clean
 
 # The torch pin comes first so that no dependency pulls a multi-GB CUDA build;
 # CUDA users override it, e.g. `make venv TORCH_SPEC="torch==2.5.1 --index-url https://download.pytorch.org/whl/cu124"`.
@@ -19,11 +19,20 @@ venv: $(BIN)/selfvoxelo
 test: venv
 	$(BIN)/python -m pytest -q
 
+# A held-out simulated town (a seed no shipped model saw), the shipped network alone and with
+# mapping, and two classic peers, scored and plotted in results/demo/.
+DEMO := results/demo
 demo: venv
-	$(BIN)/python scripts/demo.py --out results/demo
+	$(BIN)/selfvoxelo simulate $(DEMO)/data --sequences 00 --frames 400 --seed 2026 --profile urban --overwrite
+	$(BIN)/selfvoxelo show $(DEMO)/data --sequence 00 --frame 200 --out $(DEMO)/sweep_200.png
+	$(BIN)/selfvoxelo benchmark --data $(DEMO)/data --sequences 00 --methods net net+mapping gicp kiss-icp --out $(DEMO) --quiet
 
 bench: venv
 	$(BIN)/python benchmarks/run_all.py
+
+# Issue 6's training benchmark: about 35 minutes on 2 cores (simulation, 30 min of training, scoring).
+bench-train: venv
+	$(BIN)/python benchmarks/bench_training.py
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info .pytest_cache

@@ -11,12 +11,16 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+# Run only when named (`make bench-train` runs it): it trains for half an hour.
+ON_REQUEST = {"training"}
 
 
 def main(names: list[str]) -> int:
     scripts = sorted(HERE.glob("bench_*.py"))
     if names:
         scripts = [s for s in scripts if s.stem.removeprefix("bench_") in names]
+    else:
+        scripts = [s for s in scripts if s.stem.removeprefix("bench_") not in ON_REQUEST]
     failed = []
     for script in scripts:
         print(f"=== {script.name}", flush=True)

@@ -1,0 +1,60 @@
+"""Training benchmark (issue 6): simulate four towns, train the `small` config on three of them
+for a fixed time on this machine, run it as odometry on the fourth, and print its KITTI t_rel /
+r_rel beside constant velocity and scan-to-scan point-to-point ICP (identity initial guess, the
+paper's baseline) on the same sequence. No ground truth is read in training, and none is used to
+pick the checkpoint: the last one is scored.
+
+    python benchmarks/bench_training.py [--data DIR] [--out DIR] [--minutes 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from harness import REPO, machine_line
+
+TOWNS = {"00": "urban", "01": "suburban", "02": "mixed", "03": "urban"}  # 00-02 train, 03 test
+SEED, FRAMES = 100, 1000
+
+
+def selfvoxelo(*args: str) -> None:
+    print("$ selfvoxelo " + " ".join(args), flush=True)
+    subprocess.run([sys.executable, "-m", "selfvoxelo", *args], check=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--data", type=Path, default=REPO / "results" / "sim_train")
+    parser.add_argument("--out", type=Path, default=REPO / "results" / "bench_training")
+    parser.add_argument("--minutes", type=float, default=30.0)
+    parser.add_argument("--config", default="small")
+    args = parser.parse_args()
+    for seq, profile in TOWNS.items():
+        if not (args.data / "sequences" / seq / "velodyne").is_dir():
+            selfvoxelo("simulate", str(args.data), "--sequences", seq, "--frames", str(FRAMES), "--seed", str(SEED),
+                       "--profile", profile)
+    run = args.out / "run"
+    start = time.perf_counter()
+    if not (run / "checkpoints" / "last.pt").is_file():
+        selfvoxelo("train", "--config", args.config, "--data", str(args.data), "--sequences", "00", "01", "02",
+                   "--out", str(run), "--minutes", str(args.minutes), "--quiet")
+    wall = (time.perf_counter() - start) / 60
+    selfvoxelo("benchmark", "--data", str(args.data), "--sequences", "03", "--methods", "net", "constant-velocity",
+               "icp-po2po", "--checkpoint", str(run / "checkpoints" / "last.pt"), "--out", str(args.out / "eval"), "--quiet")
+    results = json.loads((args.out / "eval" / "results.json").read_text())
+    steps = sum(1 for _ in open(run / "log.csv")) - 1
+    print(f"\nTraining benchmark ({machine_line()}): `{args.config}` trained {steps} steps in {wall:.1f} min "
+          f"(budget {args.minutes:g} min) on simulated towns 00-02, scored on town 03 ({FRAMES} frames)")
+    print("| method | t_rel % | r_rel deg/100m | segments |\n|---|---|---|---|")
+    for method, r in results.items():
+        m = r["sequences"]["03"]
+        print(f"| {method} | {m['t_rel']:.2f} | {m['r_rel']:.2f} | {m['segments']} |")
+
+
+if __name__ == "__main__":
+    main()
