@@ -7,11 +7,10 @@ of KISS-ICP's from the same run (the peer every LiDAR user knows).
 
 from __future__ import annotations
 
-import argparse
 
 import numpy as np
 import torch
-from harness import SHARED_DATA, PeakMemory, machine_line, print_table
+from harness import kitti_sweeps, machine_line, parse_args, PeakMemory, print_table
 
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.odometry import OdometryPipeline, make_method
@@ -20,14 +19,9 @@ METHODS = ("icp-po2po", "icp-po2pl", "gicp", "kiss-icp")
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--repeats", type=int, default=3)
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    root = SHARED_DATA / "kitti_sweeps"
-    if not root.is_dir():
-        print(f"skipped: {root} not found")
+    args = parse_args(__doc__, repeats=3, device=False)
+    root = kitti_sweeps()
+    if root is None:
         return
     for name in ("00", "07"):
         seq = open_dataset(root, name)

@@ -13,12 +13,11 @@ nearest neighbours and ICP included).
 
 from __future__ import annotations
 
-import argparse
 import multiprocessing
 
 import torch
 
-from harness import SHARED_DATA, PeakMemory, machine_line, median_ms, print_table
+from harness import kitti_sweeps, machine_line, median_ms, parse_args, PeakMemory, print_table
 from selfvoxelo.config import load_config
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.losses import PairInputs, SelfSupervisedLoss
@@ -98,16 +97,10 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--configs", nargs="+", default=["paper", "small"])
-    parser.add_argument("--repeats", type=int, default=5)
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    root = SHARED_DATA / "kitti_sweeps"
-    if not root.is_dir():
-        print(f"skipped: {root} not found")
+    args = parse_args(__doc__, repeats=5,
+                      extra=lambda p: p.add_argument("--configs", nargs="+", default=["paper", "small"]))
+    root = kitti_sweeps()
+    if root is None:
         return
     rows = []
     spawn = multiprocessing.get_context("spawn")

@@ -6,13 +6,12 @@ normals + voxelisation <= 20 ms on 2 CPU cores), against NumPy/scipy peers.
 
 from __future__ import annotations
 
-import argparse
 
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from harness import SHARED_DATA, PeakMemory, machine_line, median_ms, print_table
+from harness import kitti_sweeps, machine_line, median_ms, parse_args, PeakMemory, print_table
 from selfvoxelo.config import PreprocessConfig
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.preprocess import grid_of, point_normals, preprocess_sweep, project, voxelize
@@ -38,15 +37,9 @@ def numpy_voxel_means(points: np.ndarray, normals: np.ndarray, cfg: PreprocessCo
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--repeats", type=int, default=15)
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    root = SHARED_DATA / "kitti_sweeps"
-    if not root.is_dir():
-        print(f"skipped: {root} not found")
+    args = parse_args(__doc__, repeats=15)
+    root = kitti_sweeps()
+    if root is None:
         return
     device = torch.device(args.device)
     cuda = device.type == "cuda"

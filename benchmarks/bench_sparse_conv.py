@@ -6,12 +6,11 @@
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
 
 import torch
-from harness import SHARED_DATA, PeakMemory, machine_line, median_ms, print_table
+from harness import kitti_sweeps, machine_line, median_ms, parse_args, PeakMemory, print_table
 from torch import nn
 
 from selfvoxelo.config import PreprocessConfig
@@ -66,15 +65,9 @@ def time_layer(x0: SparseTensor, layer: nn.Module, repeats: int, sync, cuda: boo
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--repeats", type=int, default=5)
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    root = SHARED_DATA / "kitti_sweeps"
-    if not root.is_dir():
-        print(f"skipped: {root} not found")
+    args = parse_args(__doc__, repeats=5)
+    root = kitti_sweeps()
+    if root is None:
         return
     device = torch.device(args.device)
     cuda = device.type == "cuda"

@@ -95,3 +95,31 @@ def machine_line() -> str:
     import torch
 
     return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads"
+
+
+def parse_args(doc: str | None, repeats: int, device: bool = True, extra: Callable | None = None):
+    """The options every benchmark takes (--threads, --repeats, and --device where it runs torch
+    models); `extra(parser)` adds a script's own. Sets torch's thread count."""
+    import argparse
+
+    import torch
+
+    parser = argparse.ArgumentParser(description=(doc or "").splitlines()[0] if doc else None)
+    parser.add_argument("--threads", type=int, default=2)
+    if device:
+        parser.add_argument("--device", default="cpu")
+    parser.add_argument("--repeats", type=int, default=repeats)
+    if extra:
+        extra(parser)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    return args
+
+
+def kitti_sweeps() -> Path | None:
+    """The real KITTI sweeps in ../shared/data, or None (having said so) where they are absent."""
+    root = SHARED_DATA / "kitti_sweeps"
+    if not root.is_dir():
+        print(f"skipped: {root} not found")
+        return None
+    return root
