@@ -180,3 +180,30 @@ def test_two_gloo_ranks_hold_identical_weights(kitti_copy, tmp_path):
     initial = torch.load(tmp_path / "ddp" / "initial.pt")
     assert any(not torch.equal(initial[k], rank0[k]) for k in rank0)  # they trained, identically
     assert (tmp_path / "ddp" / "run" / "checkpoints" / "last.pt").is_file()
+
+
+def test_ablation_trains_each_variant_and_writes_the_table(kitti_copy, tmp_path):
+    import json
+
+    import yaml
+
+    from selfvoxelo.training.ablation import run_ablation
+
+    full = "L_sr, L_ra, L_tr, L_fs"
+    results = run_ablation(config_file(tmp_path), kitti_copy, ["00"], ["00"], tmp_path / "abl", minutes=None,
+                           epsilons=(0.1, 1.0), eval_frames="0:4", progress=False, max_steps=1,
+                           variants=("L_sr", full))
+    assert list(results) == ["L_sr", full, "epsilon=0.1", "epsilon=1"]
+    assert all(r["steps"] == 1 for r in results.values())
+    assert results["epsilon=0.1"] is results[full]  # the config's own epsilon is not trained twice
+    runs = tmp_path / "abl" / "runs"
+    lone = yaml.safe_load((runs / "variants" / "sr" / "config.yaml").read_text())["loss"]
+    assert (lone["spherical"], lone["range_alignment"], lone["transformation_residual"], lone["flow_supervision"],
+            lone["confidence"]) == (True, False, False, False, False)
+    assert yaml.safe_load((runs / "epsilon" / "1" / "config.yaml").read_text())["loss"]["epsilon"] == 1.0
+    assert not (runs / "epsilon" / "0.1").exists()
+    scored = json.loads((tmp_path / "abl" / "results.json").read_text())["L_sr"]["test"]["sequences"]["00"]
+    assert scored["segments"] == 0 and scored["rpe_m"] > 0  # 4 frames: no 100 m segment, a finite RPE
+    table = (tmp_path / "abl" / "table.md").read_text()
+    assert "| Avg. t_rel (%) |" in table and "1 steps" in table and "| 1 |" in table
+    assert (tmp_path / "abl" / "epsilon.png").read_bytes()[:4] == b"\x89PNG"
