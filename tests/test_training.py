@@ -207,3 +207,34 @@ def test_ablation_trains_each_variant_and_writes_the_table(kitti_copy, tmp_path)
     table = (tmp_path / "abl" / "table.md").read_text()
     assert "| Avg. t_rel (%) |" in table and "1 steps" in table and "| 1 |" in table
     assert (tmp_path / "abl" / "epsilon.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_augmentation_keeps_the_pair_rigid_and_reverses_about_half():
+    import numpy as np
+
+    from selfvoxelo import geometry as g
+    from selfvoxelo.training.augment import augment_pair
+
+    rng = np.random.default_rng(3)
+    prev = np.hstack([rng.uniform(-30, 30, (500, 3)), rng.uniform(0, 1, (500, 1))]).astype(np.float32)
+    motion = g.make_pose(g.so3_exp(np.radians([0.0, 0.0, 2.0])), np.array([0.8, 0.1, 0.0]))
+    curr = prev.copy()
+    curr[:, :3] = prev[:, :3] @ motion[:3, :3].T + motion[:3, 3]
+
+    def fitted(a, b):  # the rigid motion taking a's points onto b's (Kabsch)
+        ca, cb = a.mean(0), b.mean(0)
+        u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
+        r = (u @ np.diag([1, 1, np.linalg.det(u @ vt)]) @ vt).T
+        return g.make_pose(r, cb - r @ ca)
+
+    reversed_ = 0
+    for seed in range(200):
+        a, b = augment_pair(prev, curr, np.random.default_rng(seed), max_yaw_deg=5.0, dropout=0.0, reverse=0.5)
+        found = fitted(a[:, :3].astype(np.float64), b[:, :3].astype(np.float64))
+        # A rotation about z conjugates the motion: same angle and translation length, or their inverse.
+        assert np.degrees(g.rotation_angle(found[:3, :3])) == pytest.approx(2.0, abs=1e-3)
+        assert np.linalg.norm(found[:3, 3]) == pytest.approx(np.linalg.norm(motion[:3, 3]), abs=1e-4)
+        reversed_ += bool(found[0, 3] < 0)
+    assert 70 < reversed_ < 130
+    a, b = augment_pair(prev, curr, np.random.default_rng(0), max_yaw_deg=0.0, dropout=0.0, reverse=0.0)
+    assert a is prev and b is curr

@@ -118,6 +118,8 @@ class TrainConfig(Section):
     gaps: tuple[int, ...] = Field((1, 2), description="pairs (t - gap, t): consecutive and skip-one")
     max_yaw_deg: float = Field(5.0, description="random rotation of both sweeps of a pair about z")
     point_dropout: float = Field(0.1, ge=0.0, lt=1.0, description="share of points dropped per sweep")
+    reverse_pairs: float = Field(0.5, ge=0.0, le=1.0, description="share of pairs fed as (t, t - gap): without "
+                                 "them every pair moves forwards and a net can learn the usual speed of a street")
     workers: int = Field(1, ge=0, description="DataLoader workers doing the CPU preprocessing")
     checkpoint_every: int = Field(100, ge=1, description="steps between last.pt writes")
     validate_every: int = Field(500, ge=0, description="steps between validations (also at each epoch end)")

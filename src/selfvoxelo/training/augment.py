@@ -1,5 +1,12 @@
 """Training augmentation: one random rotation about z applied to both sweeps of a pair (the pair's
-motion stays a rigid motion, conjugated by that rotation), and random point dropout per sweep."""
+motion stays a rigid motion, conjugated by that rotation), random point dropout per sweep, and
+pairs fed in reverse order.
+
+Why reverse: a car drives forwards, so every pair of a drive moves the same way, and a network can
+lower its loss by learning the usual speed of a kind of street instead of comparing the sweeps
+(measured: a net trained without it predicted 0.4 m forward for a sweep paired with itself). The
+self-supervised losses need no change: the reversed pair's motion is the inverse.
+"""
 
 from __future__ import annotations
 
@@ -15,11 +22,13 @@ def rotate_about_z(points: np.ndarray, angle: float) -> np.ndarray:
 
 
 def augment_pair(prev: np.ndarray, curr: np.ndarray, rng: np.random.Generator, max_yaw_deg: float,
-                 dropout: float) -> tuple[np.ndarray, np.ndarray]:
+                 dropout: float, reverse: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     if max_yaw_deg > 0:
         angle = np.radians(rng.uniform(-max_yaw_deg, max_yaw_deg))
         prev, curr = rotate_about_z(prev, angle), rotate_about_z(curr, angle)
     if dropout > 0:
         prev = prev[rng.random(len(prev)) >= dropout]
         curr = curr[rng.random(len(curr)) >= dropout]
+    if reverse > 0 and rng.random() < reverse:
+        prev, curr = curr, prev
     return prev, curr

@@ -15,12 +15,14 @@ class PreprocessedPairs(torch.utils.data.Dataset):
     """Item (epoch, k) -> (Voxels of sweep t-gap, Voxels of sweep t), augmented by an RNG seeded
     from (seed, epoch, k) so the result does not depend on which worker made it."""
 
-    def __init__(self, pairs: SweepPairs, preprocess, seed: int, max_yaw_deg: float, dropout: float):
+    def __init__(self, pairs: SweepPairs, preprocess, seed: int, max_yaw_deg: float, dropout: float,
+                 reverse: float = 0.0):
         self.pairs = pairs
         self.preprocess = preprocess
         self.seed = seed
         self.max_yaw_deg = max_yaw_deg
         self.dropout = dropout
+        self.reverse = reverse
 
     def __len__(self) -> int:
         return len(self.pairs)
@@ -29,7 +31,7 @@ class PreprocessedPairs(torch.utils.data.Dataset):
         epoch, k = item
         prev, curr = self.pairs[k]
         rng = np.random.default_rng([self.seed, epoch, k])
-        prev, curr = augment_pair(prev, curr, rng, self.max_yaw_deg, self.dropout)
+        prev, curr = augment_pair(prev, curr, rng, self.max_yaw_deg, self.dropout, self.reverse)
         return (preprocess_sweep(torch.from_numpy(prev), self.preprocess),
                 preprocess_sweep(torch.from_numpy(curr), self.preprocess))
 
