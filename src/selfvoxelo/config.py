@@ -67,6 +67,7 @@ class ModelConfig(Section):
     encoder_channels: tuple[int, int, int, int] = (16, 32, 64, 64)
     encoder_blocks: int = 2                           # SubM convs per level after its (strided) entry conv
     bev_channels: int = 64                            # 1x1 conv after folding z into channels, per sweep
+    bev_coordinates: bool = False                     # add each BEV cell's x, y as two channels before the trunk
     trunk_channels: tuple[int, ...] = (64, 128, 256)  # one stride-2 ResNet stage each
     trunk_blocks: int = 1                             # residual blocks per stage
     flow_stages: tuple[int, ...] = (0, 1)             # trunk stages with a scene-flow head

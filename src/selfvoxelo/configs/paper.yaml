@@ -17,6 +17,7 @@ model:
   sparse_backend: torch
   input_scale_m: 10.0
   voxel_offsets: false
+  bev_coordinates: false
   encoder_channels: [16, 32, 64, 64]
   encoder_blocks: 2
   bev_channels: 64

@@ -1,14 +1,16 @@
 # A light model that trains on a 2-core CPU in minutes: 0.2 x 0.2 x 0.4 m voxels over the paper's
 # extent (a 704 x 384 x 20 grid), at most 16k voxels, an 8-16-32-32 encoder with one SubM conv per
-# level, a 32-64-128 regression trunk; voxel features also carry each mean point's offset from its
-# cell centre (not in the paper: it lets a small net see sub-voxel motion early). Keys left out take
-# the paper's values.
+# level, a 32-64-128 regression trunk. Two additions not in the paper: voxel features also carry
+# each mean point's offset from its cell centre (a small net sees sub-voxel motion early), and the
+# trunk gets each BEV cell's x, y (rotation is a displacement growing with distance, which global
+# pooling cannot place). Keys left out take the paper's values.
 name: small
 preprocess:
   voxel_size: [0.2, 0.2, 0.4]
   max_voxels: 16000
 model:
   voxel_offsets: true
+  bev_coordinates: true
   encoder_channels: [8, 16, 32, 32]
   encoder_blocks: 1
   bev_channels: 32

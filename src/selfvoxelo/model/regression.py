@@ -3,6 +3,10 @@ stages -> global average pooling -> fully connected -> unit quaternion (w >= 0) 
 
 The motion maps points of sweep t-1 into sweep t: x_t = R x_{t-1} + t (paper Eq. 1), LiDAR frame.
 The last layer starts near the identity motion (weights of std 1e-3, bias q = (1, 0, 0, 0), t = 0).
+
+With `bev_coordinates` (not in the paper) two more input channels give each cell's x and y in
+[-1, 1]: global pooling forgets where a feature was, and a rotation shows as displacements that grow
+with the distance from the sensor, which convolutions alone can only guess at.
 """
 
 from __future__ import annotations
@@ -42,7 +46,8 @@ class Motion:
 class MotionRegressor(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        stages, c_in = [], 2 * cfg.bev_channels
+        self.coordinates = cfg.bev_coordinates
+        stages, c_in = [], 2 * cfg.bev_channels + (2 if cfg.bev_coordinates else 0)
         for c_out in cfg.trunk_channels:
             blocks = [BasicBlock(c_in, c_out, 2)] + [BasicBlock(c_out, c_out, 1) for _ in range(cfg.trunk_blocks - 1)]
             stages.append(nn.Sequential(*blocks))
@@ -56,6 +61,11 @@ class MotionRegressor(nn.Module):
 
     def forward(self, bev_prev: torch.Tensor, bev_curr: torch.Tensor) -> Motion:
         x = torch.cat([bev_prev, bev_curr], dim=1)
+        if self.coordinates:
+            b, _, h, w = x.shape
+            ys = torch.linspace(-1.0, 1.0, h, device=x.device, dtype=x.dtype).view(1, 1, h, 1).expand(b, 1, h, w)
+            xs = torch.linspace(-1.0, 1.0, w, device=x.device, dtype=x.dtype).view(1, 1, 1, w).expand(b, 1, h, w)
+            x = torch.cat([x, xs, ys], dim=1)
         maps = []
         for stage in self.stages:
             x = stage(x)
