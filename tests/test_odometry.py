@@ -167,3 +167,86 @@ def test_benchmark_cli_writes_tables_and_plots(kitti_sweeps, tmp_path):
     assert set(results["gicp"]["sequences"]) == {"07", "00"} and results["gicp"]["timing"]["07"]["frames"] == 5
     assert (tmp_path / "plots" / "trajectories_07.png").is_file()
     assert (tmp_path / "runs" / "gicp" / "00" / "00.txt").is_file()
+
+
+def test_net_and_mapping_on_real_kitti_07_with_the_shipped_model(kitti_sweeps):
+    """net+mapping refines the shipped model's motions to under a centimetre per frame on real
+    KITTI (the model was trained on simulated towns only); net alone is reported, not bounded."""
+    from selfvoxelo.odometry.network import SHIPPED_MODEL
+
+    assert SHIPPED_MODEL.is_file(), "the repository ships models/selfvoxelo-small-sim.pt"
+    seq = open_dataset(kitti_sweeps, "07")
+    result = OdometryPipeline(seq, make_method("net+mapping"), progress=False).run()
+    t_err, r_err = per_frame_errors(result)
+    assert np.all(t_err < 0.01), t_err
+    assert np.all(r_err < 0.1), r_err
+    timing = result.timer.summary("cpu", 2)["ms_per_frame"]
+    assert timing["mapping"] > 0 and timing["features"] > 0
+    net_only = OdometryPipeline(seq, make_method("net"), progress=False).run()
+    assert np.all(np.isfinite(net_only.poses))
+
+
+def test_net_without_checkpoint_or_shipped_model(monkeypatch, tmp_path):
+    from selfvoxelo.odometry import network
+
+    monkeypatch.setattr(network, "SHIPPED_MODEL", tmp_path / "missing.pt")
+    with pytest.raises(ConfigError, match="method net needs --checkpoint"):
+        make_method("net")
+    with pytest.raises(DataError, match="no such checkpoint file"):
+        make_method("net", checkpoint=tmp_path / "nope.pt")
+
+
+def test_simulated_sequence_every_method(sim_root, tmp_path):
+    """Every method, the network ones included, runs on a short simulated sequence and writes files
+    the evaluator reads."""
+    for method in CLASSIC + ["net", "net+mapping"]:
+        seq = open_dataset(sim_root, "00")
+        result = OdometryPipeline(seq, make_method(method), progress=False).run()
+        write_results(tmp_path / method, result)
+        score = score_directories(sim_root / "poses", tmp_path / method, ["00"])[0]
+        assert score.to_dict()["frames"] == 60
+        if method in ("icp-po2pl", "gicp", "kiss-icp", "net+mapping"):  # net alone: see the benchmark
+            t_err, _ = per_frame_errors(result)
+            assert np.median(t_err) < 0.1, (method, np.median(t_err))
+
+
+class ScriptedMotions:
+    """Stands in for the network inside net+mapping: replays given motions (None for the first sweep)."""
+
+    def __init__(self, motions):
+        self.motions, self.k = motions, 0
+
+    def reset(self):
+        self.k = 0
+
+    def settings(self):
+        return {"scripted": True}
+
+    def register(self, points, timer, prior=None):
+        self.k += 1
+        return None if self.k == 1 else self.motions[self.k - 2]
+
+
+def test_mapping_keeps_the_prediction_when_registration_is_not_trusted(kitti_sweeps, caplog):
+    """A registration that lands far from the prediction (here: the truth, 0.8 m away from a wrong
+    guess) or that has too few inliers is not trusted: the frame keeps the network's motion, with a
+    warning, the map restarts there, and the next frames are refined again."""
+    from selfvoxelo.odometry.mapping import NetworkWithMapping
+
+    seq = open_dataset(kitti_sweeps, "07")
+    truth = g.relative_poses(seq.poses)
+    wrong = truth.copy()
+    wrong[1, 0, 3] += 0.8
+    method = NetworkWithMapping(max_disagreement_m=0.5)
+    method.network = ScriptedMotions(list(wrong))
+    with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
+        result = OdometryPipeline(seq, method, progress=False).run()
+    motions = g.relative_poses(result.poses)
+    assert np.allclose(motions[1], wrong[1], atol=1e-5)  # kept (to rounding), not replaced by the registration
+    assert method.untrusted == 1 and "not trusted" in caplog.text
+    for k in (0, 2, 3):  # within the ground truth's own 1-2 cm here, far from the 0.8 m fault
+        assert np.linalg.norm(motions[k, :3, 3] - truth[k, :3, 3]) < 0.02, k
+    starved = NetworkWithMapping(min_inliers=10**9)
+    starved.network = ScriptedMotions(list(truth))
+    OdometryPipeline(seq, starved, progress=False).run()
+    assert starved.untrusted == 4

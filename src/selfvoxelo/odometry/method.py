@@ -53,7 +53,7 @@ def register_method(name: str):
 
 
 def available_methods() -> list[str]:
-    from . import constant_velocity, kiss, network, scan_to_scan  # noqa: F401  (they register themselves)
+    from . import constant_velocity, kiss, mapping, network, scan_to_scan  # noqa: F401  (they register themselves)
 
     return list(_REGISTRY)
 
