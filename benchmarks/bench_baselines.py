@@ -7,10 +7,8 @@ of KISS-ICP's from the same run (the peer every LiDAR user knows).
 
 from __future__ import annotations
 
-
 import numpy as np
-import torch
-from harness import kitti_sweeps, machine_line, parse_args, PeakMemory, print_table
+from harness import PeakMemory, kitti_sweeps, machine_line, parse_args, print_table
 
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.odometry import OdometryPipeline, make_method

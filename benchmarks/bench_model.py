@@ -17,7 +17,7 @@ import multiprocessing
 
 import torch
 
-from harness import kitti_sweeps, machine_line, median_ms, parse_args, PeakMemory, print_table
+from harness import PeakMemory, kitti_sweeps, machine_line, median_ms, parse_args, print_table
 from selfvoxelo.config import load_config
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.losses import PairInputs, SelfSupervisedLoss

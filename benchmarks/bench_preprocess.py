@@ -6,12 +6,11 @@ normals + voxelisation <= 20 ms on 2 CPU cores), against NumPy/scipy peers.
 
 from __future__ import annotations
 
-
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from harness import kitti_sweeps, machine_line, median_ms, parse_args, PeakMemory, print_table
+from harness import PeakMemory, kitti_sweeps, machine_line, median_ms, parse_args, print_table
 from selfvoxelo.config import PreprocessConfig
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.preprocess import grid_of, point_normals, preprocess_sweep, project, voxelize

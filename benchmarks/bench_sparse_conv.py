@@ -10,7 +10,7 @@ import statistics
 import time
 
 import torch
-from harness import kitti_sweeps, machine_line, median_ms, parse_args, PeakMemory, print_table
+from harness import PeakMemory, kitti_sweeps, machine_line, median_ms, parse_args, print_table
 from torch import nn
 
 from selfvoxelo.config import PreprocessConfig

@@ -9,10 +9,9 @@ refined pose is the next prediction's origin. A sweep becomes a keyframe once th
 `window` keyframes are dropped (small_gicp's LRU). A registration with too few inliers (a count,
 and a share of the sweep), or one that moved more than `max_disagreement_m` / `_deg` away from the
 prediction, is not trusted: the frame keeps the network's motion (logged) so one bad alignment
-cannot corrupt the trajectory,
-and the local map restarts from this sweep at that pose, so that the map and the trajectory agree
-again (registering to the old map would pull every later frame back by the same offset, and be
-refused each time).
+cannot corrupt the trajectory, and the local map restarts from this sweep at that pose, so that the
+map and the trajectory agree again (registering to the old map would pull every later frame back
+by the same offset, and be refused each time).
 
 The bounds are wide (1.5 m, 8 deg) on purpose: the network is the weaker of the two, off by a few
 tenths of a metre and up to several degrees on unseen streets, and a converged registration with
@@ -29,7 +28,7 @@ import numpy as np
 import small_gicp
 
 from ..errors import log
-from ..geometry import inverse_pose, rotation_angle
+from ..geometry import inverse_pose, rotation_angle, translation_norm
 from .method import OdometryMethod, register_method
 from .network import NetworkOdometry
 from .timing import StageTimer
@@ -41,9 +40,8 @@ class NetworkWithMapping(OdometryMethod):
     def __init__(self, checkpoint: str | Path | None = None, device: str = "cpu", model=None, threads: int = 2,
                  downsampling: float = 0.25, neighbors: int = 20, map_voxel: float = 1.0, window: int = 30,
                  keyframe_m: float = 1.0, keyframe_deg: float = 5.0, max_correspondence_distance: float = 1.0,
-                 max_iterations: int = 30, min_inliers: int = 200,
-                 min_inlier_ratio: float = 0.3, max_disagreement_m: float = 1.5, max_disagreement_deg: float = 8.0,
-                 **_ignored):
+                 max_iterations: int = 30, min_inliers: int = 200, min_inlier_ratio: float = 0.3,
+                 max_disagreement_m: float = 1.5, max_disagreement_deg: float = 8.0, **_ignored):
         self.network = NetworkOdometry(checkpoint=checkpoint, device=device, model=model)
         self.threads = threads
         self.downsampling = downsampling
@@ -69,8 +67,9 @@ class NetworkWithMapping(OdometryMethod):
             "window_keyframes": self.window, "keyframe_m": self.keyframe_m, "keyframe_deg": self.keyframe_deg,
             "max_correspondence_distance_m": self.max_correspondence_distance,
             "max_iterations": self.max_iterations,
-            "min_inliers": self.min_inliers, "min_inlier_ratio": self.min_inlier_ratio, "max_disagreement_m": self.max_disagreement_m,
-            "max_disagreement_deg": self.max_disagreement_deg, "threads": self.threads,
+            "min_inliers": self.min_inliers, "min_inlier_ratio": self.min_inlier_ratio,
+            "max_disagreement_m": self.max_disagreement_m, "max_disagreement_deg": self.max_disagreement_deg,
+            "threads": self.threads,
         }
 
     def reset(self) -> None:
@@ -93,7 +92,7 @@ class NetworkWithMapping(OdometryMethod):
     def _maybe_insert(self, cloud, pose: np.ndarray) -> None:
         if self.keyframe is not None:
             delta = inverse_pose(self.keyframe) @ pose
-            moved = np.linalg.norm(delta[:3, 3]) >= self.keyframe_m
+            moved = translation_norm(delta) >= self.keyframe_m
             turned = np.degrees(rotation_angle(delta[:3, :3])) >= self.keyframe_deg
             if not (moved or turned):
                 return
@@ -115,7 +114,7 @@ class NetworkWithMapping(OdometryMethod):
                                       num_threads=self.threads, max_iterations=self.max_iterations)
         refined = np.asarray(result.T_target_source)
         disagreement = inverse_pose(guess) @ refined
-        step = float(np.linalg.norm(disagreement[:3, 3]))
+        step = float(translation_norm(disagreement))
         turn = float(np.degrees(rotation_angle(disagreement[:3, :3])))
         inliers = result.num_inliers / max(cloud.size(), 1)
         if result.num_inliers < self.min_inliers or inliers < self.min_inlier_ratio or step > self.max_disagreement_m \

@@ -11,7 +11,7 @@ import torch
 import yaml
 
 from .. import __version__, atomic
-from ..evaluation import metrics_json, score_sequence
+from ..evaluation import SequenceScore, metrics_json, score_sequence
 from ..evaluation.plots import LIDAR_PLANE, plot_trajectories
 from ..geometry import lidar_to_camera, write_kitti_poses, write_tum_poses
 from .pipeline import OdometryResult
@@ -26,13 +26,18 @@ def camera_frame(result: OdometryResult, poses: np.ndarray) -> np.ndarray:
     return lidar_to_camera(poses, result.sequence.lidar_to_camera)
 
 
-def score(result: OdometryResult) -> dict | None:
-    """Metrics JSON (DESIGN.md) in the camera frame, as the devkit scores KITTI files."""
+def sequence_score(result: OdometryResult) -> SequenceScore | None:
+    """The run scored in the camera frame, as the devkit scores KITTI files (None without ground truth)."""
     gt = result.ground_truth
     if gt is None:
         return None
-    name = result.sequence.name
-    return metrics_json([score_sequence(name, camera_frame(result, gt), camera_frame(result, result.poses))])
+    return score_sequence(result.sequence.name, camera_frame(result, gt), camera_frame(result, result.poses))
+
+
+def score(result: OdometryResult) -> dict | None:
+    """Metrics JSON (DESIGN.md) of one run."""
+    scored = sequence_score(result)
+    return None if scored is None else metrics_json([scored])
 
 
 def timing(result: OdometryResult, device: str = "cpu", threads: int | None = None) -> dict:

@@ -17,7 +17,8 @@ from ..config import Config
 from ..datasets import open_dataset
 from ..odometry.network import NetworkOdometry
 from ..odometry.pipeline import OdometryPipeline, parse_frames
-from ..odometry.results import score
+from ..evaluation import metrics_json
+from ..odometry.results import sequence_score
 from .trainer import Trainer
 
 # Table 3's columns: name -> loss switches. L_sr alone has no confidence: nothing would keep the
@@ -43,23 +44,16 @@ def folder_name(name: str) -> str:
 
 
 def evaluate_checkpoint(model, data, sequences: list[str], frames: str | None, device: str) -> dict:
-    """t_rel / r_rel pooled over the sequences' segments (and per sequence)."""
-    per_sequence, t, r, n = {}, 0.0, 0.0, 0
+    """Metrics JSON of the network on the sequences: per sequence, and `all` pooling their segments."""
+    scores = []
     for name in sequences:
         seq = open_dataset(data, name)
         result = OdometryPipeline(seq, NetworkOdometry(model=model, device=device), parse_frames(frames, len(seq)),
                                   progress=False).run()
-        metrics = score(result)
-        if metrics is None:
-            continue
-        m = metrics["sequences"][seq.name]
-        per_sequence[seq.name] = {k: m[k] for k in ("t_rel", "r_rel", "segments", "rpe_m")}
-        if m["segments"]:
-            t += m["t_rel"] * m["segments"]
-            r += m["r_rel"] * m["segments"]
-            n += m["segments"]
-    pooled = {"t_rel": t / n if n else float("nan"), "r_rel": r / n if n else float("nan"), "segments": n}
-    return {"sequences": per_sequence, "all": pooled}
+        scored = sequence_score(result)
+        if scored is not None:
+            scores.append(scored)
+    return metrics_json(scores)
 
 
 def run_ablation(base: Config, data: str | Path, train: list[str], test: list[str], out: str | Path,
