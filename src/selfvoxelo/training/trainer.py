@@ -147,9 +147,12 @@ class Trainer:
             ids = [self.device.index] if self.device.type == "cuda" else None
             wrapped = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids, find_unused_parameters=True)
         cfg = self.train_cfg
-        optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=cfg.lr, total_steps=self.max_steps,
-                                                        pct_start=cfg.pct_start)
+        # The uncertainty weights get their own rate and no decay: decay would pull s towards 0.
+        optimizer = torch.optim.AdamW([
+            {"params": net.parameters(), "lr": cfg.lr, "weight_decay": cfg.weight_decay},
+            {"params": loss.parameters(), "lr": cfg.uncertainty_lr, "weight_decay": 0.0}])
+        scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=[cfg.lr, cfg.uncertainty_lr],
+                                                        total_steps=self.max_steps, pct_start=cfg.pct_start)
         return model, wrapped, optimizer, scheduler
 
     def _loader(self, sampler: ResumableSampler):
@@ -181,6 +184,9 @@ class Trainer:
                               f"from config {self.config.name!r} in {', '.join(differing)}")
         model.net.load_state_dict(state["model"])
         model.loss.load_state_dict(state["loss"])
+        if len(state["optimizer"]["param_groups"]) != len(optimizer.param_groups):
+            raise ConfigError(f"{self.last_path}: written by an older selfvoxelo whose optimiser had "
+                              f"{len(state['optimizer']['param_groups'])} parameter group(s); start a new run")
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
         torch.set_rng_state(state["rng"]["torch"])
