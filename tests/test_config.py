@@ -42,6 +42,8 @@ def test_a_file_without_name_is_named_after_it(tmp_path):
     ({"training": {}}, "training: unknown key"),
     ({"preprocess": {"voxel_size": [0.3, 0.1, 0.2]}}, "extent along x"),
     ({"model": {"flow_stages": [5]}}, "flow_stages"),
+    ({"model": {"bev_correlation": -1}}, "bev_correlation"),
+    ({"model": {"pool_cells": [0, 4]}}, "pool_cells"),
 ])
 def test_bad_keys_give_one_line_naming_file_and_key(tmp_path, content, key):
     path = tmp_path / "bad.yaml"

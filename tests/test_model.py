@@ -12,6 +12,7 @@ from selfvoxelo.errors import ConfigError, DataError
 from selfvoxelo.geometry.torch_ops import quat_to_matrix
 from selfvoxelo.model import build_model, load_checkpoint, load_model, save_checkpoint
 from selfvoxelo.model.encoder import BEVProjection
+from selfvoxelo.model.regression import bev_cost_volume
 from selfvoxelo.model.sparse import SparseTensor
 from selfvoxelo.preprocess import voxelize_sweeps
 
@@ -58,6 +59,19 @@ def test_random_net_on_real_sweeps_gives_finite_outputs_and_unit_quaternions(swe
     with torch.no_grad():
         out = net(prev, curr)
     assert_valid_output(out, prev, curr, 1)
+
+
+def test_grid_pooled_head_with_cost_volume_on_real_sweeps(sweeps):
+    small = load_config("small")
+    config = small.model_copy(update={"model": small.model.model_copy(
+        update={"pool_cells": (6, 11), "head_negative_slope": 0.1, "bev_correlation": 2})})
+    torch.manual_seed(0)
+    net = build_model(config).train()
+    prev, curr = pair(sweeps, config, batch=2)
+    out = net(prev, curr)
+    assert_valid_output(out, prev, curr, 2)
+    out.translation.sum().backward()
+    assert net.regressor.head[0].weight.grad.shape[1] == 128 * 6 * 11
 
 
 def test_batch_of_two_pairs_in_training_mode(sweeps):
@@ -148,6 +162,18 @@ def test_bev_projection_equals_a_dense_1x1_conv(rng):
     projection = BEVProjection(5, 4, 3)
     weight = projection.weight.detach().reshape(5 * 4, 3).t()[:, :, None, None]  # channel z * C + c
     assert torch.allclose(projection(x), F.conv2d(x.bev(), weight), atol=1e-5)
+
+
+def test_cost_volume_peaks_at_the_shift_between_the_maps(rng):
+    prev = torch.from_numpy(rng.normal(size=(1, 64, 12, 14))).float()
+    dy, dx, r = 1, -2, 2
+    curr = torch.roll(prev, shifts=(dy, dx), dims=(2, 3))  # curr[y + dy, x + dx] = prev[y, x]
+    volume = bev_cost_volume(prev, curr, r)
+    assert volume.shape == (1, 25, 12, 14)
+    inner = (slice(None), slice(None), slice(r, -r), slice(r, -r))  # away from the zero padding
+    channel = (dy + r) * (2 * r + 1) + (dx + r)
+    assert torch.equal(volume[inner].argmax(dim=1), torch.full((1, 8, 10), channel))
+    assert torch.allclose(volume[0, channel, r:-r, r:-r], prev.square().mean(dim=1)[0, r:-r, r:-r])
 
 
 def test_checkpoint_round_trip_and_config_mismatch(tmp_path, sweeps):

@@ -68,16 +68,23 @@ class ModelConfig(Section):
     encoder_blocks: int = 2                           # SubM convs per level after its (strided) entry conv
     bev_channels: int = 64                            # 1x1 conv after folding z into channels, per sweep
     bev_coordinates: bool = False                     # add each BEV cell's x, y as two channels before the trunk
+    bev_correlation: int = 0                          # radius r: (2r+1)^2 channels of BEV(t-1) . shifted BEV(t)
     trunk_channels: tuple[int, ...] = (64, 128, 256)  # one stride-2 ResNet stage each
     trunk_blocks: int = 1                             # residual blocks per stage
     flow_stages: tuple[int, ...] = (0, 1)             # trunk stages with a scene-flow head
     flow_head_channels: int = 32
     fc_channels: int = 256
+    pool_cells: tuple[int, int] = (1, 1)              # trunk output average-pooled to rows x cols, then flattened
+    head_negative_slope: float = 0.0                  # of the fully connected hidden layer's leaky ReLU (0: ReLU)
 
     @model_validator(mode="after")
     def _flow_stages_exist(self):
         if len(self.flow_stages) < 1 or any(not 0 <= s < len(self.trunk_channels) for s in self.flow_stages):
             raise ValueError(f"flow_stages {self.flow_stages} must name stages 0..{len(self.trunk_channels) - 1}")
+        if self.bev_correlation < 0:
+            raise ValueError(f"bev_correlation {self.bev_correlation} must be a radius in cells, 0 for none")
+        if min(self.pool_cells) < 1:
+            raise ValueError(f"pool_cells {self.pool_cells} must be at least one row and one column")
         return self
 
 
@@ -113,6 +120,10 @@ class TrainConfig(Section):
     batch_size: int = Field(2, ge=1, description="pairs per optimiser step (per rank)")
     max_steps: int = Field(3000, ge=1)
     lr: float = 1e-3
+    uncertainty_lr: float = Field(1e-3, gt=0.0, description="learning rate of the uncertainty weights s "
+                                  "(u(l) = exp(-s) l + s), without weight decay. Measured: at 0.05 the rotation "
+                                  "term's weight exp(-s) passed 4000 within 500 steps, before the net could "
+                                  "predict rotation, and the trunk collapsed to a constant output")
     weight_decay: float = 1e-4
     pct_start: float = 0.1
     grad_clip: float = 10.0
