@@ -199,21 +199,19 @@ def test_net_without_checkpoint_or_shipped_model(monkeypatch, tmp_path):
 def test_simulated_sequence_every_method(sim_root, tmp_path):
     """Every method, the network ones included, runs on a short simulated sequence and writes files
     the evaluator reads."""
-    for method in CLASSIC + ["net", "net+mapping", "cv+mapping"]:
+    for method in CLASSIC + ["net", "net+mapping"]:
         seq = open_dataset(sim_root, "00")
         result = OdometryPipeline(seq, make_method(method), progress=False).run()
         write_results(tmp_path / method, result)
         score = score_directories(sim_root / "poses", tmp_path / method, ["00"])[0]
         assert score.to_dict()["frames"] == 60
-        if method in ("icp-po2pl", "gicp", "kiss-icp", "net+mapping", "cv+mapping"):  # net alone: see the benchmark
+        if method in ("icp-po2pl", "gicp", "kiss-icp", "net+mapping"):  # net alone: see the benchmark
             t_err, _ = per_frame_errors(result)
             assert np.median(t_err) < 0.1, (method, np.median(t_err))
 
 
 class ScriptedMotions:
     """Stands in for the network inside net+mapping: replays given motions (None for the first sweep)."""
-
-    name = "scripted"
 
     def __init__(self, motions):
         self.motions, self.k = motions, 0
@@ -233,13 +231,14 @@ def test_mapping_keeps_the_prediction_when_registration_is_not_trusted(kitti_swe
     """A registration that lands far from the prediction (here: the truth, 0.8 m away from a wrong
     guess) or that has too few inliers is not trusted: the frame keeps the network's motion, with a
     warning, the map restarts there, and the next frames are refined again."""
-    from selfvoxelo.odometry.mapping import ScanToMapOdometry
+    from selfvoxelo.odometry.mapping import NetworkWithMapping
 
     seq = open_dataset(kitti_sweeps, "07")
     truth = g.relative_poses(seq.poses)
     wrong = truth.copy()
     wrong[1, 0, 3] += 0.8
-    method = ScanToMapOdometry(ScriptedMotions(list(wrong)), "scripted+mapping", max_disagreement_m=0.5)
+    method = NetworkWithMapping(max_disagreement_m=0.5)
+    method.network = ScriptedMotions(list(wrong))
     with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
         result = OdometryPipeline(seq, method, progress=False).run()
     motions = g.relative_poses(result.poses)
@@ -247,6 +246,7 @@ def test_mapping_keeps_the_prediction_when_registration_is_not_trusted(kitti_swe
     assert method.untrusted == 1 and "not trusted" in caplog.text
     for k in (0, 2, 3):  # within the ground truth's own 1-2 cm here, far from the 0.8 m fault
         assert np.linalg.norm(motions[k, :3, 3] - truth[k, :3, 3]) < 0.02, k
-    starved = ScanToMapOdometry(ScriptedMotions(list(truth)), "scripted+mapping", min_inliers=10**9)
+    starved = NetworkWithMapping(min_inliers=10**9)
+    starved.network = ScriptedMotions(list(truth))
     OdometryPipeline(seq, starved, progress=False).run()
     assert starved.untrusted == 4

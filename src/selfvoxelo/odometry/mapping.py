@@ -1,6 +1,5 @@
-"""Methods `net+mapping` (the paper's "w/ mapping"): the network's motion refined by scan-to-map
-registration against a local map of recent sweeps; and `cv+mapping`, the same back end seeded by
-constant velocity (the last refined motion), which shows how much of `net+mapping` is the network's.
+"""Method `net+mapping` (the paper's "w/ mapping"): the network's motion refined by scan-to-map
+registration against a local map of recent sweeps.
 
 Each frame the network predicts the motion from the previous sweep; the current sweep
 (downsampled, with covariances) is then registered by VGICP (small_gicp) to a Gaussian voxel
@@ -31,21 +30,19 @@ import small_gicp
 from ..errors import log
 from ..geometry import inverse_pose, rotation_angle, translation_norm
 from .method import OdometryMethod, register_method
-from .constant_velocity import ConstantVelocity
 from .network import NetworkOdometry
 from .timing import StageTimer
 
 
-class ScanToMapOdometry(OdometryMethod):
-    """A front end's motion (`front_end.register`) refined against the local map."""
+class NetworkWithMapping(OdometryMethod):
+    name = "net+mapping"
 
-    def __init__(self, front_end: OdometryMethod, name: str, threads: int = 2,
+    def __init__(self, checkpoint: str | Path | None = None, device: str = "cpu", model=None, threads: int = 2,
                  downsampling: float = 0.25, neighbors: int = 20, map_voxel: float = 1.0, window: int = 30,
                  keyframe_m: float = 1.0, keyframe_deg: float = 5.0, max_correspondence_distance: float = 1.0,
                  max_iterations: int = 30, min_inliers: int = 200, min_inlier_ratio: float = 0.3,
                  max_disagreement_m: float = 1.5, max_disagreement_deg: float = 8.0, **_ignored):
-        self.front_end = front_end
-        self.name = name
+        self.network = NetworkOdometry(checkpoint=checkpoint, device=device, model=model)
         self.threads = threads
         self.downsampling = downsampling
         self.neighbors = neighbors
@@ -64,7 +61,7 @@ class ScanToMapOdometry(OdometryMethod):
 
     def settings(self) -> dict:
         return {
-            "front_end": self.front_end.name, **self.front_end.settings(),
+            "network": self.network.settings(),
             "registration": "VGICP scan-to-map (small_gicp GaussianVoxelMap)",
             "downsampling_m": self.downsampling, "neighbors": self.neighbors, "map_voxel_m": self.map_voxel,
             "window_keyframes": self.window, "keyframe_m": self.keyframe_m, "keyframe_deg": self.keyframe_deg,
@@ -76,7 +73,7 @@ class ScanToMapOdometry(OdometryMethod):
         }
 
     def reset(self) -> None:
-        self.front_end.reset()
+        self.network.reset()
         self._new_map()
         self.pose = np.eye(4)          # refined pose of the last sweep in the map frame
         self._origin = np.eye(4)       # refined pose of the sweep before this one
@@ -104,7 +101,7 @@ class ScanToMapOdometry(OdometryMethod):
 
     def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
         self._origin = self.pose
-        predicted = self.front_end.register(points, timer, prior)
+        predicted = self.network.register(points, timer, prior)
         cloud = self._cloud(points, timer)
         if predicted is None:  # the first sweep starts the map
             self.pose = np.eye(4)
@@ -122,9 +119,8 @@ class ScanToMapOdometry(OdometryMethod):
         inliers = result.num_inliers / max(cloud.size(), 1)
         if result.num_inliers < self.min_inliers or inliers < self.min_inlier_ratio or step > self.max_disagreement_m \
                 or turn > self.max_disagreement_deg or not np.all(np.isfinite(refined)):
-            log.warning("%s: registration not trusted (%d inliers, %.0f%% of the sweep; %.2f m / %.2f deg from the "
-                        "prediction); keeping the %s motion", self.name, result.num_inliers, 100 * inliers, step, turn,
-                        self.front_end.name)
+            log.warning("net+mapping: registration not trusted (%d inliers, %.0f%% of the sweep; %.2f m / %.2f deg from "
+                        "the prediction); keeping the network's motion", result.num_inliers, 100 * inliers, step, turn)
             self.untrusted += 1
             refined = guess
             self._new_map()
@@ -139,12 +135,4 @@ class ScanToMapOdometry(OdometryMethod):
         self.pose = self._origin @ motion
 
 
-@register_method("net+mapping")
-def network_with_mapping(checkpoint: str | Path | None = None, device: str = "cpu", model=None,
-                         **options) -> ScanToMapOdometry:
-    return ScanToMapOdometry(NetworkOdometry(checkpoint=checkpoint, device=device, model=model), "net+mapping", **options)
-
-
-@register_method("cv+mapping")
-def constant_velocity_with_mapping(**options) -> ScanToMapOdometry:
-    return ScanToMapOdometry(ConstantVelocity(), "cv+mapping", **options)
+register_method("net+mapping")(NetworkWithMapping)
