@@ -71,7 +71,8 @@ class MotionRegressor(nn.Module):
         super().__init__()
         self.coordinates = cfg.bev_coordinates
         self.correlation = cfg.bev_correlation
-        stages, c_in = [], 2 * cfg.bev_channels + (2 if cfg.bev_coordinates else 0) + (2 * self.correlation + 1) ** 2 * (self.correlation > 0)
+        shifts = (2 * self.correlation + 1) ** 2 if self.correlation else 0
+        stages, c_in = [], 2 * cfg.bev_channels + (2 if cfg.bev_coordinates else 0) + shifts
         for c_out in cfg.trunk_channels:
             blocks = [BasicBlock(c_in, c_out, 2)] + [BasicBlock(c_out, c_out, 1) for _ in range(cfg.trunk_blocks - 1)]
             stages.append(nn.Sequential(*blocks))
@@ -79,7 +80,9 @@ class MotionRegressor(nn.Module):
         self.stages = nn.ModuleList(stages)
         self.pool = nn.AdaptiveAvgPool2d(tuple(cfg.pool_cells))
         cells = cfg.pool_cells[0] * cfg.pool_cells[1]
-        self.head = nn.Sequential(nn.Linear(c_in * cells, cfg.fc_channels), nn.LeakyReLU(cfg.head_negative_slope, inplace=True), nn.Linear(cfg.fc_channels, 7))
+        self.head = nn.Sequential(nn.Linear(c_in * cells, cfg.fc_channels),
+                                  nn.LeakyReLU(cfg.head_negative_slope, inplace=True),  # slope 0: a ReLU
+                                  nn.Linear(cfg.fc_channels, 7))
         last = self.head[-1]
         nn.init.normal_(last.weight, std=1e-3)
         with torch.no_grad():
