@@ -15,9 +15,9 @@ import numpy as np
 from .. import atomic
 from ..config import Config
 from ..datasets import open_dataset
+from ..evaluation import metrics_json
 from ..odometry.network import NetworkOdometry
 from ..odometry.pipeline import OdometryPipeline, parse_frames
-from ..evaluation import metrics_json
 from ..odometry.results import sequence_score
 from .trainer import Trainer
 
