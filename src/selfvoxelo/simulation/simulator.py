@@ -1,8 +1,9 @@
 """One simulated sequence: the world, the drive, the agents and the sensor, sweep by sweep.
 
 `SequenceSimulator(seed, sequence, frames, config).sweep(i)` renders sweep i, a pure function of
-(seed, sequence, config, i): the world is tiled deterministically, the trajectory and agents are
-planned up front from their own random streams, and each sweep's noise has its own stream.
+(seed, sequence, frames, config, i): the world is tiled deterministically, the trajectory and agents
+are planned up front from their own random streams, and each sweep's noise has its own stream.
+Only the agents depend on `frames` (they are planned along the whole drive, agents.py).
 
 Ground truth: the pose of sweep i is the LiDAR pose at its reference time i / 10 s (beams facing
 forward). By default a sweep is motion-compensated: every beam is cast from that pose, which is
