@@ -63,8 +63,8 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
         voxelise = timed(lambda: voxelize_sweeps([curr_raw], config.preprocess, device))
         encode = timed(lambda: net.encode(curr))
         bev_prev, bev_curr = net.encode(prev).bev, net.encode(curr).bev
-        regress = timed(lambda: net.regress(bev_prev, bev_curr))
-        frame = timed(lambda: net.regress(bev_prev, net.encode_points(curr_raw)))
+        regress = timed(lambda: net.read_motion(net.regress(bev_prev, bev_curr), curr))
+        frame = timed(lambda: net.motion_from_bev(bev_prev, *net.encode_points(curr_raw)))
         pair = timed(lambda: net.predict_motion(prev_raw, curr_raw))
 
     net.train()

@@ -125,11 +125,12 @@ def test_cached_encoding_gives_the_pair_result(sweeps):
         out = net(prev, curr)
         motion = net.regress(net.encode(prev).bev, net.encode(curr).bev)
         R, t = net.predict_motion(sweeps[0], sweeps[1])
-        R2, t2 = net.motion_from_bev(net.encode_points(sweeps[0]), net.encode_points(sweeps[1]))
+        R2, t2 = net.motion_from_bev(net.encode_points(sweeps[0])[0], *net.encode_points(sweeps[1]))
+        R_read, t_read = net.read_motion(motion, curr)  # small reads the flow fit
     assert torch.allclose(motion.quaternion, out.quaternion, atol=1e-5)
     assert torch.allclose(motion.translation, out.translation, atol=1e-5)
     assert R.shape == (3, 3) and t.shape == (3,) and R.dtype == np.float64
-    assert np.allclose(R, out.rotation[0].numpy(), atol=1e-5) and np.allclose(t, out.translation[0].numpy(), atol=1e-5)
+    assert np.allclose(R, R_read[0].numpy(), atol=1e-5) and np.allclose(t, t_read[0].numpy(), atol=1e-5)
     assert np.allclose(R, R2) and np.allclose(t, t2)
 
 

@@ -76,6 +76,9 @@ class ModelConfig(Section):
     fc_channels: int = 256
     pool_cells: tuple[int, int] = (1, 1)              # trunk output average-pooled to rows x cols, then flattened
     head_negative_slope: float = 0.0                  # of the fully connected hidden layer's leaky ReLU (0: ReLU)
+    motion_readout: Literal["regression", "flow_fit"] = Field(
+        "regression", description="the motion used for odometry: the regression head's (the paper's), or a rigid "
+        "fit to the flow heads' flows (model/flow_fit.py); training is the same either way")
 
     @model_validator(mode="after")
     def _flow_stages_exist(self):

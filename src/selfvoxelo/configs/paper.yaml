@@ -29,3 +29,4 @@ model:
   fc_channels: 256
   pool_cells: [1, 1]
   head_negative_slope: 0.0
+  motion_readout: regression

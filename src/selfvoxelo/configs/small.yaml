@@ -1,9 +1,11 @@
 # A light model that trains on a 2-core CPU in minutes: 0.2 x 0.2 x 0.4 m voxels over the paper's
 # extent (a 704 x 384 x 20 grid), at most 16k voxels, an 8-16-32-32 encoder with one SubM conv per
-# level, a 32-64-128 regression trunk. Two additions not in the paper: voxel features also carry
+# level, a 32-64-128 regression trunk. Additions not in the paper: voxel features also carry
 # each mean point's offset from its cell centre (a small net sees sub-voxel motion early), and the
 # trunk gets each BEV cell's x, y (rotation is a displacement growing with distance, which global
-# pooling cannot place). Keys left out take the paper's values.
+# pooling cannot place). Odometry reads the motion from a rigid fit to the flow heads rather than
+# from the regression head (model/flow_fit.py: with the same weights, t_rel 46 % -> 18 % on a
+# held-out simulated town). Keys left out take the paper's values.
 name: small
 preprocess:
   voxel_size: [0.2, 0.2, 0.4]
@@ -19,3 +21,4 @@ model:
   flow_stages: [0, 1]
   flow_head_channels: 16
   fc_channels: 128
+  motion_readout: flow_fit

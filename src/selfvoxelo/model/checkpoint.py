@@ -61,7 +61,7 @@ def load_model(path: str | Path, config: Config | str | Path | None = None,
     stored = config_from_dict(state["config"], f"{path} (stored config)")
     if config is not None:
         wanted = config if isinstance(config, Config) else load_config(config)
-        if wanted.model != stored.model or wanted.preprocess != stored.preprocess:
+        if _weights_part(wanted) != _weights_part(stored):
             raise ConfigError(f"{path}: checkpoint was trained with config {stored.name!r}, which differs "
                               f"from config {wanted.name!r} in {_differences(stored, wanted)}")
         stored = wanted
@@ -70,8 +70,18 @@ def load_model(path: str | Path, config: Config | str | Path | None = None,
     return model
 
 
+# Read at inference only: a checkpoint's weights serve either readout.
+INFERENCE_ONLY = {"model": {"motion_readout"}}
+
+
+def _weights_part(config: Config) -> dict:
+    """The preprocess and model keys that shape the weights or what they were trained on."""
+    d = config.to_dict()
+    return {section: {k: v for k, v in d[section].items() if k not in INFERENCE_ONLY.get(section, ())}
+            for section in ("preprocess", "model")}
+
+
 def _differences(a: Config, b: Config) -> str:
-    da, db = a.to_dict(), b.to_dict()
-    keys = [f"{section}.{key}" for section in ("preprocess", "model") for key in da[section]
-            if da[section][key] != db[section][key]]
+    da, db = _weights_part(a), _weights_part(b)
+    keys = [f"{section}.{key}" for section in da for key in da[section] if da[section][key] != db[section][key]]
     return ", ".join(keys[:4]) + (" ..." if len(keys) > 4 else "")

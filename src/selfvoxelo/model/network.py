@@ -3,8 +3,9 @@
 `net(prev, curr)` takes two VoxelBatches of B sweeps each (pair i = prev sweep i, curr sweep i)
 and returns a NetOutput. Both sweeps go through the encoder as one batch of 2B (one set of kernel
 maps, larger matmuls). For odometry, `encode` and `regress` let a caller keep the previous
-sweep's BEV so each new frame costs one encoder pass and the regression head; `predict_motion`
-does a whole pair from raw [N, 4] sweeps.
+sweep's BEV so each new frame costs one encoder pass and the regression head; `read_motion` then
+reads the motion as the config says (regression head or rigid fit to the flow heads, flow_fit.py);
+`predict_motion` does a whole pair from raw [N, 4] sweeps.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from ..preprocess import VoxelBatch, voxelize_sweeps
 from .confidence import ConfidenceDecoder
 from .encoder import Encoding, VoxelEncoder
 from .flow import Flow, FlowHead
+from .flow_fit import motion_from_flows
 from .regression import Motion, MotionRegressor
 from .sparse import set_backend
 
@@ -74,25 +76,42 @@ class SelfVoxeLONet(nn.Module):
         motion = self.regress(both.bev[:B], both.bev[B:])
         confidence = self.decoder(both.levels)
         n_prev = prev.features.shape[0]
-        flows = [head(motion.stage_maps[s], curr, ENCODER_STRIDE * 2 ** (s + 1))
-                 for head, s in zip(self.flow_heads, self.flow_stages)]
+        flows = self.flows(motion, curr)
         return NetOutput(motion.quaternion, motion.translation, motion.rotation,
                          confidence[:n_prev], confidence[n_prev:], flows)
 
-    @torch.no_grad()
-    def encode_points(self, points) -> torch.Tensor:
-        """BEV [1, C, H, W] of one raw [N, 4] sweep (NumPy or tensor); keep it for the next pair."""
-        batch = voxelize_sweeps([points], self.config.preprocess, self.device)
-        return self.encode(batch).bev
+    def flows(self, motion: Motion, curr: VoxelBatch) -> list[Flow]:
+        return [head(motion.stage_maps[s], curr, ENCODER_STRIDE * 2 ** (s + 1))
+                for head, s in zip(self.flow_heads, self.flow_stages)]
+
+    def read_motion(self, motion: Motion, curr: VoxelBatch | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(R [B, 3, 3], t [B, 3]) as `model.motion_readout` says: the regression head's output, or
+        the rigid fit to the flow heads (which needs the current sweep's voxels)."""
+        if self.config.model.motion_readout == "regression":
+            return motion.rotation, motion.translation
+        if curr is None:
+            raise ValueError("motion_readout flow_fit reads the flows at the current sweep's voxels: pass them")
+        return motion_from_flows(self.flows(motion, curr), curr.batch_size)
 
     @torch.no_grad()
-    def motion_from_bev(self, bev_prev: torch.Tensor, bev_curr: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
-        """(R [3, 3], t [3]) float64 with x_curr = R x_prev + t."""
-        motion = self.regress(bev_prev, bev_curr)
-        return (motion.rotation[0].double().cpu().numpy(), motion.translation[0].double().cpu().numpy())
+    def encode_points(self, points) -> tuple[torch.Tensor, VoxelBatch]:
+        """BEV [1, C, H, W] and voxels of one raw [N, 4] sweep (NumPy or tensor); keep both for the
+        next pair."""
+        batch = voxelize_sweeps([points], self.config.preprocess, self.device)
+        return self.encode(batch).bev, batch
+
+    @torch.no_grad()
+    def motion_from_bev(self, bev_prev: torch.Tensor, bev_curr: torch.Tensor,
+                        curr: VoxelBatch | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(R [3, 3], t [3]) float64 with x_curr = R x_prev + t; `curr`, the current sweep's voxels,
+        is needed by the flow-fit readout only."""
+        R, t = self.read_motion(self.regress(bev_prev, bev_curr), curr)
+        return R[0].double().cpu().numpy(), t[0].double().cpu().numpy()
 
     @torch.no_grad()
     def predict_motion(self, points_prev, points_curr) -> tuple[np.ndarray, np.ndarray]:
         """(R [3, 3], t [3]) float64 between two raw [N, 4] sweeps, x_curr = R x_prev + t.
         Call eval() first for inference statistics."""
-        return self.motion_from_bev(self.encode_points(points_prev), self.encode_points(points_curr))
+        bev_prev, _ = self.encode_points(points_prev)
+        bev_curr, curr = self.encode_points(points_curr)
+        return self.motion_from_bev(bev_prev, bev_curr, curr)

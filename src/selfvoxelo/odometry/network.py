@@ -1,13 +1,15 @@
 """Method `net`: the trained SelfVoxeLO network as a two-frame odometry method.
 
 Each sweep is preprocessed and encoded once; its bird's-eye-view encoding is kept for the next
-pair, so a frame costs one encoder pass and the regression head. The network predicts
+pair, so a frame costs one encoder pass and the regression head (with the flow-fit readout, also
+the flow heads and a 3 x 3 SVD: `model.motion_readout`). The network predicts
 x_t = R x_{t-1} + t; the pipeline's motion inv(T_{t-1}) T_t is its inverse.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -16,6 +18,9 @@ from ..errors import ConfigError
 from ..geometry import inverse_pose, make_pose
 from .method import OdometryMethod, RegistrationFailed, register_method
 from .timing import StageTimer
+
+if TYPE_CHECKING:
+    from ..preprocess import VoxelBatch
 
 SHIPPED_MODEL = Path(__file__).resolve().parents[3] / "models" / "selfvoxelo-small-sim.pt"
 
@@ -56,7 +61,7 @@ class NetworkOdometry(OdometryMethod):
         self._previous = None
 
     @torch.no_grad()
-    def encode(self, points: np.ndarray, timer: StageTimer) -> torch.Tensor:
+    def encode(self, points: np.ndarray, timer: StageTimer) -> tuple[torch.Tensor, VoxelBatch]:
         from ..preprocess import voxelize_sweeps
 
         with timer.stage("voxelize"):
@@ -67,25 +72,26 @@ class NetworkOdometry(OdometryMethod):
         with timer.stage("features"):
             bev = self.model.encode(batch).bev
             synchronize(self.device)
-        return bev
+        return bev, batch
 
     @torch.no_grad()
-    def predict(self, bev_prev: torch.Tensor, bev_curr: torch.Tensor, timer: StageTimer) -> np.ndarray:
-        """Pose-graph motion inv(T_{t-1}) T_t from two encodings."""
+    def predict(self, bev_prev: torch.Tensor, bev_curr: torch.Tensor, timer: StageTimer, curr=None) -> np.ndarray:
+        """Pose-graph motion inv(T_{t-1}) T_t from two encodings (`curr`: the current sweep's voxels,
+        which the flow-fit readout needs)."""
         with timer.stage("regression"):
-            R, t = self.model.motion_from_bev(bev_prev, bev_curr)
+            R, t = self.model.motion_from_bev(bev_prev, bev_curr, curr)
         return inverse_pose(make_pose(R, t))
 
     def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
         try:
-            bev = self.encode(points, timer)
+            bev, batch = self.encode(points, timer)
         except RegistrationFailed:
             self._previous = None
             raise
         previous, self._previous = self._previous, bev
         if previous is None:
             return None
-        return self.predict(previous, bev, timer)
+        return self.predict(previous, bev, timer, batch)
 
 
 register_method("net")(NetworkOdometry)

@@ -1,0 +1,51 @@
+"""Motion read from the flow heads: a weighted least-squares rigid fit (Kabsch) to their flows.
+
+A flow head predicts, at each BEV cell of sweep t, where its points were in sweep t-1
+(x_{t-1} = x_t - F(x_t)). The rigid motion closest to those pairs is x_t = R x_{t-1} + t, the
+same motion the regression head outputs. Why read it this way: a yaw moves every cell by a
+different vector, which one conv sees locally as a small translation, while the pooled regression
+head has to learn a position-weighted sum to find it. Measured on a held-out simulated town with
+the same trained weights (README, training benchmark): t_rel 46 % from the regression head, 18 %
+from this fit.
+
+Every head gets the same total weight (its cells equally within it), so the many fine cells do
+not drown the coarse head; the fit is batched over the pairs of a batch.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .flow import Flow
+
+
+def rigid_fit(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, batch_index: torch.Tensor,
+              batch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(R [B, 3, 3], t [B, 3]) minimising sum w |R source + t - target|^2 per batch item; the weights
+    of an item must sum to 1 (each item needs at least 3 non-collinear points)."""
+    def weighted_sum(values: torch.Tensor) -> torch.Tensor:
+        out = values.new_zeros((batch_size,) + values.shape[1:])
+        return out.index_add_(0, batch_index, values * weight.view(-1, *([1] * (values.dim() - 1))))
+
+    source_mean, target_mean = weighted_sum(source), weighted_sum(target)
+    a, b = source - source_mean[batch_index], target - target_mean[batch_index]
+    cross = weighted_sum(a.unsqueeze(2) * b.unsqueeze(1))               # [B, 3, 3] sum w a b^T
+    U, _, Vh = torch.linalg.svd(cross)
+    V = Vh.transpose(1, 2)
+    # a reflection is never a motion: flip the weakest axis when det(V U^T) < 0
+    sign = torch.det(V @ U.transpose(1, 2)).sign()
+    D = torch.diag_embed(torch.stack([torch.ones_like(sign), torch.ones_like(sign), sign], dim=1))
+    R = V @ D @ U.transpose(1, 2)
+    t = target_mean - (R @ source_mean.unsqueeze(2)).squeeze(2)
+    return R, t
+
+
+def motion_from_flows(flows: list[Flow], batch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(R [B, 3, 3], t [B, 3]), x_t = R x_{t-1} + t, fitted to the cells of all flow heads."""
+    weights = []
+    for flow in flows:
+        cells = torch.bincount(flow.batch_index, minlength=batch_size).to(flow.flow.dtype)
+        weights.append(1.0 / (len(flows) * cells[flow.batch_index]))
+    centres = torch.cat([f.centres for f in flows])
+    moved_back = centres - torch.cat([f.flow for f in flows])
+    return rigid_fit(moved_back, centres, torch.cat(weights), torch.cat([f.batch_index for f in flows]), batch_size)

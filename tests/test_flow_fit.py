@@ -1,0 +1,94 @@
+"""The flow-fit readout: the rigid fit recovers known motions, and the network reads its motion
+through it on real KITTI sweeps."""
+
+import numpy as np
+import pytest
+import torch
+
+from selfvoxelo.config import load_config
+from selfvoxelo.geometry import se3_exp
+from selfvoxelo.model import build_model, load_model, save_checkpoint
+from selfvoxelo.model.flow import Flow
+from selfvoxelo.model.flow_fit import motion_from_flows, rigid_fit
+from selfvoxelo.preprocess import voxelize_sweeps
+
+
+def motion(xi):
+    T = torch.tensor(se3_exp(np.asarray(xi, dtype=np.float64)), dtype=torch.float64)
+    return T[:3, :3], T[:3, 3]
+
+
+def test_rigid_fit_recovers_two_motions_in_one_batch_and_ignores_zero_weights(rng):
+    motions = [motion([0.8, -0.1, 0.02, 0.01, -0.02, 0.05]), motion([-0.3, 0.4, 0.0, 0.0, 0.0, -0.2])]
+    points = torch.tensor(rng.uniform(-30, 30, (400, 3)))
+    batch = torch.tensor([0] * 200 + [1] * 200)
+    target = torch.stack([motions[b][0] @ p + motions[b][1] for p, b in zip(points, batch.tolist())])
+    target[:20] += 5.0  # outliers of item 0, given no weight
+    weight = torch.full((400,), 1.0 / 180)
+    weight[:20] = 0.0
+    weight[200:] = 1.0 / 200
+    R, t = rigid_fit(points, target, weight, batch, 2)
+    for b, (R_true, t_true) in enumerate(motions):
+        assert torch.allclose(R[b], R_true, atol=1e-9) and torch.allclose(t[b], t_true, atol=1e-9)
+
+
+def test_rigid_fit_returns_a_rotation_for_noisy_flat_points(rng):
+    """Points on a plane plus noise: the fit must not return a reflection."""
+    points = torch.tensor(np.c_[rng.uniform(-20, 20, (300, 2)), np.zeros(300)])
+    target = points + torch.tensor(rng.normal(0, 0.3, (300, 3)))
+    R, _ = rigid_fit(points, target, torch.full((300,), 1 / 300), torch.zeros(300, dtype=torch.long), 1)
+    assert torch.allclose(R[0] @ R[0].T, torch.eye(3, dtype=R.dtype), atol=1e-9)
+    assert torch.det(R[0]) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_motion_from_exact_flows_of_two_heads(rng):
+    """Flows F(x) = x - R^T (x - t) (what L_fs supervises) give back (R, t); a head of few cells
+    counts as much as one of many."""
+    R, t = motion([1.1, 0.05, -0.01, 0.003, 0.004, 0.03])
+    flows = []
+    for cells in (500, 40):
+        centres = torch.tensor(rng.uniform(-40, 40, (cells, 3)))
+        flows.append(Flow(centres, torch.zeros(cells, dtype=torch.long), centres - (centres - t) @ R))
+    R_fit, t_fit = motion_from_flows(flows, 1)
+    assert torch.allclose(R_fit[0], R, atol=1e-9) and torch.allclose(t_fit[0], t, atol=1e-9)
+    # a wrong coarse head moves the fit as much as a wrong fine head of the same error
+    shifted = [Flow(f.centres, f.batch_index, f.flow + torch.tensor([0.2, 0.0, 0.0], dtype=torch.float64)) for f in flows]
+    dx = [float(motion_from_flows([shifted[0], flows[1]], 1)[1][0, 0] - t[0]),
+          float(motion_from_flows([flows[0], shifted[1]], 1)[1][0, 0] - t[0])]
+    # moved back 0.2 m less on half the weight: about 0.1 m more translation, either way
+    assert dx[0] == pytest.approx(0.1, abs=2e-3) and dx[1] == pytest.approx(0.1, abs=2e-3)
+
+
+@pytest.fixture(scope="module")
+def sweeps():
+    from conftest import shared_path
+    from selfvoxelo.datasets import open_dataset
+    seq = open_dataset(shared_path("kitti_sweeps"), "07")
+    return [seq[i] for i in range(2)]
+
+
+def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
+    config = load_config("small")
+    assert config.model.motion_readout == "flow_fit"
+    torch.manual_seed(0)
+    net = build_model(config).eval()
+    prev = voxelize_sweeps(sweeps[:1], config.preprocess)
+    curr = voxelize_sweeps(sweeps[1:], config.preprocess)
+    with torch.no_grad():
+        out = net(prev, curr)
+        motion = net.regress(net.encode(prev).bev, net.encode(curr).bev)
+        R_fit, t_fit = motion_from_flows(out.flows, 1)
+        R, t = net.predict_motion(sweeps[0], sweeps[1])
+    assert np.allclose(R, R_fit[0].numpy(), atol=1e-5) and np.allclose(t, t_fit[0].numpy(), atol=1e-5)
+    assert np.allclose(R @ R.T, np.eye(3), atol=1e-5) and np.linalg.det(R) == pytest.approx(1.0, abs=1e-5)
+    assert not np.allclose(t, out.translation[0].numpy(), atol=1e-3)  # not the regression head's
+    with pytest.raises(ValueError, match="current sweep"):
+        net.read_motion(motion, None)
+    # the readout is not part of the weights: a checkpoint loads under either readout
+    path = tmp_path / "net.pt"
+    save_checkpoint(path, net)
+    regression = config.model_copy(update={"model": config.model.model_copy(update={"motion_readout": "regression"})})
+    other = load_model(path, config=regression).eval()
+    with torch.no_grad():
+        R2, t2 = other.predict_motion(sweeps[0], sweeps[1])
+    assert np.allclose(R2, out.rotation[0].numpy(), atol=1e-5) and np.allclose(t2, out.translation[0].numpy(), atol=1e-5)
