@@ -92,3 +92,20 @@ def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
     with torch.no_grad():
         R2, t2 = other.predict_motion(sweeps[0], sweeps[1])
     assert np.allclose(R2, out.rotation[0].numpy(), atol=1e-5) and np.allclose(t2, out.translation[0].numpy(), atol=1e-5)
+
+
+def test_set_readout_changes_the_stored_config_and_keeps_the_weights(tmp_path):
+    from selfvoxelo.model.checkpoint import load_checkpoint, set_readout
+    config = load_config("paper")
+    assert config.model.motion_readout == "regression"
+    path = tmp_path / "net.pt"
+    save_checkpoint(path, build_model(config), step=3)
+    before = load_checkpoint(path)
+    set_readout(path, "flow_fit")
+    after = load_checkpoint(path)
+    assert after["config"]["model"]["motion_readout"] == "flow_fit" and after["step"] == 3
+    assert all(torch.equal(before["model"][k], after["model"][k]) for k in before["model"])
+    assert load_model(path).config.model.motion_readout == "flow_fit"
+    from selfvoxelo.errors import ConfigError
+    with pytest.raises(ConfigError):
+        set_readout(path, "mean")

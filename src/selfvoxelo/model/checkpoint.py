@@ -74,6 +74,15 @@ def load_model(path: str | Path, config: Config | str | Path | None = None,
 INFERENCE_ONLY = {"model": {"motion_readout"}}
 
 
+def set_readout(path: str | Path, readout: str) -> None:
+    """Rewrite (atomically) the `model.motion_readout` a checkpoint's stored config names: its weights
+    serve either readout, so a model trained before the flow-fit readout can use it."""
+    state = load_checkpoint(path)
+    config = dict(state["config"], model=dict(state["config"]["model"], motion_readout=readout))
+    state["config"] = config_from_dict(config, f"{path} (stored config)").to_dict()  # validates the name
+    write_with(path, lambda tmp: torch.save(state, tmp))
+
+
 def _weights_part(config: Config) -> dict:
     """The preprocess and model keys that shape the weights or what they were trained on."""
     d = config.to_dict()
