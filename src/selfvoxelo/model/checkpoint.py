@@ -61,9 +61,10 @@ def load_model(path: str | Path, config: Config | str | Path | None = None,
     stored = config_from_dict(state["config"], f"{path} (stored config)")
     if config is not None:
         wanted = config if isinstance(config, Config) else load_config(config)
-        if _weights_part(wanted) != _weights_part(stored):
+        differing = config_differences(stored, wanted)
+        if differing:
             raise ConfigError(f"{path}: checkpoint was trained with config {stored.name!r}, which differs "
-                              f"from config {wanted.name!r} in {_differences(stored, wanted)}")
+                              f"from config {wanted.name!r} in {summarise(differing)}")
         stored = wanted
     model = SelfVoxeLONet(stored).to(device)
     model.load_state_dict(state["model"])
@@ -83,14 +84,14 @@ def set_readout(path: str | Path, readout: str) -> None:
     write_with(path, lambda tmp: torch.save(state, tmp))
 
 
-def _weights_part(config: Config) -> dict:
-    """The preprocess and model keys that shape the weights or what they were trained on."""
-    d = config.to_dict()
-    return {section: {k: v for k, v in d[section].items() if k not in INFERENCE_ONLY.get(section, ())}
-            for section in ("preprocess", "model")}
+def config_differences(a: Config, b: Config, weights_only: bool = True) -> list[str]:
+    """The preprocess and model keys in which a and b differ; with `weights_only`, leaving out those
+    read at inference only (a checkpoint's weights serve either value)."""
+    da, db = a.to_dict(), b.to_dict()
+    return [f"{section}.{key}" for section in ("preprocess", "model") for key in da[section]
+            if da[section][key] != db[section][key]
+            and not (weights_only and key in INFERENCE_ONLY.get(section, ()))]
 
 
-def _differences(a: Config, b: Config) -> str:
-    da, db = _weights_part(a), _weights_part(b)
-    keys = [f"{section}.{key}" for section in da for key in da[section] if da[section][key] != db[section][key]]
+def summarise(keys: list[str]) -> str:
     return ", ".join(keys[:4]) + (" ..." if len(keys) > 4 else "")

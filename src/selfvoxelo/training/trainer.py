@@ -24,10 +24,10 @@ import torch
 from tqdm import tqdm
 
 from .. import atomic
-from ..config import Config
+from ..config import Config, config_from_dict
 from ..errors import ConfigError, SelfVoxeLOError, log
 from ..losses import SelfSupervisedLoss
-from ..model.checkpoint import load_checkpoint, save_checkpoint
+from ..model.checkpoint import config_differences, load_checkpoint, save_checkpoint, summarise
 from ..model.network import SelfVoxeLONet
 from .batches import CollatePairs, PreprocessedPairs, worker_init
 from .objective_module import SelfSupervisedModel
@@ -176,12 +176,12 @@ class Trainer:
 
     def _restore(self, model, optimizer, scheduler) -> dict:
         state = self.resume_state
-        stored = state["config"]
-        mine = self.config.to_dict()
-        differing = [k for k in ("preprocess", "model") if stored.get(k) != mine.get(k)]
+        stored = config_from_dict(state["config"], f"{self.last_path} (stored config)")
+        # a resumed run keeps validating as it began, so the readout must match too
+        differing = config_differences(stored, self.config, weights_only=False)
         if differing:
-            raise ConfigError(f"{self.last_path}: checkpoint was trained with config {stored.get('name')!r}, which differs "
-                              f"from config {self.config.name!r} in {', '.join(differing)}")
+            raise ConfigError(f"{self.last_path}: checkpoint was trained with config {stored.name!r}, which differs "
+                              f"from config {self.config.name!r} in {summarise(differing)}")
         model.net.load_state_dict(state["model"])
         model.loss.load_state_dict(state["loss"])
         if len(state["optimizer"]["param_groups"]) != len(optimizer.param_groups):
