@@ -44,6 +44,7 @@ def test_a_file_without_name_is_named_after_it(tmp_path):
     ({"model": {"flow_stages": [5]}}, "flow_stages"),
     ({"model": {"bev_correlation": -1}}, "bev_correlation"),
     ({"model": {"pool_cells": [0, 4]}}, "pool_cells"),
+    ({"loss": {"motion": "flow_fit"}}, "model.motion_readout must be flow_fit"),
 ])
 def test_bad_keys_give_one_line_naming_file_and_key(tmp_path, content, key):
     path = tmp_path / "bad.yaml"

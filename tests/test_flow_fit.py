@@ -109,3 +109,23 @@ def test_set_readout_changes_the_stored_config_and_keeps_the_weights(tmp_path):
     from selfvoxelo.errors import ConfigError
     with pytest.raises(ConfigError):
         set_readout(path, "mean")
+
+
+@pytest.mark.parametrize("scored", ["regression", "flow_fit"])
+def test_losses_train_the_motion_they_score(sweeps, scored):
+    from selfvoxelo.losses import SelfSupervisedLoss
+    from selfvoxelo.training.objective_module import SelfSupervisedModel
+    config = load_config("small")
+    loss_config = config.loss.model_copy(update={"motion": scored, "range_alignment": False,
+                                                 "transformation_residual": False, "flow_supervision": False})
+    torch.manual_seed(0)
+    model = SelfSupervisedModel(build_model(config), SelfSupervisedLoss(loss_config))
+    prev = voxelize_sweeps(sweeps[:1], config.preprocess)
+    curr = voxelize_sweeps(sweeps[1:], config.preprocess)
+    model(prev, curr)["total"].backward()  # L_sr alone: only the scored motion can carry its gradient
+
+    def touched(module):
+        return any(p.grad is not None and p.grad.abs().sum() > 0 for p in module.parameters())
+    assert touched(model.net.flow_heads) == (scored == "flow_fit")
+    assert touched(model.net.regressor.head) == (scored == "regression")
+    assert touched(model.net.encoder)

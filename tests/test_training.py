@@ -3,6 +3,7 @@ ranks stay identical, the trained net runs as odometry method `net`, and bad inp
 
 import csv
 import errno
+import math
 import os
 import shutil
 import signal
@@ -103,6 +104,25 @@ def test_ground_truth_is_never_read(kitti_copy, tmp_path):
     shutil.rmtree(no_poses / "poses")
     Trainer(config, no_poses, ["00"], tmp_path / "without", max_steps=3, progress=False).run()
     assert_same_curve(losses(tmp_path / "with"), losses(tmp_path / "without"))
+
+
+def test_validation_without_ground_truth_scores_the_loss(kitti_copy, tmp_path):
+    from selfvoxelo.losses import SelfSupervisedLoss
+    from selfvoxelo.model import build_model
+    from selfvoxelo.training.objective_module import SelfSupervisedModel
+    from selfvoxelo.training.validation import Validator
+    config = config_file(tmp_path)
+    config = config.model_copy(update={"loss": config.loss.model_copy(update={"motion": "flow_fit"})})
+    no_poses = tmp_path / "no_poses"
+    shutil.copytree(kitti_copy, no_poses, symlinks=True)
+    shutil.rmtree(no_poses / "poses")
+    torch.manual_seed(0)
+    model = SelfSupervisedModel(build_model(config), SelfSupervisedLoss(config.loss)).eval()
+    with torch.no_grad():
+        score, summary = Validator(no_poses, "00", config, torch.device("cpu")).score(model)
+        _, with_truth = Validator(kitti_copy, "00", config, torch.device("cpu")).score(model)
+    assert math.isfinite(score) and summary.startswith("self-supervised loss") and "no ground truth" in summary
+    assert with_truth.startswith("per-frame translation error")  # 5 frames: too short for 100 m segments
 
 
 def test_trained_net_runs_as_odometry_method(kitti_copy, tmp_path):

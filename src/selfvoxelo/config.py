@@ -94,6 +94,9 @@ class ModelConfig(Section):
 class LossConfig(Section):
     """The self-supervised objective (Sec. 3.2-3.3, Eq. 2-10) and the ablation switches of Table 3."""
 
+    motion: Literal["regression", "flow_fit"] = Field(
+        "regression", description="the motion the losses score: the regression head's (the paper's), or the rigid "
+        "fit to the flow heads, which trains the flows through the fit (the regression head then learns nothing)")
     spherical: bool = Field(True, description="L_sr on (off: no reprojection term)")
     euclidean: bool = Field(False, description="use L_eu instead of L_sr (ablation)")
     range_alignment: bool = True
@@ -147,6 +150,13 @@ class Config(Section):
     model: ModelConfig = ModelConfig()
     loss: LossConfig = LossConfig()
     train: TrainConfig = TrainConfig()
+
+    @model_validator(mode="after")
+    def _readout_was_trained(self):
+        if self.loss.motion == "flow_fit" and self.model.motion_readout != "flow_fit":
+            raise ValueError("loss.motion flow_fit trains the flow heads, not the regression head: "
+                             "model.motion_readout must be flow_fit too")
+        return self
 
     def to_dict(self) -> dict:
         return self.model_dump(mode="json")

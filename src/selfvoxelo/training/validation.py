@@ -15,7 +15,6 @@ from ..odometry.network import NetworkOdometry
 from ..odometry.pipeline import OdometryPipeline
 from ..odometry.results import score as score_result
 from ..preprocess import voxelize_sweeps
-from .objective_module import pair_inputs
 
 
 class Validator:
@@ -30,7 +29,7 @@ class Validator:
     def score(self, model) -> tuple[float, str]:
         """(score, one-line summary) of a SelfSupervisedModel's network (and loss, without ground truth)."""
         if self.sequence.poses is None:
-            loss = self._loss(model.net, model.loss)
+            loss = self._loss(model)
             return loss, f"self-supervised loss {loss:.5g} (no ground truth)"
         method = NetworkOdometry(model=model.net, device=str(self.device))
         result = OdometryPipeline(self.sequence, method, self.frames, progress=False).run()
@@ -39,11 +38,10 @@ class Validator:
             return metrics["t_rel"], f"t_rel {metrics['t_rel']:.2f} %, r_rel {metrics['r_rel']:.2f} deg/100m over {len(self.frames)} frames"
         return metrics["rpe_m"], f"per-frame translation error {metrics['rpe_m'] * 100:.1f} cm over {len(self.frames)} frames"
 
-    def _loss(self, net, loss, pairs: int = 20) -> float:
+    def _loss(self, model, pairs: int = 20) -> float:
         values = []
         for t in np.linspace(1, len(self.frames) - 1, num=min(pairs, len(self.frames) - 1)).astype(int):
             prev = voxelize_sweeps([self.sequence[int(t) - 1]], self.config.preprocess, self.device)
             curr = voxelize_sweeps([self.sequence[int(t)]], self.config.preprocess, self.device)
-            out = net(prev, curr)
-            values.append(float(loss(pair_inputs(prev, curr, out))["total"]))
+            values.append(float(model(prev, curr)["total"]))
         return float(np.mean(values))
