@@ -129,3 +129,15 @@ def test_losses_train_the_motion_they_score(sweeps, scored):
     assert touched(model.net.flow_heads) == (scored == "flow_fit")
     assert touched(model.net.regressor.head) == (scored == "regression")
     assert touched(model.net.encoder)
+
+
+def test_set_readout_refuses_the_regression_head_of_a_net_trained_through_the_fit(tmp_path):
+    from selfvoxelo.errors import ConfigError
+    from selfvoxelo.model.checkpoint import load_checkpoint, set_readout
+    config = load_config("small")
+    config = config.model_copy(update={"loss": config.loss.model_copy(update={"motion": "flow_fit"})})
+    path = tmp_path / "net.pt"
+    save_checkpoint(path, build_model(config))
+    with pytest.raises(ConfigError, match="motion_readout must be flow_fit"):
+        set_readout(path, "regression")  # its regression head never learnt anything
+    assert load_checkpoint(path)["config"]["model"]["motion_readout"] == "flow_fit"
