@@ -47,6 +47,13 @@ def kitti_copy(tmp_path_factory):
     return root
 
 
+def without_poses(root: Path, dest: Path) -> Path:
+    """A copy of a data root with its poses/ folder deleted."""
+    shutil.copytree(root, dest, symlinks=True)
+    shutil.rmtree(dest / "poses")
+    return dest
+
+
 def config_file(tmp_path, workers=0):
     path = tmp_path / "test-small.yaml"
     path.write_text(TEST_CONFIG.format(workers=workers))
@@ -99,9 +106,7 @@ def test_ground_truth_is_never_read(kitti_copy, tmp_path):
     config = config_file(tmp_path)
     with_poses = Trainer(config, kitti_copy, ["00"], tmp_path / "with", max_steps=3, progress=False)
     with_poses.run()
-    no_poses = tmp_path / "no_poses"
-    shutil.copytree(kitti_copy, no_poses, symlinks=True)
-    shutil.rmtree(no_poses / "poses")
+    no_poses = without_poses(kitti_copy, tmp_path / "no_poses")
     Trainer(config, no_poses, ["00"], tmp_path / "without", max_steps=3, progress=False).run()
     assert_same_curve(losses(tmp_path / "with"), losses(tmp_path / "without"))
 
@@ -113,9 +118,7 @@ def test_validation_without_ground_truth_scores_the_loss(kitti_copy, tmp_path):
     from selfvoxelo.training.validation import Validator
     config = config_file(tmp_path)
     config = config.model_copy(update={"loss": config.loss.model_copy(update={"motion": "flow_fit"})})
-    no_poses = tmp_path / "no_poses"
-    shutil.copytree(kitti_copy, no_poses, symlinks=True)
-    shutil.rmtree(no_poses / "poses")
+    no_poses = without_poses(kitti_copy, tmp_path / "no_poses")
     torch.manual_seed(0)
     model = SelfSupervisedModel(build_model(config), SelfSupervisedLoss(config.loss)).eval()
     with torch.no_grad():
