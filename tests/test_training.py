@@ -261,3 +261,16 @@ def test_augmentation_keeps_the_pair_rigid_and_reverses_about_half():
     assert 70 < reversed_ < 130
     a, b = augment_pair(prev, curr, np.random.default_rng(0), max_yaw_deg=0.0, dropout=0.0, reverse=0.0)
     assert a is prev and b is curr
+
+    # The extra yaw of the current sweep adds to the pair's own 2 degrees about z, uniformly within
+    # +-3 degrees, and leaves the translation's length (it turns the sweep about the sensor).
+    yaws = []
+    for seed in range(200):
+        a, b = augment_pair(prev, curr, np.random.default_rng(seed), max_yaw_deg=5.0, dropout=0.0,
+                            relative_yaw_deg=3.0)
+        found = fitted(a[:, :3].astype(np.float64), b[:, :3].astype(np.float64))
+        yaws.append(np.degrees(np.arctan2(found[1, 0], found[0, 0])))
+        assert np.degrees(g.rotation_angle(found[:3, :3])) == pytest.approx(abs(yaws[-1]), abs=1e-3)
+        assert np.linalg.norm(found[:3, 3]) == pytest.approx(np.linalg.norm(motion[:3, 3]), abs=1e-4)
+    assert -1.0 - 1e-3 <= min(yaws) < -0.7 and 4.7 < max(yaws) <= 5.0 + 1e-3
+    assert 1.6 < np.mean(yaws) < 2.4

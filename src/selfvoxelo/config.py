@@ -135,6 +135,9 @@ class TrainConfig(Section):
     grad_clip: float = 10.0
     gaps: tuple[int, ...] = Field((1, 2), description="pairs (t - gap, t): consecutive and skip-one")
     max_yaw_deg: float = Field(5.0, description="random rotation of both sweeps of a pair about z")
+    relative_yaw_deg: float = Field(0.0, ge=0.0, description="random extra yaw of the current sweep alone, "
+                                    "uniform in +-this many degrees (not in the paper): widens the pairs' yaw "
+                                    "beyond a mostly straight drive's")
     point_dropout: float = Field(0.1, ge=0.0, lt=1.0, description="share of points dropped per sweep")
     reverse_pairs: float = Field(0.5, ge=0.0, le=1.0, description="share of pairs fed as (t, t - gap): without "
                                  "them every pair moves forwards and a net can learn the usual speed of a street")

@@ -15,14 +15,10 @@ class PreprocessedPairs(torch.utils.data.Dataset):
     """Item (epoch, k) -> (Voxels of sweep t-gap, Voxels of sweep t), augmented by an RNG seeded
     from (seed, epoch, k) so the result does not depend on which worker made it."""
 
-    def __init__(self, pairs: SweepPairs, preprocess, seed: int, max_yaw_deg: float, dropout: float,
-                 reverse: float = 0.0):
+    def __init__(self, pairs: SweepPairs, preprocess, train):
         self.pairs = pairs
         self.preprocess = preprocess
-        self.seed = seed
-        self.max_yaw_deg = max_yaw_deg
-        self.dropout = dropout
-        self.reverse = reverse
+        self.train = train  # TrainConfig: the seed and the augmentation
 
     def __len__(self) -> int:
         return len(self.pairs)
@@ -30,8 +26,10 @@ class PreprocessedPairs(torch.utils.data.Dataset):
     def __getitem__(self, item):
         epoch, k = item
         prev, curr = self.pairs[k]
-        rng = np.random.default_rng([self.seed, epoch, k])
-        prev, curr = augment_pair(prev, curr, rng, self.max_yaw_deg, self.dropout, self.reverse)
+        cfg = self.train
+        rng = np.random.default_rng([cfg.seed, epoch, k])
+        prev, curr = augment_pair(prev, curr, rng, cfg.max_yaw_deg, cfg.point_dropout, cfg.reverse_pairs,
+                                  cfg.relative_yaw_deg)
         return (preprocess_sweep(torch.from_numpy(prev), self.preprocess),
                 preprocess_sweep(torch.from_numpy(curr), self.preprocess))
 

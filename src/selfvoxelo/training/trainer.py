@@ -157,8 +157,7 @@ class Trainer:
 
     def _loader(self, sampler: ResumableSampler):
         cfg = self.train_cfg
-        dataset = PreprocessedPairs(self.pairs, self.config.preprocess, cfg.seed, cfg.max_yaw_deg, cfg.point_dropout,
-                                    cfg.reverse_pairs)
+        dataset = PreprocessedPairs(self.pairs, self.config.preprocess, cfg)
         return torch.utils.data.DataLoader(dataset, batch_size=cfg.batch_size, sampler=sampler, drop_last=True,
                                            num_workers=cfg.workers, collate_fn=CollatePairs(self.config.preprocess),
                                            worker_init_fn=worker_init, persistent_workers=False)
