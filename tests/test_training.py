@@ -102,6 +102,34 @@ def test_resume_gives_the_same_loss_curve(kitti_copy, tmp_path, monkeypatch):
     assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "resumed" / "tb").iterdir())
 
 
+def test_a_time_budget_replans_the_schedule_from_the_runs_own_rate(kitti_copy, tmp_path, monkeypatch):
+    # A clock that moves 1 s each time the trainer reads it: a step then takes 1 s, whatever the
+    # machine, so the plan is known: from step 1 (elapsed 2 s) to step 4 (5 s), 1 s a step, and
+    # 98 % of the 13 s left of an 18 s budget: 16 steps. Its warm-up (pct_start 0.5) ends at step 7,
+    # which re-plans again (7 + 98 % of 10 s: 16) and keeps the rate's peak there.
+    class Clock:
+        now = 0.0
+
+        def perf_counter(self):
+            self.now += 1.0
+            return self.now
+
+    monkeypatch.setattr(trainer_module, "time", Clock())
+    monkeypatch.setattr(trainer_module.budget, "TIMED_FROM", 1)
+    monkeypatch.setattr(trainer_module.budget, "FIRST_PLAN", 4)
+    config = config_file(tmp_path).model_copy(update={"train": config_file(tmp_path).train.model_copy(
+        update={"pct_start": 0.5})})
+    summary = Trainer(config, kitti_copy, ["00"], tmp_path / "run", minutes=18 / 60, progress=False).run()
+    assert summary.steps == 16
+    state = torch.load(tmp_path / "run" / "checkpoints" / "last.pt", map_location="cpu", weights_only=False)
+    assert state["training"]["total_steps"] == 16 and state["scheduler"]["total_steps"] == 16
+    with open(tmp_path / "run" / "log.csv") as f:
+        rates = [float(row["lr"]) for row in csv.DictReader(f)]
+    assert max(range(16), key=rates.__getitem__) + 1 == 7 and rates[6] == pytest.approx(config.train.lr, rel=1e-6)
+    # the schedule ran to its end inside the budget (a row logs the rate set for the next step)
+    assert rates[-2] < 1e-3 * config.train.lr
+
+
 def test_ground_truth_is_never_read(kitti_copy, tmp_path):
     config = config_file(tmp_path)
     with_poses = Trainer(config, kitti_copy, ["00"], tmp_path / "with", max_steps=3, progress=False)

@@ -19,7 +19,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 from tqdm import tqdm
 
@@ -29,6 +28,7 @@ from ..errors import ConfigError, SelfVoxeLOError, log
 from ..losses import SelfSupervisedLoss
 from ..model.checkpoint import config_differences, load_checkpoint, save_checkpoint, summarise
 from ..model.network import SelfVoxeLONet
+from . import budget
 from .batches import CollatePairs, PreprocessedPairs, worker_init
 from .objective_module import SelfSupervisedModel
 from .pairs import SweepPairs, open_training_sequences
@@ -112,30 +112,11 @@ class Trainer:
         if len(self.pairs) < self.train_cfg.batch_size * self.dist.world_size:
             raise ConfigError(f"{data}: {len(self.pairs)} training pairs, fewer than one batch "
                               f"({self.train_cfg.batch_size} pairs x {self.dist.world_size} rank(s))")
-        if minutes and not max_steps and self.resume_state is None:
-            self.max_steps = min(self.train_cfg.max_steps, self._steps_in(minutes * 60.0))
+        # --minutes without --max-steps: the schedule's length follows the measured rate (budget.py)
+        self.fit_to_budget = bool(minutes and not max_steps)
         self.validator = Validator(data, validation, config, self.device) if validation else None
 
     # ---- building ----------------------------------------------------------------------------
-
-    def _steps_in(self, seconds: float, trials: int = 3) -> int:
-        """How many steps fit a time budget, timed on a throwaway copy of the model, so that a
-        `--minutes` run's one-cycle schedule ends when its time does (all ranks agree on it)."""
-        model = SelfSupervisedModel(SelfVoxeLONet(self.config), SelfSupervisedLoss(self.config.loss)).to(self.device)
-        sampler = ResumableSampler(len(self.pairs), self.train_cfg.seed + 1, self.dist.rank, self.dist.world_size)
-        times = []
-        for k, (prev, curr) in enumerate(self._loader(sampler)):
-            start = time.perf_counter()
-            model(prev.to(self.device), curr.to(self.device))["total"].backward()
-            times.append(time.perf_counter() - start)
-            if k + 1 >= trials:
-                break
-        per_step = float(np.median(times[1:] if len(times) > 1 else times))
-        steps = torch.tensor([max(1, int(0.9 * seconds / per_step))], device=self.device)
-        if self.dist.active:
-            torch.distributed.all_reduce(steps, op=torch.distributed.ReduceOp.MIN)
-        log.info("about %.2f s a step: scheduling %d steps for %.1f min", per_step, int(steps), seconds / 60)
-        return int(steps)
 
     def _build(self):
         torch.manual_seed(self.train_cfg.seed)
@@ -151,9 +132,23 @@ class Trainer:
         optimizer = torch.optim.AdamW([
             {"params": net.parameters(), "lr": cfg.lr, "weight_decay": cfg.weight_decay},
             {"params": loss.parameters(), "lr": cfg.uncertainty_lr, "weight_decay": 0.0}])
-        scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=[cfg.lr, cfg.uncertainty_lr],
-                                                        total_steps=self.max_steps, pct_start=cfg.pct_start)
-        return model, wrapped, optimizer, scheduler
+        return model, wrapped, optimizer, self._scheduler(optimizer, self.max_steps)
+
+    def _scheduler(self, optimizer, total_steps: int, at_step: int = 0, pct_start: float | None = None):
+        cfg = self.train_cfg
+        return budget.one_cycle(optimizer, [cfg.lr, cfg.uncertainty_lr], total_steps,
+                                cfg.pct_start if pct_start is None else pct_start, at_step)
+
+    def _replan(self, state: dict, timed_from: tuple[int, float], budget_s: float) -> int:
+        """The run's new length from its own rate (all ranks agree on the shortest)."""
+        per_step = (state["elapsed_s"] - timed_from[1]) / (state["step"] - timed_from[0])
+        steps = budget.steps_that_fit(state["step"], state["elapsed_s"], per_step, budget_s, self.train_cfg.max_steps)
+        steps = torch.tensor([steps], device=self.device)
+        if self.dist.active:
+            torch.distributed.all_reduce(steps, op=torch.distributed.ReduceOp.MIN)
+        log.info("step %d: %.2f s a step, planning %d steps for %.1f min", state["step"], per_step, int(steps),
+                 budget_s / 60)
+        return int(steps)
 
     def _loader(self, sampler: ResumableSampler):
         cfg = self.train_cfg
@@ -211,6 +206,10 @@ class Trainer:
         stop = StopRequest()
         bar = tqdm(total=self.max_steps, initial=state["step"], unit="step", disable=not self.progress, dynamic_ncols=True)
         start = time.perf_counter() - state["elapsed_s"]
+        first_step = state["step"]  # a resumed run times its own steps
+        timed_from, plans_done = None, 0
+        replan_at = budget.next_plan(first_step, first_step, self.max_steps, self.train_cfg.pct_start, 0) \
+            if self.fit_to_budget else None
         model.train()
         try:
             while state["step"] < self.max_steps:
@@ -227,6 +226,17 @@ class Trainer:
                     state["position"] += 1
                     now = time.perf_counter()
                     state["elapsed_s"] = now - start
+                    if replan_at and state["step"] == first_step + budget.TIMED_FROM:
+                        timed_from = (state["step"], state["elapsed_s"])
+                    if replan_at == state["step"]:
+                        self.max_steps = state["total_steps"] = self._replan(state, timed_from, budget_s)
+                        plans_done = 1 if state["step"] == first_step + budget.FIRST_PLAN else 2
+                        # the second plan keeps the warm-up ending here, at the peak rate
+                        pct = (state["step"] + 1) / self.max_steps if plans_done == 2 else None
+                        scheduler = self._scheduler(optimizer, self.max_steps, state["step"], pct)
+                        replan_at = budget.next_plan(state["step"], first_step, self.max_steps, self.train_cfg.pct_start,
+                                                     plans_done)
+                        bar.total = self.max_steps
                     pairs_per_s = self.train_cfg.batch_size * self.dist.world_size / max(now - tick, 1e-9)
                     tick = now
                     values = {k: float(losses[k].detach()) for k in LOSS_TERMS if k in losses}
