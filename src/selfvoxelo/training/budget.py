@@ -26,11 +26,8 @@ def steps_that_fit(step: int, elapsed_s: float, per_step_s: float, budget_s: flo
 
 
 def one_cycle(optimizer, max_lr: list[float], total_steps: int, pct_start: float, at_step: int = 0):
-    """OneCycleLR over `total_steps`, standing at `at_step` (the optimiser's learning rates set to it)."""
-    if at_step == 0:
-        return torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=max_lr, total_steps=total_steps,
-                                                   pct_start=pct_start)
-    # last_epoch resumes a schedule: it needs the groups' initial_lr, which the first one set
+    """OneCycleLR over `total_steps`, standing at `at_step` (the optimiser's learning rates set to it).
+    From a later step it resumes a schedule: it needs the groups' initial_lr, which the first one set."""
     return torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=max_lr, total_steps=total_steps,
                                                pct_start=pct_start, last_epoch=at_step - 1)
 
