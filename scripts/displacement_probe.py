@@ -1,0 +1,60 @@
+"""What motion does a trained net see when a sweep is paired with itself moved by a known amount?
+
+Each probe moves a copy of the sweep by a shift along x or y or a yaw about the sensor's z axis
+and prints the motion the net reads (as its config's `model.motion_readout` says). A net that sees
+sideways motion finds the y shifts as well as the x shifts; one trained on forward drives alone
+does not (README, training benchmark).
+
+    PYTHONPATH=src python scripts/displacement_probe.py CHECKPOINT --data ROOT --sequence 03 --frames 100 400 700
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "src"))
+
+from selfvoxelo.datasets import open_dataset  # noqa: E402
+from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
+from selfvoxelo.model.checkpoint import load_model  # noqa: E402
+from selfvoxelo.training.augment import rotate_about_z  # noqa: E402
+
+PROBES = [("x +0.5 m", (0.5, 0.0), 0.0), ("x -0.5 m", (-0.5, 0.0), 0.0), ("y +0.5 m", (0.0, 0.5), 0.0),
+          ("y -0.5 m", (0.0, -0.5), 0.0), ("yaw +2 deg", (0.0, 0.0), 2.0), ("yaw -2 deg", (0.0, 0.0), -2.0)]
+
+
+def moved(points: np.ndarray, shift: tuple[float, float], yaw_deg: float) -> np.ndarray:
+    """The sweep as seen after the world moved by the yaw, then the shift (x_t = R x + t)."""
+    out = rotate_about_z(points, np.radians(yaw_deg)) if yaw_deg else points.copy()
+    out[:, :2] += np.asarray(shift, dtype=out.dtype)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint", type=Path)
+    parser.add_argument("--data", type=Path, required=True)
+    parser.add_argument("--sequence", default="03")
+    parser.add_argument("--frames", type=int, nargs="+", default=[100, 400, 700])
+    args = parser.parse_args()
+    try:
+        net = load_model(args.checkpoint).eval()
+        sequence = open_dataset(args.data, args.sequence)
+        print(f"{args.checkpoint} ({net.config.model.motion_readout} readout), sequence {args.sequence}")
+        print("| frame | moved by | found t_x m | t_y m | yaw deg |\n|---|---|---|---|---|")
+        for frame in args.frames:
+            sweep = sequence[frame]
+            for name, shift, yaw in PROBES:
+                R, t = net.predict_motion(sweep, moved(sweep, shift, yaw))
+                print(f"| {frame} | {name} | {t[0]:.3f} | {t[1]:.3f} | {np.degrees(np.arctan2(R[1, 0], R[0, 0])):.3f} |")
+    except SelfVoxeLOError as error:
+        sys.exit(f"error: {error}")
+
+
+if __name__ == "__main__":
+    main()
