@@ -2,11 +2,12 @@
 motion stays a rigid motion, conjugated by that rotation), an optional extra yaw of the current
 sweep alone, random point dropout per sweep, and pairs fed in reverse order.
 
-Why the extra yaw: a town is driven mostly straight, so most pairs hold almost no yaw and a net
-that hardly sees yaw loses little by predicting less of it (measured: the flow fit of `small`
-recovers about 0.4 of the true yaw, on its training towns too). Turning the current sweep about
-the sensor's z axis is exact (it is the sweep the sensor would see had it yawed that much more),
-and the pair's motion becomes Rz(d) R, Rz(d) t, which the self-supervised losses find unaided.
+Why the extra yaw (off by default): a town is driven mostly straight, so most pairs hold almost
+no yaw. Turning the current sweep about the sensor's z axis is exact (it is the sweep the sensor
+would see had it yawed that much more), and the pair's motion becomes Rz(d) R, Rz(d) t, which the
+self-supervised losses find unaided. Measured, it did not raise the flow fit's yaw (0.41 of the
+truth, as without): what the net lacked was sideways flow, which a wide common rotation
+(`max_yaw_deg`) teaches, with a yaw bias of its own (README, training benchmark).
 
 Why reverse: a car drives forwards, so every pair of a drive moves the same way, and a network can
 lower its loss by learning the usual speed of a kind of street instead of comparing the sweeps
