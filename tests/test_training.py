@@ -117,8 +117,8 @@ def test_a_time_budget_replans_the_schedule_from_the_runs_own_rate(kitti_copy, t
     monkeypatch.setattr(trainer_module, "time", Clock())
     monkeypatch.setattr(trainer_module.budget, "TIMED_FROM", 1)
     monkeypatch.setattr(trainer_module.budget, "FIRST_PLAN", 4)
-    config = config_file(tmp_path).model_copy(update={"train": config_file(tmp_path).train.model_copy(
-        update={"pct_start": 0.5})})
+    config = config_file(tmp_path)
+    config = config.model_copy(update={"train": config.train.model_copy(update={"pct_start": 0.5})})
     summary = Trainer(config, kitti_copy, ["00"], tmp_path / "run", minutes=18 / 60, progress=False).run()
     assert summary.steps == 16
     state = torch.load(tmp_path / "run" / "checkpoints" / "last.pt", map_location="cpu", weights_only=False)
