@@ -264,7 +264,11 @@ def test_augmentation_keeps_the_pair_rigid_and_reverses_about_half():
     import numpy as np
 
     from selfvoxelo import geometry as g
+    from selfvoxelo.config import TrainConfig
     from selfvoxelo.training.augment import augment_pair
+
+    def augmentation(**on):  # every augmentation off but those named
+        return TrainConfig(**{"max_yaw_deg": 0.0, "point_dropout": 0.0, "reverse_pairs": 0.0, **on})
 
     rng = np.random.default_rng(3)
     prev = np.hstack([rng.uniform(-30, 30, (500, 3)), rng.uniform(0, 1, (500, 1))]).astype(np.float32)
@@ -280,25 +284,46 @@ def test_augmentation_keeps_the_pair_rigid_and_reverses_about_half():
 
     reversed_ = 0
     for seed in range(200):
-        a, b = augment_pair(prev, curr, np.random.default_rng(seed), max_yaw_deg=5.0, dropout=0.0, reverse=0.5)
+        a, b = augment_pair(prev, curr, np.random.default_rng(seed), augmentation(max_yaw_deg=5.0, reverse_pairs=0.5))
         found = fitted(a[:, :3].astype(np.float64), b[:, :3].astype(np.float64))
         # A rotation about z conjugates the motion: same angle and translation length, or their inverse.
         assert np.degrees(g.rotation_angle(found[:3, :3])) == pytest.approx(2.0, abs=1e-3)
         assert np.linalg.norm(found[:3, 3]) == pytest.approx(np.linalg.norm(motion[:3, 3]), abs=1e-4)
         reversed_ += bool(found[0, 3] < 0)
     assert 70 < reversed_ < 130
-    a, b = augment_pair(prev, curr, np.random.default_rng(0), max_yaw_deg=0.0, dropout=0.0, reverse=0.0)
+    a, b = augment_pair(prev, curr, np.random.default_rng(0), augmentation())
     assert a is prev and b is curr
 
     # The extra yaw of the current sweep adds to the pair's own 2 degrees about z, uniformly within
     # +-3 degrees, and leaves the translation's length (it turns the sweep about the sensor).
     yaws = []
     for seed in range(200):
-        a, b = augment_pair(prev, curr, np.random.default_rng(seed), max_yaw_deg=5.0, dropout=0.0,
-                            relative_yaw_deg=3.0)
+        a, b = augment_pair(prev, curr, np.random.default_rng(seed),
+                            augmentation(max_yaw_deg=5.0, relative_yaw_deg=3.0))
         found = fitted(a[:, :3].astype(np.float64), b[:, :3].astype(np.float64))
         yaws.append(np.degrees(np.arctan2(found[1, 0], found[0, 0])))
         assert np.degrees(g.rotation_angle(found[:3, :3])) == pytest.approx(abs(yaws[-1]), abs=1e-3)
         assert np.linalg.norm(found[:3, 3]) == pytest.approx(np.linalg.norm(motion[:3, 3]), abs=1e-4)
     assert -1.0 - 1e-3 <= min(yaws) < -0.7 and 4.7 < max(yaws) <= 5.0 + 1e-3
     assert 1.6 < np.mean(yaws) < 2.4
+
+    # The shift of the current sweep adds to the translation alone, uniformly within +-1 m in x and
+    # in y; the mirror turns the pair's 2 degree left turn into a right one and flips its y.
+    shifts = []
+    for seed in range(200):
+        a, b = augment_pair(prev, curr, np.random.default_rng(seed), augmentation(relative_shift_m=1.0))
+        found = fitted(a[:, :3].astype(np.float64), b[:, :3].astype(np.float64))
+        np.testing.assert_allclose(found[:3, :3], motion[:3, :3], atol=1e-5)
+        shifts.append(found[:3, 3] - motion[:3, 3])
+    shifts = np.array(shifts)
+    assert np.abs(shifts[:, :2]).max() <= 1.0 + 1e-4 and np.abs(shifts[:, :2]).max(0).min() > 0.9
+    assert np.abs(shifts[:, 2]).max() < 1e-4
+    mirrored = 0
+    for seed in range(200):
+        a, b = augment_pair(prev, curr, np.random.default_rng(seed), augmentation(mirror_pairs=0.5))
+        found = fitted(a[:, :3].astype(np.float64), b[:, :3].astype(np.float64))
+        yaw = np.degrees(np.arctan2(found[1, 0], found[0, 0]))
+        assert yaw == pytest.approx(2.0, abs=1e-3) or yaw == pytest.approx(-2.0, abs=1e-3)
+        assert found[1, 3] == pytest.approx(0.1 if yaw > 0 else -0.1, abs=1e-4)
+        mirrored += bool(yaw < 0)
+    assert 70 < mirrored < 130

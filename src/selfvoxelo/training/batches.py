@@ -26,10 +26,8 @@ class PreprocessedPairs(torch.utils.data.Dataset):
     def __getitem__(self, item):
         epoch, k = item
         prev, curr = self.pairs[k]
-        cfg = self.train
-        rng = np.random.default_rng([cfg.seed, epoch, k])
-        prev, curr = augment_pair(prev, curr, rng, cfg.max_yaw_deg, cfg.point_dropout, cfg.reverse_pairs,
-                                  cfg.relative_yaw_deg)
+        rng = np.random.default_rng([self.train.seed, epoch, k])
+        prev, curr = augment_pair(prev, curr, rng, self.train)
         return (preprocess_sweep(torch.from_numpy(prev), self.preprocess),
                 preprocess_sweep(torch.from_numpy(curr), self.preprocess))
 
