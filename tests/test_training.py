@@ -311,7 +311,7 @@ def test_augmentation_keeps_the_pair_rigid_and_reverses_about_half():
     # in y; the mirror turns the pair's 2 degree left turn into a right one and flips its y.
     shifts = []
     for seed in range(200):
-        a, b = augment_pair(prev, curr, np.random.default_rng(seed), augmentation(relative_shift_m=1.0))
+        a, b = augment_pair(prev, curr, np.random.default_rng(seed), augmentation(relative_shift_m=(1.0, 1.0)))
         found = fitted(a[:, :3].astype(np.float64), b[:, :3].astype(np.float64))
         np.testing.assert_allclose(found[:3, :3], motion[:3, :3], atol=1e-5)
         shifts.append(found[:3, 3] - motion[:3, 3])

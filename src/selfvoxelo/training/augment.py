@@ -13,10 +13,11 @@ truth, as without): what the net lacked was sideways flow, which a wide common r
 Why the shift (off by default): the same lack, taught where it is missing. A car never moves
 sideways, so the flow heads never learn to see a sideways displacement, and a yaw is then seen only
 in the forward flow of the cells beside the car (a rigid fit to such flows finds about 0.4 of the
-yaw). Moving the current sweep by up to `relative_shift_m` in x and y asks for sideways flow at
-every cell, in the world's usual orientation. It is the sweep of a sensor moved by that much,
-except that the rays of the moved sweep start off its origin (small against 0.5-1 m shifts beside
-ranges of 5-70 m); the motion becomes R, t + d.
+yaw). Moving the current sweep by up to `relative_shift_m` (x, y) asks for sideways flow at
+every cell, in the world's usual orientation (along x, the way the car drives, the speeds already
+vary). It is the sweep of a sensor moved by that much, except that the rays of the moved sweep
+start off its origin (small against 0.5-1 m shifts beside ranges of 5-70 m); the motion becomes
+R, t + d.
 
 Why the mirror (off by default): a town driven on the right is not its own mirror image, and a net
 can read a turn's direction from the side the kerb is on. Mirroring both sweeps (y -> -y) is a
@@ -49,11 +50,11 @@ def augment_pair(prev: np.ndarray, curr: np.ndarray, rng: np.random.Generator, c
         return rng.uniform(-bound, bound, size) if bound > 0 else 0.0
 
     angle, extra = np.radians(uniform(cfg.max_yaw_deg)), np.radians(uniform(cfg.relative_yaw_deg))
-    shift = uniform(cfg.relative_shift_m, 2)
+    shift = [uniform(bound) for bound in cfg.relative_shift_m]
     mirrored = cfg.mirror_pairs > 0 and rng.random() < cfg.mirror_pairs
     if angle or extra:  # rotations about z commute: the extra yaw adds to the common one
         prev, curr = rotate_about_z(prev, angle), rotate_about_z(curr, angle + extra)
-    if cfg.relative_shift_m > 0:
+    if any(shift):
         curr = curr.copy()
         curr[:, :2] += np.asarray(shift, dtype=curr.dtype)
     if mirrored:
