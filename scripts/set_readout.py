@@ -1,7 +1,7 @@
-"""Set which motion a checkpoint's odometry reads: the regression head's or the rigid fit to the
-flow heads (`model.motion_readout`); the weights are not touched.
+"""Set which motion a checkpoint's odometry reads: the regression head's or the rigid fit (6-DoF or
+planar) to the flow heads (`model.motion_readout`); the weights are not touched.
 
-    PYTHONPATH=src python scripts/set_readout.py CHECKPOINT {regression,flow_fit}
+    PYTHONPATH=src python scripts/set_readout.py CHECKPOINT {regression,flow_fit,flow_fit_planar}
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from selfvoxelo.model.checkpoint import set_readout  # noqa: E402
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint", type=Path)
-    parser.add_argument("readout", choices=["regression", "flow_fit"])
+    parser.add_argument("readout", choices=["regression", "flow_fit", "flow_fit_planar"])
     args = parser.parse_args()
     try:
         set_readout(args.checkpoint, args.readout)

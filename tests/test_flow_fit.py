@@ -9,7 +9,7 @@ from selfvoxelo.config import load_config
 from selfvoxelo.geometry import se3_exp
 from selfvoxelo.model import build_model, load_model, save_checkpoint
 from selfvoxelo.model.flow import Flow
-from selfvoxelo.model.flow_fit import motion_from_flows, rigid_fit
+from selfvoxelo.model.flow_fit import motion_from_flows, planar_fit, rigid_fit
 from selfvoxelo.preprocess import voxelize_sweeps
 
 
@@ -30,6 +30,26 @@ def test_rigid_fit_recovers_two_motions_in_one_batch_and_ignores_zero_weights(rn
     R, t = rigid_fit(points, target, weight, batch, 2)
     for b, (R_true, t_true) in enumerate(motions):
         assert torch.allclose(R[b], R_true, atol=1e-9) and torch.allclose(t[b], t_true, atol=1e-9)
+
+
+def test_planar_fit_recovers_a_yaw_and_translation_and_drops_pitch_and_roll(rng):
+    points = torch.tensor(rng.uniform(-30, 30, (300, 3)))
+    batch = torch.tensor([0] * 150 + [1] * 150)
+    weight = torch.full((300,), 1.0 / 150)
+    planar = [motion([0.9, -0.2, 0.05, 0.0, 0.0, 0.04]), motion([-0.4, 0.3, 0.0, 0.0, 0.0, -0.3])]
+    target = torch.stack([planar[b][0] @ p + planar[b][1] for p, b in zip(points, batch.tolist())])
+    R, t = planar_fit(points, target, weight, batch, 2)
+    for b, (R_true, t_true) in enumerate(planar):
+        assert torch.allclose(R[b], R_true, atol=1e-9) and torch.allclose(t[b], t_true, atol=1e-9)
+    # With a small pitch and roll in the motion of a street's points (a few metres of height), the
+    # yaw and (for centred points) the translation stay the full motion's; R has no tilt left.
+    R_full, t_full = motion([0.9, -0.2, 0.05, 0.004, -0.003, 0.04])
+    street = points * torch.tensor([1.0, 1.0, 0.1], dtype=points.dtype)
+    centred = street - street.mean(0)
+    R, t = planar_fit(centred, centred @ R_full.T + t_full, torch.full((300,), 1 / 300), torch.zeros(300, dtype=torch.long), 1)
+    assert R[0, 2, 2] == 1.0 and R[0, 0, 2] == 0.0 and R[0, 2, 0] == 0.0
+    assert float(torch.atan2(R[0, 1, 0], R[0, 0, 0])) == pytest.approx(float(torch.atan2(R_full[1, 0], R_full[0, 0])), abs=2e-4)
+    assert torch.allclose(t[0], t_full, atol=1e-6)
 
 
 def test_rigid_fit_returns_a_rotation_for_noisy_flat_points(rng):

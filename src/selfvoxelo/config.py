@@ -76,9 +76,10 @@ class ModelConfig(Section):
     fc_channels: int = 256
     pool_cells: tuple[int, int] = (1, 1)              # trunk output average-pooled to rows x cols, then flattened
     head_negative_slope: float = 0.0                  # of the fully connected hidden layer's leaky ReLU (0: ReLU)
-    motion_readout: Literal["regression", "flow_fit"] = Field(
+    motion_readout: Literal["regression", "flow_fit", "flow_fit_planar"] = Field(
         "regression", description="the motion used for odometry: the regression head's (the paper's), or a rigid "
-        "fit to the flow heads' flows (model/flow_fit.py); training is the same either way")
+        "fit to the flow heads' flows (model/flow_fit.py), 6-DoF or planar (a yaw and a translation, pitch and "
+        "roll held at zero); training is the same either way")
 
     @model_validator(mode="after")
     def _flow_stages_exist(self):
@@ -162,9 +163,9 @@ class Config(Section):
 
     @model_validator(mode="after")
     def _readout_was_trained(self):
-        if self.loss.motion == "flow_fit" and self.model.motion_readout != "flow_fit":
+        if self.loss.motion == "flow_fit" and self.model.motion_readout == "regression":
             raise ValueError("loss.motion flow_fit trains the flow heads, not the regression head: "
-                             "model.motion_readout must be flow_fit too")
+                             "model.motion_readout must be flow_fit (or flow_fit_planar) too")
         return self
 
     def to_dict(self) -> dict:

@@ -8,6 +8,12 @@ head has to learn a position-weighted sum to find it. Measured on a held-out sim
 the same trained weights (README, training benchmark): t_rel 46 % from the regression head, 18 %
 from this fit.
 
+`flow_fit_planar` fits a yaw and a translation only, pitch and roll held at zero: a ground
+vehicle's pitch and roll change little between sweeps (the simulator's drives: 0.9 % t_rel from
+zeroing them), and a BEV flow head measures them poorly, for they are a flow that changes with a
+point's height and a head has one flow for its whole column (measured: its pitch and roll drift by
+0.02-0.03 deg a frame).
+
 Every head gets the same total weight (its cells equally within it), so the many fine cells do
 not drown the coarse head; the fit is batched over the pairs of a batch.
 """
@@ -40,12 +46,32 @@ def rigid_fit(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, 
     return R, t
 
 
-def motion_from_flows(flows: list[Flow], batch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(R [B, 3, 3], t [B, 3]), x_t = R x_{t-1} + t, fitted to the cells of all flow heads."""
+def planar_fit(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, batch_index: torch.Tensor,
+               batch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """As `rigid_fit`, with R a rotation about z: the weighted 2D Kabsch angle of the centred x, y,
+    and the translation that maps the weighted mean onto the target's (z included)."""
+    def weighted_sum(values: torch.Tensor) -> torch.Tensor:
+        out = values.new_zeros((batch_size,) + values.shape[1:])
+        return out.index_add_(0, batch_index, values * weight.view(-1, 1))
+
+    source_mean, target_mean = weighted_sum(source), weighted_sum(target)
+    a, b = source - source_mean[batch_index], target - target_mean[batch_index]
+    sums = weighted_sum(torch.stack([a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0], a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]], 1))
+    yaw = torch.atan2(sums[:, 0], sums[:, 1])
+    c, s, zero, one = torch.cos(yaw), torch.sin(yaw), torch.zeros_like(yaw), torch.ones_like(yaw)
+    R = torch.stack([c, -s, zero, s, c, zero, zero, zero, one], 1).view(batch_size, 3, 3)
+    t = target_mean - (R @ source_mean.unsqueeze(2)).squeeze(2)
+    return R, t
+
+
+def motion_from_flows(flows: list[Flow], batch_size: int, planar: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """(R [B, 3, 3], t [B, 3]), x_t = R x_{t-1} + t, fitted to the cells of all flow heads (with
+    `planar`, a yaw and a translation only)."""
     weights = []
     for flow in flows:
         cells = torch.bincount(flow.batch_index, minlength=batch_size).to(flow.flow.dtype)
         weights.append(1.0 / (len(flows) * cells[flow.batch_index]))
     centres = torch.cat([f.centres for f in flows])
     moved_back = centres - torch.cat([f.flow for f in flows])
-    return rigid_fit(moved_back, centres, torch.cat(weights), torch.cat([f.batch_index for f in flows]), batch_size)
+    fit = planar_fit if planar else rigid_fit
+    return fit(moved_back, centres, torch.cat(weights), torch.cat([f.batch_index for f in flows]), batch_size)

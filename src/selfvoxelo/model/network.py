@@ -86,12 +86,13 @@ class SelfVoxeLONet(nn.Module):
 
     def read_motion(self, motion: Motion, curr: VoxelBatch | None) -> tuple[torch.Tensor, torch.Tensor]:
         """(R [B, 3, 3], t [B, 3]) as `model.motion_readout` says: the regression head's output, or
-        the rigid fit to the flow heads (which needs the current sweep's voxels)."""
-        if self.config.model.motion_readout == "regression":
+        the rigid fit (6-DoF or planar) to the flow heads (which needs the current sweep's voxels)."""
+        readout = self.config.model.motion_readout
+        if readout == "regression":
             return motion.rotation, motion.translation
         if curr is None:
-            raise ValueError("motion_readout flow_fit reads the flows at the current sweep's voxels: pass them")
-        return motion_from_flows(self.flows(motion, curr), curr.batch_size)
+            raise ValueError(f"motion_readout {readout} reads the flows at the current sweep's voxels: pass them")
+        return motion_from_flows(self.flows(motion, curr), curr.batch_size, planar=readout == "flow_fit_planar")
 
     @torch.no_grad()
     def encode_points(self, points) -> tuple[torch.Tensor, VoxelBatch]:
