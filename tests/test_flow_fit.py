@@ -46,9 +46,14 @@ def test_planar_fit_recovers_a_yaw_and_translation_and_drops_pitch_and_roll(rng)
     R_full, t_full = motion([0.9, -0.2, 0.05, 0.004, -0.003, 0.04])
     street = points * torch.tensor([1.0, 1.0, 0.1], dtype=points.dtype)
     centred = street - street.mean(0)
-    R, t = planar_fit(centred, centred @ R_full.T + t_full, torch.full((300,), 1 / 300), torch.zeros(300, dtype=torch.long), 1)
+    one_item = torch.zeros(300, dtype=torch.long)
+    R, t = planar_fit(centred, centred @ R_full.T + t_full, torch.full((300,), 1 / 300), one_item, 1)
     assert R[0, 2, 2] == 1.0 and R[0, 0, 2] == 0.0 and R[0, 2, 0] == 0.0
-    assert float(torch.atan2(R[0, 1, 0], R[0, 0, 0])) == pytest.approx(float(torch.atan2(R_full[1, 0], R_full[0, 0])), abs=2e-4)
+
+    def yaw(m):
+        return float(torch.atan2(m[1, 0], m[0, 0]))
+
+    assert yaw(R[0]) == pytest.approx(yaw(R_full), abs=2e-4)
     assert torch.allclose(t[0], t_full, atol=1e-6)
 
 

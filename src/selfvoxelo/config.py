@@ -120,6 +120,9 @@ class LossConfig(Section):
     flow_head_weights: tuple[float, ...] = (1.0, 0.5)
 
 
+Metres = Annotated[float, Field(ge=0.0)]
+
+
 class TrainConfig(Section):
     """The training loop (AdamW with a one-cycle schedule)."""
 
@@ -139,10 +142,10 @@ class TrainConfig(Section):
     relative_yaw_deg: float = Field(0.0, ge=0.0, description="random extra yaw of the current sweep alone, "
                                     "uniform in +-this many degrees (not in the paper): widens the pairs' yaw "
                                     "beyond a mostly straight drive's")
-    relative_shift_m: tuple[Annotated[float, Field(ge=0.0)], Annotated[float, Field(ge=0.0)]] = Field((0.0, 0.0), description="random shift of the current sweep alone, "
-                                                  "uniform in +-these many metres in x and in y (not in the paper): "
-                                                  "sideways motion, which a car never makes, so that the flow heads "
-                                                  "learn to see it")
+    relative_shift_m: tuple[Metres, Metres] = Field((0.0, 0.0), description="random shift of the current sweep "
+                                                    "alone, uniform in +-these many metres in x and in y (not in "
+                                                    "the paper): sideways motion, which a car never makes, so that "
+                                                    "the flow heads learn to see it")
     mirror_pairs: float = Field(0.0, ge=0.0, le=1.0, description="share of pairs mirrored (y -> -y, both sweeps; not "
                                 "in the paper): a town driven on the right then turns both ways alike")
     point_dropout: float = Field(0.1, ge=0.0, lt=1.0, description="share of points dropped per sweep")

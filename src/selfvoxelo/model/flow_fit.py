@@ -25,17 +25,24 @@ import torch
 from .flow import Flow
 
 
-def rigid_fit(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, batch_index: torch.Tensor,
-              batch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(R [B, 3, 3], t [B, 3]) minimising sum w |R source + t - target|^2 per batch item; the weights
-    of an item must sum to 1 (each item needs at least 3 non-collinear points)."""
+def _moments(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, batch_index: torch.Tensor,
+             batch_size: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per batch item: the weighted means of source and target [B, 3] and the weighted
+    cross-covariance sum w a b^T [B, 3, 3] of the centred points a, b."""
     def weighted_sum(values: torch.Tensor) -> torch.Tensor:
         out = values.new_zeros((batch_size,) + values.shape[1:])
         return out.index_add_(0, batch_index, values * weight.view(-1, *([1] * (values.dim() - 1))))
 
     source_mean, target_mean = weighted_sum(source), weighted_sum(target)
     a, b = source - source_mean[batch_index], target - target_mean[batch_index]
-    cross = weighted_sum(a.unsqueeze(2) * b.unsqueeze(1))               # [B, 3, 3] sum w a b^T
+    return source_mean, target_mean, weighted_sum(a.unsqueeze(2) * b.unsqueeze(1))
+
+
+def rigid_fit(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, batch_index: torch.Tensor,
+              batch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(R [B, 3, 3], t [B, 3]) minimising sum w |R source + t - target|^2 per batch item; the weights
+    of an item must sum to 1 (each item needs at least 3 non-collinear points)."""
+    source_mean, target_mean, cross = _moments(source, target, weight, batch_index, batch_size)
     U, _, Vh = torch.linalg.svd(cross)
     V = Vh.transpose(1, 2)
     # a reflection is never a motion: flip the weakest axis when det(V U^T) < 0
@@ -48,16 +55,11 @@ def rigid_fit(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, 
 
 def planar_fit(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, batch_index: torch.Tensor,
                batch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """As `rigid_fit`, with R a rotation about z: the weighted 2D Kabsch angle of the centred x, y,
-    and the translation that maps the weighted mean onto the target's (z included)."""
-    def weighted_sum(values: torch.Tensor) -> torch.Tensor:
-        out = values.new_zeros((batch_size,) + values.shape[1:])
-        return out.index_add_(0, batch_index, values * weight.view(-1, 1))
-
-    source_mean, target_mean = weighted_sum(source), weighted_sum(target)
-    a, b = source - source_mean[batch_index], target - target_mean[batch_index]
-    sums = weighted_sum(torch.stack([a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0], a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]], 1))
-    yaw = torch.atan2(sums[:, 0], sums[:, 1])
+    """As `rigid_fit`, with R a rotation about z: the 2D Kabsch angle of the centred x, y
+    (atan2 of sum w (a_x b_y - a_y b_x) over sum w (a_x b_x + a_y b_y)), and the translation that
+    maps the weighted mean onto the target's (z included)."""
+    source_mean, target_mean, cross = _moments(source, target, weight, batch_index, batch_size)
+    yaw = torch.atan2(cross[:, 0, 1] - cross[:, 1, 0], cross[:, 0, 0] + cross[:, 1, 1])
     c, s, zero, one = torch.cos(yaw), torch.sin(yaw), torch.zeros_like(yaw), torch.ones_like(yaw)
     R = torch.stack([c, -s, zero, s, c, zero, zero, zero, one], 1).view(batch_size, 3, 3)
     t = target_mean - (R @ source_mean.unsqueeze(2)).squeeze(2)
