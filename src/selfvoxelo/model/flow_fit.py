@@ -11,8 +11,8 @@ from this fit.
 `flow_fit_planar` fits a yaw and a translation only, pitch and roll held at zero: a ground
 vehicle's pitch and roll change little between sweeps (the simulator's drives: 0.9 % t_rel from
 zeroing them), and a BEV flow head measures them poorly, for they are a flow that changes with a
-point's height and a head has one flow for its whole column (measured: its pitch and roll drift by
-0.02-0.03 deg a frame).
+point's height and a head has one flow for its whole column (measured on a net trained with the
+sideways shift: pitch and roll drifting by 0.02-0.03 deg a frame, t_rel 18.8 % -> 15.1 % planar).
 
 Every head gets the same total weight (its cells equally within it), so the many fine cells do
 not drown the coarse head; the fit is batched over the pairs of a batch.
