@@ -25,38 +25,27 @@ sys.path.insert(0, str(REPO / "src"))
 from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.evaluation.kitti_metric import segment_errors  # noqa: E402
-from selfvoxelo.geometry.frames import camera_to_lidar  # noqa: E402
+from selfvoxelo.geometry import accumulate, camera_to_lidar  # noqa: E402
 from selfvoxelo.geometry.pose_files import read_kitti_poses  # noqa: E402
+from selfvoxelo.simulation.trajectory import rotation_zyx  # noqa: E402
 
 
 def frame_motions(poses: np.ndarray) -> np.ndarray:
-    """[N - 1, 4, 4] motions T_{i-1}^-1 T_i."""
+    """[N - 1, 4, 4] motions T_{i-1}^-1 T_i with a general inverse, as the devkit (kitti_metric.py):
+    pose files hold 6-7 digits, and geometry.relative_poses' transpose inverse moved a net's t_rel on
+    town 03 from 18.80 to 18.51 %, away from the benchmark's 18.82."""
     return np.linalg.inv(poses[:-1]) @ poses[1:]
-
-
-def chained(motions: np.ndarray) -> np.ndarray:
-    poses = np.empty((len(motions) + 1, 4, 4))
-    poses[0] = np.eye(4)
-    for i, motion in enumerate(motions):
-        poses[i + 1] = poses[i] @ motion
-    return poses
 
 
 def yaw_of(motions: np.ndarray) -> np.ndarray:
     return np.arctan2(motions[:, 1, 0], motions[:, 0, 0])
 
 
-def rotation_z(angles: np.ndarray) -> np.ndarray:
-    c, s = np.cos(angles), np.sin(angles)
-    out = np.zeros((len(angles), 3, 3))
-    out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1], out[:, 2, 2] = c, -s, s, c, 1.0
-    return out
-
-
 def with_true_yaw(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """The estimate's motions with their yaw replaced by the truth's (R = Rz(true) Rz(-est) R)."""
     out = estimate.copy()
-    correction = rotation_z(yaw_of(truth) - yaw_of(estimate))
+    change = yaw_of(truth) - yaw_of(estimate)
+    correction = rotation_zyx(change, np.zeros_like(change), np.zeros_like(change))
     out[:, :3, :3] = correction @ estimate[:, :3, :3]
     return out
 
@@ -87,7 +76,7 @@ def main() -> None:
     print("| motions | t_rel % | r_rel deg/100 m |\n|---|---|---|")
     for name, motions in [("as estimated", estimate), ("true rotation", true_rotation),
                           ("true yaw", with_true_yaw(estimate, truth)), ("true translation", true_translation)]:
-        scores = segment_errors(chained(truth), chained(motions)).summary()
+        scores = segment_errors(accumulate(truth), accumulate(motions)).summary()
         print(f"| {name} | {scores['t_rel']:.2f} | {scores['r_rel']:.2f} |")
 
 

@@ -46,8 +46,8 @@ def rotate_about_z(points: np.ndarray, angle: float) -> np.ndarray:
 def augment_pair(prev: np.ndarray, curr: np.ndarray, rng: np.random.Generator, cfg) -> tuple[np.ndarray, np.ndarray]:
     """The augmented pair; `cfg` is the train section (TrainConfig). An augmentation that is off
     draws nothing, so adding one leaves the random stream of configs without it unchanged."""
-    def uniform(bound: float, size=None):
-        return rng.uniform(-bound, bound, size) if bound > 0 else 0.0
+    def uniform(bound: float) -> float:
+        return rng.uniform(-bound, bound) if bound > 0 else 0.0
 
     angle, extra = np.radians(uniform(cfg.max_yaw_deg)), np.radians(uniform(cfg.relative_yaw_deg))
     shift = [uniform(bound) for bound in cfg.relative_shift_m]
