@@ -40,6 +40,20 @@ def test_so3_exp_log_agree_with_scipy(rng):
     assert np.allclose(g.so3_log(g.so3_exp(near_pi)), near_pi, atol=1e-6)
 
 
+def test_nearest_rotation_is_the_polar_factor(rng):
+    # R (I + S) with S symmetric has polar decomposition R times a symmetric positive matrix,
+    # so its nearest rotation is R itself.
+    R = random_rotations(rng, 50).as_matrix()
+    S = rng.normal(size=(50, 3, 3)) * 1e-3
+    near = g.nearest_rotation(R @ (np.eye(3) + S + S.transpose(0, 2, 1)))
+    assert np.allclose(near, R, atol=1e-12)
+    # a float32 rotation comes back orthonormal to float64 precision
+    single = g.nearest_rotation(R[0].astype(np.float32))
+    assert single.dtype == np.float64 and np.allclose(single.T @ single, np.eye(3), atol=1e-14)
+    # a reflection is never returned: the weakest axis flips
+    assert np.linalg.det(g.nearest_rotation(np.diag([1.0, 1.0, -0.5]))) == pytest.approx(1.0)
+
+
 def test_se3_exp_log_round_trip(rng):
     xi = np.concatenate([rng.normal(size=(100, 3)) * 5, random_rotations(rng, 100).as_rotvec() * 0.9], axis=1)
     T = g.se3_exp(xi)

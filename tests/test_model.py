@@ -130,6 +130,8 @@ def test_cached_encoding_gives_the_pair_result(sweeps):
     assert torch.allclose(motion.quaternion, out.quaternion, atol=1e-5)
     assert torch.allclose(motion.translation, out.translation, atol=1e-5)
     assert R.shape == (3, 3) and t.shape == (3,) and R.dtype == np.float64
+    # orthonormal in float64, not float32's 1e-7: odometry chains these rotations frame after frame
+    assert np.abs(R.T @ R - np.eye(3)).max() < 1e-14 and np.linalg.det(R) == pytest.approx(1.0, abs=1e-14)
     assert np.allclose(R, R_read[0].numpy(), atol=1e-5) and np.allclose(t, t_read[0].numpy(), atol=1e-5)
     assert np.allclose(R, R2) and np.allclose(t, t2)
 

@@ -110,6 +110,16 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     return v * factor
 
 
+def nearest_rotation(R: np.ndarray) -> np.ndarray:
+    """The rotation closest to each 3 x 3 matrix in the Frobenius norm (U V^T of its SVD, the weakest
+    axis flipped where that would be a reflection), in float64. A float32 rotation is orthonormal
+    only to ~1e-7; chained poses keep that error, and it grows frame by frame."""
+    U, _, Vh = np.linalg.svd(np.asarray(R, dtype=np.float64))
+    D = np.ones(U.shape[:-1])
+    D[..., 2] = np.sign(np.linalg.det(U @ Vh))
+    return (U * D[..., None, :]) @ Vh
+
+
 def rotation_angle(R: np.ndarray) -> np.ndarray:
     """Angle of each rotation in radians, in [0, pi]."""
     return np.linalg.norm(so3_log(R), axis=-1)

@@ -17,6 +17,7 @@ import torch
 from torch import nn
 
 from ..config import Config
+from ..geometry import nearest_rotation
 from ..preprocess import VoxelBatch, voxelize_sweeps
 from .confidence import ConfidenceDecoder
 from .encoder import Encoding, VoxelEncoder
@@ -105,9 +106,11 @@ class SelfVoxeLONet(nn.Module):
     def motion_from_bev(self, bev_prev: torch.Tensor, bev_curr: torch.Tensor,
                         curr: VoxelBatch | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(R [3, 3], t [3]) float64 with x_curr = R x_prev + t; `curr`, the current sweep's voxels,
-        is needed by the flow-fit readout only."""
+        is needed by the flow-fit readout only. R is made orthonormal in float64: a chain of
+        float32 rotations drifts (net+mapping seeded by the flow fit was 0.53 % in town, 0.06 %
+        from the same seeds orthonormalised, as small_gicp keeps its initial guess's error)."""
         R, t = self.read_motion(self.regress(bev_prev, bev_curr), curr)
-        return R[0].double().cpu().numpy(), t[0].double().cpu().numpy()
+        return nearest_rotation(R[0].cpu().numpy()), t[0].double().cpu().numpy()
 
     @torch.no_grad()
     def predict_motion(self, points_prev, points_curr) -> tuple[np.ndarray, np.ndarray]:
