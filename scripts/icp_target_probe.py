@@ -1,0 +1,83 @@
+"""How good are L_tr's targets on a sequence? The ICP residual of training, from a given start.
+
+For pairs of a sequence (consecutive or `--skip` apart) it runs the loss's point-to-plane ICP
+residual (`loss.icp_iterations` Gauss-Newton steps, matches within `loss.icp_max_distance`) on
+the voxel means, from the previous sweep moved by a share of the true motion (0: the identity,
+where a young network starts), and prints the target translation |t*| against the truth. Reads
+the ground truth: a diagnosis, not part of training. `--no-ground` leaves out voxels whose normal
+is within about 37 deg of vertical, to see whether the ground alone holds the targets back.
+
+    PYTHONPATH=src python scripts/icp_target_probe.py --data ROOT --sequence 05 --start 0 0.5
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "src"))
+
+from selfvoxelo.config import load_config  # noqa: E402
+from selfvoxelo.datasets import open_dataset  # noqa: E402
+from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
+from selfvoxelo.geometry import inverse_pose  # noqa: E402
+from selfvoxelo.losses.transformation_residual import icp_residual  # noqa: E402
+from selfvoxelo.preprocess import preprocess_sweep  # noqa: E402
+
+GROUND_NZ = 0.8  # |n_z| above this counts as ground
+
+
+def target_errors(sequence, config, skip: int, start_share: float, no_ground: bool, pairs: int) -> np.ndarray:
+    """[pairs, 2, 3]: the true translation and the ICP target's, for pairs spread over the sequence."""
+    cfg = config.loss
+    rows = []
+    for k in np.linspace(0, len(sequence) - 1 - skip, pairs).astype(int):
+        prev, curr = (preprocess_sweep(torch.from_numpy(sequence[i]), config.preprocess).features for i in (k, k + skip))
+        if no_ground:
+            prev, curr = prev[prev[:, 5].abs() < GROUND_NZ], curr[curr[:, 5].abs() < GROUND_NZ]
+        truth = inverse_pose(sequence.poses[k + skip]) @ sequence.poses[k]  # x_curr = truth x_prev
+        start = torch.tensor(start_share * truth[:3, 3], dtype=torch.float32)
+        residual = icp_residual(prev[:, :3] + start, curr[:, :3], curr[:, 3:6], iterations=cfg.icp_iterations,
+                                max_distance=cfg.icp_max_distance)
+        target = residual.rotation.double() @ start.double() + residual.translation.double()
+        rows.append((truth[:3, 3], target.numpy()))
+    return np.array(rows)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, required=True)
+    parser.add_argument("--sequence", default="05")
+    parser.add_argument("--config", default="small")
+    parser.add_argument("--skip", type=int, nargs="+", default=[1, 2], help="frames between the sweeps of a pair")
+    parser.add_argument("--start", type=float, nargs="+", default=[0.0, 0.5], help="share of the true motion to start from")
+    parser.add_argument("--pairs", type=int, default=15)
+    parser.add_argument("--no-ground", action="store_true")
+    args = parser.parse_args()
+    torch.set_num_threads(2)
+    try:
+        config = load_config(args.config)
+        sequence = open_dataset(args.data, args.sequence)
+        if sequence.poses is None:
+            raise SelfVoxeLOError(f"{args.data}: sequence {args.sequence} has no poses to compare with")
+        print(f"sequence {args.sequence}, {args.pairs} pairs, {config.loss.icp_iterations} steps, matches within "
+              f"{config.loss.icp_max_distance} m{', ground left out' if args.no_ground else ''}")
+        print("| pair | start (share of truth) | true |t| m | target |t| m | target error m (median, max) |\n|---|---|---|---|---|")
+        for skip in args.skip:
+            for share in args.start:
+                rows = target_errors(sequence, config, skip, share, args.no_ground, args.pairs)
+                truth, target = np.linalg.norm(rows, axis=2).T
+                error = np.linalg.norm(rows[:, 1] - rows[:, 0], axis=1)
+                print(f"| skip {skip} | {share:.1f} | {np.median(truth):.2f} | {np.median(target):.2f} | "
+                      f"{np.median(error):.3f}, {error.max():.3f} |")
+    except SelfVoxeLOError as error:
+        sys.exit(f"error: {error}")
+
+
+if __name__ == "__main__":
+    main()
