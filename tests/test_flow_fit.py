@@ -94,7 +94,8 @@ def sweeps():
 
 def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
     config = load_config("small")
-    assert config.model.motion_readout == "flow_fit"
+    assert config.model.motion_readout == "flow_fit_planar" and config.loss.motion == "flow_fit"
+    config = config.model_copy(update={"model": config.model.model_copy(update={"motion_readout": "flow_fit"})})
     torch.manual_seed(0)
     net = build_model(config).eval()
     prev = voxelize_sweeps(sweeps[:1], config.preprocess)
@@ -159,10 +160,9 @@ def test_losses_train_the_motion_they_score(sweeps, scored):
 def test_set_readout_refuses_the_regression_head_of_a_net_trained_through_the_fit(tmp_path):
     from selfvoxelo.errors import ConfigError
     from selfvoxelo.model.checkpoint import load_checkpoint, set_readout
-    config = load_config("small")
-    config = config.model_copy(update={"loss": config.loss.model_copy(update={"motion": "flow_fit"})})
+    config = load_config("small")  # its losses score the flow fit
     path = tmp_path / "net.pt"
     save_checkpoint(path, build_model(config))
     with pytest.raises(ConfigError, match="motion_readout must be flow_fit"):
         set_readout(path, "regression")  # its regression head never learnt anything
-    assert load_checkpoint(path)["config"]["model"]["motion_readout"] == "flow_fit"
+    assert load_checkpoint(path)["config"]["model"]["motion_readout"] == "flow_fit_planar"

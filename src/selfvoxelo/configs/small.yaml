@@ -3,9 +3,12 @@
 # level, a 32-64-128 regression trunk. Additions not in the paper: voxel features also carry
 # each mean point's offset from its cell centre (a small net sees sub-voxel motion early), and the
 # trunk gets each BEV cell's x, y (rotation is a displacement growing with distance, which global
-# pooling cannot place). Odometry reads the motion from a rigid fit to the flow heads rather than
-# from the regression head (model/flow_fit.py: with the same weights, t_rel 46 % -> 18 % on a
-# held-out simulated town). Keys left out take the paper's values.
+# pooling cannot place). The motion is read from a rigid fit to the flow heads rather than from the
+# regression head (model/flow_fit.py: with the same weights, t_rel 46 % -> 18 % on a held-out
+# simulated town), restricted to a yaw and a translation for odometry, and the losses score that
+# fit; training shifts the current sweep sideways and mirrors half the pairs, so that the net sees
+# sideways flow, which forward drives never show it (README, training benchmark). Keys left out
+# take the paper's values.
 name: small
 preprocess:
   voxel_size: [0.2, 0.2, 0.4]
@@ -21,4 +24,9 @@ model:
   flow_stages: [0, 1]
   flow_head_channels: 16
   fc_channels: 128
-  motion_readout: flow_fit
+  motion_readout: flow_fit_planar
+loss:
+  motion: flow_fit
+train:
+  relative_shift_m: [0.0, 1.0]
+  mirror_pairs: 0.5
