@@ -2,8 +2,8 @@
 
 For pairs of a sequence (consecutive or `--skip` apart) it runs the loss's point-to-plane ICP
 residual (`loss.icp_iterations` Gauss-Newton steps, matches within `loss.icp_max_distance`) on
-the voxel means, from the previous sweep moved by a share of the true motion (0: the identity,
-where a young network starts), and prints the target translation |t*| against the truth. Reads
+the voxel means, from the previous sweep moved by a share of the true translation (0: the
+identity, where a young network starts), and prints the target translation t* against the truth. Reads
 the ground truth: a diagnosis, not part of training. `--no-ground` leaves out voxels whose normal
 is within about 37 deg of vertical, to see whether the ground alone holds the targets back.
 
