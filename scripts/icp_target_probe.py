@@ -3,8 +3,8 @@
 For pairs of a sequence (consecutive or `--skip` apart) it runs the loss's point-to-plane ICP
 residual (`loss.icp_iterations` Gauss-Newton steps, matches within `loss.icp_max_distance`) on
 the voxel means, from the previous sweep moved by a share of the true translation (0: the
-identity, where a young network starts), and prints the target translation t* against the truth. Reads
-the ground truth: a diagnosis, not part of training. `--no-ground` leaves out voxels whose normal
+identity, where a young network starts), and prints the target translation t* against the
+truth. Reads the ground truth: a diagnosis, not part of training. `--no-ground` leaves out voxels whose normal
 is within about 37 deg of vertical, to see whether the ground alone holds the targets back.
 
     PYTHONPATH=src python scripts/icp_target_probe.py --data ROOT --sequence 05 --start 0 0.5
@@ -55,7 +55,7 @@ def main() -> None:
     parser.add_argument("--sequence", default="05")
     parser.add_argument("--config", default="small")
     parser.add_argument("--skip", type=int, nargs="+", default=[1, 2], help="frames between the sweeps of a pair")
-    parser.add_argument("--start", type=float, nargs="+", default=[0.0, 0.5], help="share of the true motion to start from")
+    parser.add_argument("--start", type=float, nargs="+", default=[0.0, 0.5], help="share of the true translation to start from")
     parser.add_argument("--pairs", type=int, default=15)
     parser.add_argument("--no-ground", action="store_true")
     args = parser.parse_args()
