@@ -8,7 +8,9 @@ long drive; and how the sweeps compare with real KITTI sweeps.
 Sweeps/s are whole runs (the world's first tiles included), once with two sweeps in flight (the
 default of `selfvoxelo simulate`) and once one at a time; stage ms come from the one-at-a-time
 run, medians over its sweeps, except `world`, the mean per sweep (tile builds and scene rebuilds
-happen every few seconds of driving).
+happen every few seconds of driving). `CPU ms` is the process's CPU time a sweep over all its
+threads in the two-in-flight run: on 2 cores it can be at most twice the wall time, and a thread
+that spins (as OpenBLAS's workers do after a large NumPy matrix product) shows up there.
 """
 
 from __future__ import annotations
@@ -40,21 +42,23 @@ def throughput(profiles: list[str], frames: int, seed: int) -> dict[str, list[np
     with tempfile.TemporaryDirectory() as tmp:
         for profile in profiles:
             config = SimulationConfig(profile=profile)
+            cpu = time.process_time()
             with PeakMemory() as mem:
                 piped = write_sequence(Path(tmp) / profile, "00", frames, seed, config, workers=2)
+            cpu_ms = 1e3 * (time.process_time() - cpu) / frames  # all threads: spinning ones show here
             serial = write_sequence(Path(tmp) / profile, "00", frames, seed, config, workers=1, overwrite=True)
             records = serial.sweep_stages[3:]
             stage = {s: 1e3 * float(np.median([r.get(s, 0.0) for r in records])) for s in STAGES}
             stage["world"] = 1e3 * float(np.mean([r.get("world", 0.0) for r in serial.sweep_stages]))
             rows.append([profile, frames / piped.seconds, frames / serial.seconds, int(piped.mean_points),
                          piped.mean_points * frames / piped.seconds / 1e6, *(stage[s] for s in STAGES),
-                         sum(stage.values()), mem.peak_mb])
+                         sum(stage.values()), cpu_ms, mem.peak_mb])
             seq = open_dataset(Path(tmp) / profile, "00")
             sweeps[profile] = [seq[i] for i in np.linspace(frames // 3, frames - 1, 3).astype(int)]
     print_table(f"End to end: {frames} sweeps a profile, default sensor, written to disk, {THREADS} ray-casting threads "
                 f"({machine_line()})",
                 ["profile", "sweeps/s 2 in flight", "sweeps/s 1 at a time", "points/sweep", "Mpoints/s",
-                 *(f"{s} ms" for s in STAGES), "total ms", "peak MB"], rows)
+                 *(f"{s} ms" for s in STAGES), "total ms", "CPU ms 2 in flight", "peak MB"], rows)
     return sweeps
 
 

@@ -75,6 +75,7 @@ class RayScene:
         distance = np.concatenate([r["tfar"] for r in results]).astype(np.float64)
         distance[missed] = np.inf
         normal = np.concatenate([r["Ng"] for r in results])  # not normalised
-        cos = np.abs(np.einsum("ij,ij->i", normal, local_directions)) / np.maximum(np.linalg.norm(normal, axis=1), 1e-30)
+        length = np.sqrt(np.einsum("ij,ij->i", normal, normal))
+        cos = np.abs(np.einsum("ij,ij->i", normal, local_directions)) / np.maximum(length, 1e-30)
         cos[missed] = 0.0
         return distance, face, cos.astype(np.float64)

@@ -38,12 +38,12 @@ class Hits:
 
     distance: np.ndarray  # metres along the beam
     cos_incidence: np.ndarray
-    point: np.ndarray  # [n, 3] world
     material: np.ndarray  # uint8
     albedo: np.ndarray  # float32
     label: np.ndarray  # uint16
     instance: np.ndarray  # uint16
     facade: np.ndarray  # indices of the hits on facades
+    facade_point: np.ndarray  # [len(facade), 3] world: where they hit
     windows: np.ndarray  # [len(facade), 6] float32: their window patterns (see primitives.MeshPart)
 
 
@@ -54,7 +54,7 @@ def window_texture(hits: Hits) -> None:
     if len(idx) == 0:
         return
     w = hits.windows[patterned].astype(np.float64)
-    p = hits.point[idx]
+    p = hits.facade_point[patterned]
     along = p[:, 0] * w[:, 0] + p[:, 1] * w[:, 1] - w[:, 2]
     height = p[:, 2] - w[:, 3]
     in_floor = np.mod(height, w[:, 4])

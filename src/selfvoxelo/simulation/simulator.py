@@ -132,7 +132,9 @@ class SequenceSimulator:
             directions = np.einsum("nij,nj->ni", column_poses[columns, :3, :3], local)
             origins = column_poses[columns, :3, 3]
         else:
-            directions = local @ reference[:3, :3].T
+            # einsum, not `@`: a BLAS call this large wakes OpenBLAS worker threads, which then spin on
+            # the core that the other sweep in flight and the ray casting need (a third of the time)
+            directions = np.einsum("nj,ij->ni", local, reference[:3, :3])
             origins = reference[:3, 3]  # one origin for every beam
         with self._world_lock:  # sweeps render in parallel; the tiled world is shared
             static = self.world.scene_around(*self.world_poses[self.scene_centres[index], :2, 3])
@@ -161,7 +163,7 @@ class SequenceSimulator:
         seen, measured, reflectance = measure(hits, config, rng)
         keep = np.flatnonzero(hit)[seen]  # beam indices in KITTI order (laser-major, then azimuth)
         points = np.empty((len(keep), 4), dtype=np.float32)
-        points[:, :3] = local[keep] * measured[seen][:, None]
+        np.multiply(local[keep], measured[seen][:, None], out=points[:, :3], casting="same_kind")  # float64, then rounded
         points[:, 3] = reflectance[seen]
         labels = hits.label[seen].astype(np.uint32) | (hits.instance[seen].astype(np.uint32) << 16)
         times = offsets[columns[keep]].astype(np.float32)
@@ -211,9 +213,12 @@ class SequenceSimulator:
         first = np.floor((bearing - half) / sensor.step).astype(np.int64) - 1
         count = np.minimum(np.ceil(2 * half / sensor.step).astype(np.int64) + 3, sensor.columns)
         agent, k = np.nonzero(np.arange(sensor.columns)[None, :] < count[:, None])
-        cols = np.zeros((len(near), sensor.columns), dtype=np.float32)
-        cols[agent, np.mod(first[agent] + k, sensor.columns)] = 1.0
-        return scene, rows.T.astype(np.float32) @ cols > 0
+        cols = np.zeros((len(near), sensor.columns), dtype=bool)
+        cols[agent, np.mod(first[agent] + k, sensor.columns)] = True
+        mask = np.zeros((sensor.lasers, sensor.columns), dtype=bool)
+        for agent_rows, agent_cols in zip(rows, cols):
+            mask[agent_rows] |= agent_cols
+        return scene, mask
 
     def _hits(self, static: RayScene, agent_scene: RayScene | None, face, agent_face, from_agent, hit, origins,
               directions, distance, cos) -> Hits:
@@ -228,7 +233,7 @@ class SequenceSimulator:
             for name, values in fields.items():
                 values[agent_rows] = getattr(agent_scene.part, name)[fa]
         facade = np.flatnonzero(fields["material"] == Material.FACADE)  # agents have no facades
-        d = directions[idx]
-        point = (origins if origins.ndim == 1 else origins[idx]) + d * distance[idx][:, None]
-        return Hits(distance=distance[idx], cos_incidence=cos[idx], point=point, facade=facade,
+        beams = idx[facade]  # only facade hits need their world point (for the window pattern)
+        facade_point = (origins if origins.ndim == 1 else origins[beams]) + directions[beams] * distance[beams][:, None]
+        return Hits(distance=distance[idx], cos_incidence=cos[idx], facade_point=facade_point, facade=facade,
                     windows=part.windows[f[facade]], **fields)

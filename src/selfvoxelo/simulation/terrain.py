@@ -31,11 +31,11 @@ class Terrain:
     def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         if self.flat:
             return np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape)
-        return np.sin(self._arguments(x, y)) @ self.amplitudes
+        return np.einsum("...k,k->...", np.sin(self._arguments(x, y)), self.amplitudes)
 
     def gradient(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """dh/dx, dh/dy stacked on the last axis."""
         if self.flat:
             return np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape + (2,))
         c = np.cos(self._arguments(x, y)) * self.amplitudes
-        return c @ self.wave_vectors
+        return np.einsum("...k,kj->...j", c, self.wave_vectors)
