@@ -19,9 +19,33 @@ def _rss_bytes() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+def _high_water_bytes() -> int | None:
+    """The kernel's peak resident set (VmHWM) of this process, or None where there is none."""
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmHWM:"))
+    except (OSError, StopIteration):
+        return None
+
+
+def _reset_high_water() -> bool:
+    """Lower VmHWM to the current RSS (Linux >= 4.0: write 5 to /proc/self/clear_refs)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return _high_water_bytes() is not None
+    except OSError:
+        return False
+
+
 class PeakMemory:
-    """Peak resident memory above the starting level while the block runs (sampled every ms),
-    so allocations of C++ libraries count too; on CUDA, also torch's peak allocated memory."""
+    """Peak resident memory above the starting level while the block runs, so allocations of C++
+    libraries count too; on CUDA, also torch's peak allocated memory.
+
+    On Linux the kernel keeps the peak (VmHWM, reset on entry), which costs the block nothing. Elsewhere
+    a thread samples the RSS every ms; that thread takes the GIL and a core, which slows what
+    is being timed on 2 cores (2-5 ms on a 25 ms preprocessing step), hence the kernel's figure first.
+    """
 
     def __init__(self, cuda: bool = False):
         self.cuda = cuda
@@ -31,9 +55,11 @@ class PeakMemory:
     def __enter__(self):
         self._start = _rss_bytes()
         self._peak = self._start
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._sample, daemon=True)
-        self._thread.start()
+        self._kernel = _reset_high_water()
+        if not self._kernel:
+            self._stop = threading.Event()
+            self._thread = threading.Thread(target=self._sample, daemon=True)
+            self._thread.start()
         if self.cuda:
             import torch
 
@@ -46,8 +72,11 @@ class PeakMemory:
             time.sleep(0.001)
 
     def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join()
+        if self._kernel:
+            self._peak = max(self._peak, _high_water_bytes())
+        else:
+            self._stop.set()
+            self._thread.join()
         self._peak = max(self._peak, _rss_bytes())
         self.peak_mb = (self._peak - self._start) / 2**20
         if self.cuda:
