@@ -53,11 +53,15 @@ def range_image_normals(xyz: torch.Tensor, image: RangeImage, max_gap_m: float =
     n = xyz.shape[0]
     planes = xyz.float().t().contiguous()                                         # [3, N]
     table = neighbour_points(planes, image, reach).view(12, -1)                   # per pixel
-    vectors = table.index_select(1, image.pixel).view(3, 4, n) - planes.unsqueeze(1)
-    length2 = (vectors * vectors).sum(0)                                          # [4, N], NaN where none
-    limit = ((planes * planes).sum(0) * max_gap_rel**2).clamp_min(max_gap_m**2)
+    vectors = table.index_select(1, image.pixel).view(3, 4, n)
+    vectors -= planes.unsqueeze(1)  # in place, as below: fewer [3, 4, N] temporaries
+    length2 = vectors[0] * vectors[0]                                             # [4, N], NaN where none
+    length2.addcmul_(vectors[1], vectors[1]).addcmul_(vectors[2], vectors[2])
+    range2 = planes[0] * planes[0]
+    range2.addcmul_(planes[1], planes[1]).addcmul_(planes[2], planes[2])
+    limit = (range2 * max_gap_rel**2).clamp_min_(max_gap_m**2)
     valid = (length2 <= limit) & (length2 > 0)
-    vectors = torch.where(valid, vectors, 0.0)
+    vectors.masked_fill_(~valid, 0.0)
     h = vectors[:, 0] - vectors[:, 2]   # right - left
     v = vectors[:, 1] - vectors[:, 3]   # up - down
     normal = torch.stack([h[1] * v[2] - h[2] * v[1], h[2] * v[0] - h[0] * v[2], h[0] * v[1] - h[1] * v[0]])

@@ -44,18 +44,21 @@ def project(xyz: torch.Tensor, rows: int, cols: int, fov_up_deg: float, fov_down
     rng = torch.hypot(horizontal, z)
     up, down = math.radians(fov_up_deg), math.radians(fov_down_deg)
     elevation = torch.atan2(z, horizontal)
-    row = ((up - elevation) * (rows / (up - down))).floor().long().clamp_(0, rows - 1)
+    row = ((up - elevation) * (rows / (up - down))).floor_().clamp_(0, rows - 1).long()
     azimuth = torch.atan2(y, x)  # (-pi, pi]; column 0 looks backwards, the centre column forwards
-    col = ((math.pi - azimuth) * (cols / (2 * math.pi))).floor().long().remainder_(cols)
+    col = ((math.pi - azimuth) * (cols / (2 * math.pi))).floor_().long().remainder_(cols)
     pixel = row * cols + col
     # The nearest point of a pixel owns it: one int64 key per point orders by range, then by x
     # (float bits of a positive float order as the float does; x's bits are made monotone).
-    x_bits = x.contiguous().view(torch.int32).long()
+    x_bits = x.view(torch.int32).long()
     x_order = torch.where(x_bits >= 0, x_bits + (1 << 31), -1 - x_bits)  # in [0, 2^32)
-    key = (rng.contiguous().view(torch.int32).long() << 32) | x_order
+    key = (rng.view(torch.int32).long() << 32) | x_order
     first = torch.full((rows * cols,), torch.iinfo(torch.long).max, dtype=torch.long, device=xyz.device)
     first.scatter_reduce_(0, pixel, key, reduce="amin")
-    is_owner = key == first[pixel]
+    is_owner = key == first.index_select(0, pixel)
+    # Only exact duplicates tie on the key, and any of them gives the same neighbour: the highest
+    # index wins, by a scatter (faster on CPU than nonzero + masked indexing)
+    candidate = torch.where(is_owner, torch.arange(len(key), device=xyz.device), EMPTY)
     owner = torch.full((rows * cols,), EMPTY, dtype=torch.long, device=xyz.device)
-    owner[pixel[is_owner]] = torch.nonzero(is_owner).squeeze(1)
+    owner.scatter_reduce_(0, pixel, candidate, reduce="amax")
     return RangeImage(rows, cols, row, col, owner)

@@ -46,29 +46,38 @@ def _nearest(range2: torch.Tensor, count: int) -> torch.Tensor:
 def voxelize(points: torch.Tensor, normals: torch.Tensor, grid: VoxelGrid, max_voxels: int) -> Voxels:
     """Average [N, 4] points (x, y, z, r) and their [N, 3] normals into at most `max_voxels` voxels."""
     device = points.device
-    size = torch.tensor(grid.voxel_size, dtype=points.dtype, device=device)
-    origin = torch.tensor(grid.extent_min, dtype=points.dtype, device=device)
-    cell = ((points[:, :3] - origin) / size).floor().long()                      # [N, 3] (x, y, z)
     nz, ny, nx = grid.shape
-    inside = ((cell >= 0) & (cell < torch.tensor([nx, ny, nz], device=device))).all(1)
+    # Cells axis by axis on contiguous planes, keys in int32 (a 1408 x 768 x 40 grid has 43M cells):
+    # sorting int32 keys takes half the time of int64 ones on CPU.
+    planes = points[:, :3].t()
+    inside = torch.ones(points.shape[0], dtype=torch.bool, device=device)
+    cell = []
+    for axis, cells_along in enumerate((nx, ny, nz)):
+        c = ((planes[axis] - grid.extent_min[axis]) / grid.voxel_size[axis]).floor_()
+        inside &= (c >= 0) & (c < cells_along)
+        cell.append(c.int())
     # Points outside the grid get a key past every cell: they form the last group, dropped below.
     outside_key = nz * ny * nx
-    key = torch.where(inside, (cell[:, 2] * ny + cell[:, 1]) * nx + cell[:, 0], outside_key)
+    key = torch.where(inside, (cell[2] * ny + cell[1]) * nx + cell[0], outside_key)
     keys, inverse, counts = torch.unique(key, sorted=True, return_inverse=True, return_counts=True)
-    feats = torch.cat([points[:, :3], normals, points[:, 3:4]], dim=1)
-    sums = torch.zeros((keys.shape[0], 7), dtype=points.dtype, device=device).index_add_(0, inverse, feats)
-    features = sums / counts.unsqueeze(1).to(points.dtype)
+    keys = keys.long()
+    # Feature planes [7, N] summed into [7, V]: index_add_ along the last dimension is several times
+    # faster on CPU than over rows of 7. Plane order: x, y, z, nx, ny, nz, r.
+    feats = torch.cat([planes, normals.t(), points[:, 3:4].t()], dim=0)
+    sums = torch.zeros((7, keys.shape[0]), dtype=points.dtype, device=device).index_add_(1, inverse, feats)
+    features = sums / counts.to(points.dtype)
     n_cells = keys.shape[0] - int(not bool(inside.all()))  # every group but the outside one
-    keys, counts, features = keys[:n_cells], counts[:n_cells], features[:n_cells]
+    keys, counts, features = keys[:n_cells], counts[:n_cells], features[:, :n_cells]
     inverse = torch.where(inverse < n_cells, inverse, -1)
 
     if n_cells > max_voxels:
-        kept = _nearest((features[:, :3] ** 2).sum(1), max_voxels)
+        kept = _nearest(features[0] ** 2 + features[1] ** 2 + features[2] ** 2, max_voxels)
         renumber = torch.where(kept, kept.long().cumsum(0) - 1, -1)
-        keys, counts, features = keys[kept], counts[kept], features[kept]
+        index = kept.nonzero().squeeze(1)
+        keys, counts, features = keys[index], counts[index], features[:, index]
         inverse = torch.where(inverse >= 0, renumber[inverse.clamp_min(0)], -1)
 
-    normal = features[:, 3:6]
-    features[:, 3:6] = normal / normal.norm(dim=1, keepdim=True).clamp_min(1e-12)
+    n_x, n_y, n_z = features[3:6]  # written out: norm(dim=0) over planes is a slow reduction on CPU
+    features[3:6] /= (n_x * n_x + n_y * n_y + n_z * n_z).sqrt_().clamp_min_(1e-12)
     coords = torch.stack([keys // (ny * nx), (keys // nx) % ny, keys % nx], dim=1).int()
-    return Voxels(features, coords, counts.int(), inverse)
+    return Voxels(features.t().contiguous(), coords, counts.int(), inverse)
