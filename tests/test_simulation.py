@@ -64,12 +64,15 @@ def test_reruns_are_bit_identical_and_depend_on_the_seed(tmp_path):
 
 
 def test_a_sequence_is_its_own_world_and_longer_runs_start_the_same():
-    """World, drive and noise of a sequence are fixed by (seed, sequence): a longer run starts with
-    the same sweeps (agents are planned for the drive asked for, so this holds without them)."""
-    config = SimulationConfig(agents=0.0, sensor=COARSE)
+    """World, drive, agents and noise of a sequence are fixed by (seed, sequence): a longer run
+    starts with the same sweeps, moving agents and their labels included."""
+    config = SimulationConfig(sensor=COARSE)
     short, long, other = SequenceSimulator(7, 4, 30, config), SequenceSimulator(7, 4, 400, config), SequenceSimulator(7, 5, 30, config)
     np.testing.assert_array_equal(short.poses, long.poses[:30])
-    np.testing.assert_array_equal(short.sweep(29).points, long.sweep(29).points)
+    a, b = short.sweep(29), long.sweep(29)
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.labels, b.labels)
+    assert (a.labels >> 16).any()  # a moving agent is in this sweep
     assert not np.array_equal(short.sweep(29).points[:1000], other.sweep(29).points[:1000])
 
 
@@ -320,7 +323,8 @@ def test_the_scene_holds_everything_within_range(profile):
 
 def test_agent_plans_are_reproducible():
     sim = SequenceSimulator(7, 0, 100, SimulationConfig(sensor=COARSE))
-    again = AgentSet(sim.grid, sim.terrain, sim.route, sim.trajectory, sim.profile.agents, 1.0, 7, 0, sim.duration)
+    again = AgentSet(sim.grid, sim.terrain, sim.route, sim.trajectory, sim.profile.agents, 1.0, 7, 0,
+                     sim.planned_duration)
     np.testing.assert_array_equal(sim.agents.plans.along0, again.plans.along0)
 
 

@@ -41,7 +41,7 @@ def simulate(
     out: Path = typer.Argument(..., help="output root: OUT/sequences/NN/{velodyne,calib.txt,times.txt}, OUT/poses/NN.txt"),
     sequences: Optional[List[str]] = typer.Option(None, "--sequences", help="sequence numbers to make (default 00); each has its own world"),
     frames: str = typer.Option("800", "--frames", metavar="N",
-                               help="sweeps per sequence at 10 Hz (>= 2); the moving agents are planned for this length"),
+                               help="sweeps per sequence at 10 Hz (>= 2); a longer run starts with the same sweeps"),
     seed: str = typer.Option("7", "--seed", metavar="INT", help="the world of a sequence depends on (seed, sequence) only"),
     profile: str = typer.Option("urban", "--profile", help=PROFILE_HELP),
     agents: str = typer.Option("1.0", "--agents", metavar="DENSITY", help="density of moving cars, cyclists and pedestrians (0: a static world)"),

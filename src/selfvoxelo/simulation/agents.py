@@ -3,8 +3,10 @@
 Every agent moves at a constant speed along one straight grid line (bent by the warp like the
 roads), in a lane or on a sidewalk or cycle track, for all time; so agents never appear out of
 nowhere, and every one moves between any two frames. The price: an agent placed for a street the
-car reaches late in the drive exists from the start, and may be seen early, so the agents of a
-sequence depend on its length. They are placed around the ego car's route:
+car reaches late in the drive exists from the start, and may be seen early; so the simulator plans
+them along a fixed stretch of the drive (`simulator.AGENT_HORIZON_S`), not along the sequence
+asked for, and a sequence's agents do not depend on its length. They are placed around the ego
+car's route:
 
 - oncoming cars in the opposite lanes of the road the ego car drives,
 - a leader ahead and a follower behind in its lane, at about its mean speed on that road, with

@@ -1,9 +1,11 @@
 """One simulated sequence: the world, the drive, the agents and the sensor, sweep by sweep.
 
 `SequenceSimulator(seed, sequence, frames, config).sweep(i)` renders sweep i, a pure function of
-(seed, sequence, frames, config, i): the world is tiled deterministically, the trajectory and agents
-are planned up front from their own random streams, and each sweep's noise has its own stream.
-Only the agents depend on `frames` (they are planned along the whole drive, agents.py).
+(seed, sequence, config, i): the world is tiled deterministically, the trajectory and agents are
+planned up front from their own random streams, and each sweep's noise has its own stream. The
+agents are planned along the first `AGENT_HORIZON_S` of the drive (agents.py: an agent exists for
+all time, so one planned for a street reached late may be in view early), whatever `frames` is, so
+a longer sequence starts with the same sweeps; only a drive longer than that horizon plans more.
 
 Ground truth: the pose of sweep i is the LiDAR pose at its reference time i / 10 s (beams facing
 forward). By default a sweep is motion-compensated: every beam is cast from that pose, which is
@@ -41,6 +43,7 @@ from .trajectory import Trajectory
 
 FRAME_RATE = 10.0
 ROUTE_MARGIN = 400.0  # metres of route beyond the farthest the car can drive in the sequence
+AGENT_HORIZON_S = 1000.0  # agents are planned along this much of the drive at least (10000 frames)
 AGENT_ELEVATION_MARGIN = np.radians(4.0)  # body pitch and roll tilt the beams
 
 
@@ -97,13 +100,15 @@ class SequenceSimulator:
         amplitude = profile.terrain_amplitude if config.terrain else 0.0
         self.terrain = Terrain(amplitude, profile.terrain_wavelength, self.seed, self.sequence)
         self.duration = (self.frames - 1) / FRAME_RATE
+        # route and drive are prefix-stable, so planning them past the sequence changes none of its poses
+        self.planned_duration = planned = max(self.duration, AGENT_HORIZON_S)
         top_speed = max(max(d.cruise_speed[1] for d in self.grid.districts), 1.0)
-        length = self.duration * top_speed + ROUTE_MARGIN
+        length = planned * top_speed + ROUTE_MARGIN
         self.route = build_route(self.grid, profile, self.seed, self.sequence, length)
         self.trajectory = Trajectory(self.route, profile.driving, self.terrain, self.seed, self.sequence,
-                                     self.duration + 0.2, config.sensor.mount_height, config.suspension)
+                                     planned + 0.2, config.sensor.mount_height, config.suspension)
         self.agents = AgentSet(self.grid, self.terrain, self.route, self.trajectory, profile.agents, config.agents,
-                               self.seed, self.sequence, self.duration)
+                               self.seed, self.sequence, planned)
         self.world = TiledWorld(self.grid, self.terrain, config.sensor.max_range)
         self.times = np.arange(self.frames) / FRAME_RATE
         self.world_poses = self.trajectory.poses(self.times)
