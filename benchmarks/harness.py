@@ -42,9 +42,9 @@ class PeakMemory:
     """Peak resident memory above the starting level while the block runs, so allocations of C++
     libraries count too; on CUDA, also torch's peak allocated memory.
 
-    On Linux the kernel keeps the peak (VmHWM, reset on entry), which costs the block nothing. Elsewhere
-    a thread samples the RSS every ms; that thread takes the GIL and a core, which slows what
-    is being timed on 2 cores (2-5 ms on a 25 ms preprocessing step), hence the kernel's figure first.
+    On Linux the kernel keeps the peak (VmHWM, reset on entry), at no cost to the block. Elsewhere a
+    thread samples the RSS every ms; that thread takes the GIL and a core, which slows what is
+    being timed on 2 cores (2-5 ms on a 25 ms preprocessing step), hence the kernel's figure first.
     """
 
     def __init__(self, cuda: bool = False):

@@ -138,7 +138,7 @@ class SequenceSimulator:
             origins = column_poses[columns, :3, 3]
         else:
             # einsum, not `@`: a BLAS call this large wakes OpenBLAS worker threads, which then spin on
-            # the core that the other sweep in flight and the ray casting need (a third of the time)
+            # the core that the other sweep in flight and the ray casting need (a third of all CPU)
             directions = np.einsum("nj,ij->ni", local, reference[:3, :3])
             origins = reference[:3, 3]  # one origin for every beam
         with self._world_lock:  # sweeps render in parallel; the tiled world is shared
@@ -168,7 +168,8 @@ class SequenceSimulator:
         seen, measured, reflectance = measure(hits, config, rng)
         keep = np.flatnonzero(hit)[seen]  # beam indices in KITTI order (laser-major, then azimuth)
         points = np.empty((len(keep), 4), dtype=np.float32)
-        np.multiply(local[keep], measured[seen][:, None], out=points[:, :3], casting="same_kind")  # float64, then rounded
+        # computed in float64 and rounded once, without a float64 temporary
+        np.multiply(local[keep], measured[seen][:, None], out=points[:, :3], casting="same_kind")
         points[:, 3] = reflectance[seen]
         labels = hits.label[seen].astype(np.uint32) | (hits.instance[seen].astype(np.uint32) << 16)
         times = offsets[columns[keep]].astype(np.float32)
@@ -221,7 +222,7 @@ class SequenceSimulator:
         cols = np.zeros((len(near), sensor.columns), dtype=bool)
         cols[agent, np.mod(first[agent] + k, sensor.columns)] = True
         mask = np.zeros((sensor.lasers, sensor.columns), dtype=bool)
-        for agent_rows, agent_cols in zip(rows, cols):
+        for agent_rows, agent_cols in zip(rows, cols):  # a loop, not a BLAS product (see sweep())
             mask[agent_rows] |= agent_cols
         return scene, mask
 

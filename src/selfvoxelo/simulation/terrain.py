@@ -31,6 +31,7 @@ class Terrain:
     def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         if self.flat:
             return np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape)
+        # einsum, not `@`: no BLAS threads, which spin after a large product (simulator.py)
         return np.einsum("...k,k->...", np.sin(self._arguments(x, y)), self.amplitudes)
 
     def gradient(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
