@@ -4,8 +4,9 @@ For pairs of a sequence (consecutive or `--skip` apart) it runs the loss's point
 residual (`loss.icp_iterations` Gauss-Newton steps, matches within `loss.icp_max_distance`) on
 the voxel means, from the previous sweep moved by a share of the true translation (0: the
 identity, where a young network starts), and prints the target translation t* against the
-truth. Reads the ground truth: a diagnosis, not part of training. `--no-ground` leaves out voxels whose normal
-is within about 37 deg of vertical, to see whether the ground alone holds the targets back.
+truth. Reads the ground truth: a diagnosis, not part of training. `--no-ground` leaves out voxels
+whose normal is within about 37 deg of vertical, to see whether the ground alone holds the
+targets back.
 
     PYTHONPATH=src python scripts/icp_target_probe.py --data ROOT --sequence 05 --start 0 0.5
 """
