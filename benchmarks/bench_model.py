@@ -1,7 +1,8 @@
 """The network's runtime table (as the paper's Table 5) on real KITTI sweeps, for each config:
 voxelisation, voxel feature extraction, odometry regression, total per frame, and one training
 step (forward + backward of a pair). Targets, paper config, 2 CPU cores: inference <= 250 ms per
-pair (a new frame against the cached previous one), training step <= 1.5 s.
+pair (a new frame against the cached previous one), training step <= 1.5 s. The per-frame and pair
+totals make the config's refinement passes (`model.refine_passes`; the paper config makes one).
 
 The training step is timed twice: with a STAND-IN loss (squared translation + (1 - q_w) + mean
 confidences + mean squared flows: the network's own cost, every output in the backward) and with
@@ -64,7 +65,7 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
         encode = timed(lambda: net.encode(curr))
         bev_prev, bev_curr = net.encode(prev).bev, net.encode(curr).bev
         regress = timed(lambda: net.read_motion(net.regress(bev_prev, bev_curr), curr))
-        frame = timed(lambda: net.motion_from_bev(bev_prev, *net.encode_points(curr_raw)))
+        frame = timed(lambda: net.refined_motion(prev_raw, bev_prev, *net.encode_points(curr_raw)))
         pair = timed(lambda: net.predict_motion(prev_raw, curr_raw))
 
     net.train()
@@ -81,6 +82,8 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
         train_paper = timed(lambda: step(lambda out: paper_loss(objective, prev, curr, out)), max(3, repeats // 2))
     peak = (lambda m: m.cuda_peak_mb if cuda else m.peak_mb)
     voxels = f"{prev.features.shape[0]}+{curr.features.shape[0]}"
+    n = config.model.refine_passes
+    passes = f"{n} pass{'es' if n > 1 else ''}"  # each pass after the first encodes the moved sweep again
 
     def row(label, ms, paper_key=None, memory=""):
         return [name, label, ms, PAPER_MS.get(paper_key, ""), memory, voxels]
@@ -89,8 +92,8 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
         row("voxelisation (normals + voxel means)", voxelise, "voxelisation"),
         row("voxel feature extraction (encoder, 1 sweep)", encode, "voxel feature extraction"),
         row("odometry regression", regress, "odometry regression"),
-        row("total per frame (previous BEV cached)", frame, "total per frame", peak(inference_memory)),
-        row("pair from raw sweeps (both encoded)", pair),
+        row(f"total per frame (previous BEV cached, {passes})", frame, "total per frame", peak(inference_memory)),
+        row(f"pair from raw sweeps (both encoded, {passes})", pair),
         row("training step (fwd + bwd of a pair, stand-in loss)", train, None, peak(train_memory)),
         row("training step (fwd + bwd of a pair, paper losses)", train_paper, None, peak(paper_memory)),
     ]

@@ -95,7 +95,9 @@ def sweeps():
 def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
     config = load_config("small")
     assert config.model.motion_readout == "flow_fit_planar" and config.loss.motion == "flow_fit"
-    config = config.model_copy(update={"model": config.model.model_copy(update={"motion_readout": "flow_fit"})})
+    # one pass: predict_motion is then the fit to this pair's flows
+    config = config.model_copy(update={"model": config.model.model_copy(update={"motion_readout": "flow_fit",
+                                                                                "refine_passes": 1})})
     torch.manual_seed(0)
     net = build_model(config).eval()
     prev = voxelize_sweeps(sweeps[:1], config.preprocess)
@@ -120,7 +122,7 @@ def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
     assert np.allclose(R2, out.rotation[0].numpy(), atol=1e-5) and np.allclose(t2, out.translation[0].numpy(), atol=1e-5)
 
 
-def test_set_readout_changes_the_stored_config_and_keeps_the_weights(tmp_path):
+def test_set_inference_changes_the_stored_config_and_keeps_the_weights(tmp_path):
     from selfvoxelo.model.checkpoint import load_checkpoint, set_readout
     config = load_config("paper")
     assert config.model.motion_readout == "regression"
@@ -135,6 +137,14 @@ def test_set_readout_changes_the_stored_config_and_keeps_the_weights(tmp_path):
     from selfvoxelo.errors import ConfigError
     with pytest.raises(ConfigError):
         set_readout(path, "mean")
+    from selfvoxelo.model.checkpoint import set_inference
+    set_inference(path, refine_passes=3)
+    assert load_model(path).config.model.refine_passes == 3
+    assert all(torch.equal(before["model"][k], load_checkpoint(path)["model"][k]) for k in before["model"])
+    with pytest.raises(ConfigError, match="not read at inference only"):
+        set_inference(path, encoder_channels=[4, 8, 16, 16])
+    with pytest.raises(ConfigError):
+        set_inference(path, refine_passes=0)
 
 
 @pytest.mark.parametrize("scored", ["regression", "flow_fit"])

@@ -119,6 +119,7 @@ def test_shuffling_the_points_does_not_change_the_output(sweeps, name, rng):
 
 def test_cached_encoding_gives_the_pair_result(sweeps):
     config = load_config("small")
+    config = config.model_copy(update={"model": config.model.model_copy(update={"refine_passes": 1})})
     net = build_model(config).eval()
     prev, curr = pair(sweeps, config)
     with torch.no_grad():
@@ -220,3 +221,37 @@ def test_outputs_feed_the_self_supervised_losses(sweeps):
     assert net.regressor.head[-1].weight.grad.abs().sum() > 0
     assert net.decoder.out.weight.grad.abs().sum() > 0
     assert all(head.body[-1].weight.grad.abs().sum() > 0 for head in net.flow_heads)
+
+
+def test_refinement_passes_shrink_a_shortfall_geometrically():
+    """A reader that finds a fixed share f of whatever motion is left between its two sweeps (the
+    truth by Kabsch on known correspondences, scaled): after n passes (1 - f)^n of the rotation is
+    left, exactly for a rotation about one axis (and of the translation, to 1 % here), which checks
+    the order in which passes compose."""
+    from selfvoxelo.geometry.rotations import so3_exp, so3_log
+    from selfvoxelo.model.network import moved_sweep
+
+    def kabsch(a: np.ndarray, b: np.ndarray):  # b = R a + t
+        ca, cb = a.mean(0), b.mean(0)
+        U, _, Vt = np.linalg.svd((a - ca).T @ (b - cb))
+        R = Vt.T @ np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
+        return R, cb - R @ ca
+
+    share = 0.7
+
+    def read(a, b, _voxels):
+        R, t = kabsch(a[:, :3].double().numpy(), b[:, :3].double().numpy())
+        return so3_exp(share * so3_log(R)), share * t
+
+    rng = np.random.default_rng(0)
+    prev = torch.from_numpy(np.c_[rng.uniform(-30, 30, (500, 3)), rng.uniform(0, 1, 500)].astype(np.float32))
+    R_true, t_true = so3_exp(np.array([0.0, 0.0, np.radians(8.0)])), np.array([1.2, -0.3, 0.05])
+    curr = moved_sweep(prev, R_true, t_true)
+    for passes in (1, 2, 3):
+        config = load_config("small")
+        config = config.model_copy(update={"model": config.model.model_copy(update={"refine_passes": passes})})
+        net = build_model(config)
+        R, t = net.refined_motion(prev, prev, curr, None, encode=lambda points: (points, None), read=read)
+        left = np.degrees(np.linalg.norm(so3_log(R_true @ R.T)))
+        assert left == pytest.approx((1 - share) ** passes * 8.0, abs=1e-3)
+        assert np.linalg.norm(t - t_true) == pytest.approx((1 - share) ** passes * np.linalg.norm(t_true), rel=0.01)

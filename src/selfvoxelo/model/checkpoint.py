@@ -72,16 +72,24 @@ def load_model(path: str | Path, config: Config | str | Path | None = None,
 
 
 # Read at inference only: a checkpoint's weights serve either readout.
-INFERENCE_ONLY = {"model": {"motion_readout"}}
+INFERENCE_ONLY = {"model": {"motion_readout", "refine_passes"}}
+
+
+def set_inference(path: str | Path, **keys) -> None:
+    """Rewrite (atomically) the inference-only `model` keys a checkpoint's stored config names
+    (`motion_readout`, `refine_passes`): its weights serve any of their values, so a model trained
+    before the flow-fit readout can use it, and a shipped one can take more passes."""
+    unknown = set(keys) - INFERENCE_ONLY["model"]
+    if unknown:
+        raise ConfigError(f"{path}: {', '.join(sorted(unknown))} is not read at inference only; retrain instead")
+    state = load_checkpoint(path)
+    config = dict(state["config"], model=dict(state["config"]["model"], **keys))
+    state["config"] = config_from_dict(config, f"{path} (stored config)").to_dict()  # validates the values
+    write_with(path, lambda tmp: torch.save(state, tmp))
 
 
 def set_readout(path: str | Path, readout: str) -> None:
-    """Rewrite (atomically) the `model.motion_readout` a checkpoint's stored config names: its weights
-    serve either readout, so a model trained before the flow-fit readout can use it."""
-    state = load_checkpoint(path)
-    config = dict(state["config"], model=dict(state["config"]["model"], motion_readout=readout))
-    state["config"] = config_from_dict(config, f"{path} (stored config)").to_dict()  # validates the name
-    write_with(path, lambda tmp: torch.save(state, tmp))
+    set_inference(path, motion_readout=readout)
 
 
 def config_differences(a: Config, b: Config, weights_only: bool = True) -> list[str]:

@@ -4,8 +4,9 @@
 and returns a NetOutput. Both sweeps go through the encoder as one batch of 2B (one set of kernel
 maps, larger matmuls). For odometry, `encode` and `regress` let a caller keep the previous
 sweep's BEV so each new frame costs one encoder pass and the regression head; `read_motion` then
-reads the motion as the config says (regression head or rigid fit to the flow heads, flow_fit.py);
-`predict_motion` does a whole pair from raw [N, 4] sweeps.
+reads the motion as the config says (regression head or rigid fit to the flow heads, flow_fit.py),
+and `refined_motion` makes the config's further passes over the pair; `predict_motion` does a
+whole pair from raw [N, 4] sweeps.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from torch import nn
 
 from ..config import Config
 from ..geometry import nearest_rotation
-from ..preprocess import VoxelBatch, voxelize_sweeps
+from ..preprocess import VoxelBatch, as_tensor, voxelize_sweeps
 from .confidence import ConfidenceDecoder
 from .encoder import Encoding, VoxelEncoder
 from .flow import Flow, FlowHead
@@ -113,9 +114,35 @@ class SelfVoxeLONet(nn.Module):
         return nearest_rotation(R[0].cpu().numpy()), t[0].double().cpu().numpy()
 
     @torch.no_grad()
+    def refined_motion(self, points_prev, bev_prev: torch.Tensor, bev_curr: torch.Tensor, curr: VoxelBatch,
+                       encode=None, read=None) -> tuple[np.ndarray, np.ndarray]:
+        """`motion_from_bev`, then `model.refine_passes - 1` more passes: the previous raw sweep
+        moved by the motion so far (into the current sweep's frame, as training's shifted sweeps
+        are made) is encoded again and the motion the net finds between it and the current sweep is
+        added on. Why: a net that under-reads a motion by a share under-reads what is left by the
+        same share, so passes shrink the shortfall geometrically (measured on a held-out town: yaw
+        slope 0.81 -> 0.98 -> 1.01 over 1, 2, 3 passes). `encode` and `read` stand in for
+        `encode_points` and `motion_from_bev` (a caller that times them)."""
+        encode, read = encode or self.encode_points, read or self.motion_from_bev
+        R, t = read(bev_prev, bev_curr, curr)
+        if self.config.model.refine_passes > 1:
+            points_prev = as_tensor(points_prev, self.device)
+        for _ in range(self.config.model.refine_passes - 1):
+            bev_moved, _ = encode(moved_sweep(points_prev, R, t))
+            dR, dt = read(bev_moved, bev_curr, curr)
+            R, t = nearest_rotation(dR @ R), dR @ t + dt
+        return R, t
+
+    @torch.no_grad()
     def predict_motion(self, points_prev, points_curr) -> tuple[np.ndarray, np.ndarray]:
-        """(R [3, 3], t [3]) float64 between two raw [N, 4] sweeps, x_curr = R x_prev + t.
-        Call eval() first for inference statistics."""
+        """(R [3, 3], t [3]) float64 between two raw [N, 4] sweeps, x_curr = R x_prev + t, with the
+        config's refinement passes. Call eval() first for inference statistics."""
         bev_prev, _ = self.encode_points(points_prev)
         bev_curr, curr = self.encode_points(points_curr)
-        return self.motion_from_bev(bev_prev, bev_curr, curr)
+        return self.refined_motion(points_prev, bev_prev, bev_curr, curr)
+
+
+def moved_sweep(points: torch.Tensor, R: np.ndarray, t: np.ndarray) -> torch.Tensor:
+    """[N, 4] sweep with its points moved by x -> R x + t (the intensity column kept)."""
+    R_, t_ = (torch.as_tensor(v, dtype=points.dtype, device=points.device) for v in (R, t))
+    return torch.cat([points[:, :3] @ R_.T + t_, points[:, 3:]], dim=1)

@@ -2,7 +2,8 @@
 
 Each sweep is preprocessed and encoded once; its bird's-eye-view encoding is kept for the next
 pair, so a frame costs one encoder pass and the regression head (with the flow-fit readout, also
-the flow heads and a 3 x 3 SVD: `model.motion_readout`). The network predicts
+the flow heads and a 3 x 3 SVD: `model.motion_readout`), and each refinement pass
+(`model.refine_passes`) one more of both. The network predicts
 x_t = R x_{t-1} + t; the pipeline's motion inv(T_{t-1}) T_t is its inverse.
 """
 
@@ -75,11 +76,18 @@ class NetworkOdometry(OdometryMethod):
         return bev, batch
 
     @torch.no_grad()
-    def predict(self, bev_prev: torch.Tensor, bev_curr: torch.Tensor, timer: StageTimer, curr=None) -> np.ndarray:
-        """Pose-graph motion inv(T_{t-1}) T_t from two encodings (`curr`: the current sweep's voxels,
-        which the flow-fit readout needs)."""
-        with timer.stage("regression"):
-            R, t = self.model.motion_from_bev(bev_prev, bev_curr, curr)
+    def predict(self, previous: tuple, bev_curr: torch.Tensor, timer: StageTimer, curr=None) -> np.ndarray:
+        """Pose-graph motion inv(T_{t-1}) T_t from the previous sweep's (raw points, encoding) and the
+        current encoding (`curr`: the current sweep's voxels, which the flow-fit readout needs). A
+        refinement pass's encoding is timed as the stages of a sweep's."""
+        points_prev, bev_prev = previous
+
+        def read(bev_a, bev_b, voxels):
+            with timer.stage("regression"):
+                return self.model.motion_from_bev(bev_a, bev_b, voxels)
+
+        R, t = self.model.refined_motion(points_prev, bev_prev, bev_curr, curr,
+                                         encode=lambda points: self.encode(points, timer), read=read)
         return inverse_pose(make_pose(R, t))
 
     def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
@@ -88,7 +96,7 @@ class NetworkOdometry(OdometryMethod):
         except RegistrationFailed:
             self._previous = None
             raise
-        previous, self._previous = self._previous, bev
+        previous, self._previous = self._previous, (points, bev)
         if previous is None:
             return None
         return self.predict(previous, bev, timer, batch)

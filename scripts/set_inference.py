@@ -1,0 +1,34 @@
+"""Set what a checkpoint's odometry does with its weights, which are not touched: the motion it
+reads (`model.motion_readout`: the regression head's, or the rigid fit, 6-DoF or planar, to the
+flow heads) and how many passes it makes over each pair (`model.refine_passes`).
+
+    PYTHONPATH=src python scripts/set_inference.py CHECKPOINT [--readout {regression,flow_fit,flow_fit_planar}]
+        [--refine-passes N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "src"))
+
+from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
+from selfvoxelo.model.checkpoint import set_inference  # noqa: E402
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint", type=Path)
+    parser.add_argument("--readout", dest="motion_readout", choices=["regression", "flow_fit", "flow_fit_planar"])
+    parser.add_argument("--refine-passes", type=int)
+    args = parser.parse_args()
+    keys = {k: v for k, v in vars(args).items() if k != "checkpoint" and v is not None}
+    if not keys:
+        parser.error("name --readout or --refine-passes")
+    try:
+        set_inference(args.checkpoint, **keys)
+    except SelfVoxeLOError as error:
+        sys.exit(f"error: {error}")
+    print(f"{args.checkpoint}: " + ", ".join(f"model.{k} = {v}" for k, v in keys.items()))
