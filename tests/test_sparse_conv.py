@@ -87,6 +87,27 @@ def test_inverse_conv_undoes_the_most_recent_or_the_named_downsampling(rng):
         SparseInverseConv3d(3, 3)(x)
 
 
+def test_int64_keys_give_the_maps_of_int32_keys(rng):
+    """A batch whose grids hold more cells than int32 keys reach (batch index 500 of the paper grid)
+    builds its maps with int64 keys: the same pairs as the same voxels in batch 0."""
+    from selfvoxelo.model.sparse.kernel_map import key_dtype, strided_map, submanifold_map
+    shape = (40, 768, 1408)
+    cells = rng.integers(0, [40, 768, 1408], size=(3000, 3))
+    cells[1500:] = cells[:1500] + rng.integers(-1, 2, size=(1500, 3))  # neighbours to find
+    cells = np.unique(np.clip(cells, 0, np.array(shape) - 1), axis=0)
+    low = torch.from_numpy(np.c_[np.zeros(len(cells)), cells]).int()
+    high = low.clone()
+    high[:, 0] = 500
+    for cells_per_grid in (42 * 770 * 1410, 20 * 384 * 704):  # the submanifold's padded grid, the strided output
+        assert key_dtype(low, cells_per_grid) == torch.int32 and key_dtype(high, cells_per_grid) == torch.int64
+    a, b = submanifold_map(low, shape, (3, 3, 3)), submanifold_map(high, shape, (3, 3, 3))
+    assert a.pair_counts == b.pair_counts and sum(a.pair_counts) > len(cells)
+    assert torch.equal(a.in_index, b.in_index) and torch.equal(a.out_index, b.out_index)
+    (sa, ca, _), (sb, cb, _) = (strided_map(c, shape, (3, 3, 3), (2, 2, 2), (1, 1, 1)) for c in (low, high))
+    assert torch.equal(sa.in_index, sb.in_index) and torch.equal(sa.out_index, sb.out_index)
+    assert torch.equal(ca[:, 1:], cb[:, 1:]) and (cb[:, 0] == 500).all()
+
+
 def occupancy(x: SparseTensor) -> torch.Tensor:
     mask = torch.zeros((x.batch_size, 1) + x.spatial_shape, dtype=x.features.dtype)
     c = x.coords.long()

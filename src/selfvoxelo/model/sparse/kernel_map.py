@@ -3,12 +3,13 @@ which kernel offset.
 
 A map holds the (input row, output row) pairs of every kernel offset, grouped by offset, as two
 int64 vectors (the [N, K] neighbour table with its empty slots left out), plus the segment
-boundaries the convolution loops over. Cells are found with int64 keys of (batch, z, y, x) in a
-grid padded by the kernel radius, so a neighbour key is the cell key plus a constant per offset and
-never wraps into another row; sorted keys (one sort, skipped when the voxels come sorted) and
-searchsorted build a submanifold map. A strided map finds its output cells from the inputs (each
-input cell reaches the outputs whose receptive field holds it), so no search is needed at all; the
-inverse convolution uses the same pairs with input and output swapped.
+boundaries the convolution loops over. Cells are found with integer keys of (batch, z, y, x)
+(int32 where the batch's grids fit, else int64) in a grid padded by the kernel radius, so a
+neighbour key is the cell key plus a constant per offset and never wraps into another row;
+sorted keys (one sort, skipped when the voxels come sorted) and searchsorted build a submanifold
+map. A strided map finds its output cells from the inputs (each input cell reaches the outputs
+whose receptive field holds it), so no search is needed at all; the inverse convolution uses the
+same pairs with input and output swapped.
 """
 
 from __future__ import annotations
@@ -52,10 +53,18 @@ class KernelMap:
         return KernelMap(self.out_index, self.in_index, self.pair_counts, self.n_out, self.n_in, self.identity_offset)
 
 
+def key_dtype(coords: torch.Tensor, cells: int) -> torch.dtype:
+    """int32 when every key of the batch's grids of `cells` cells each fits, else int64: int32 keys
+    sort and search about twice as fast on CPU (the paper grid padded for a 3^3 kernel holds 45.6M
+    cells, so int32 serves batches of up to 47 sweeps)."""
+    batches = int(coords[:, 0].max()) + 1 if coords.shape[0] else 1
+    return torch.int32 if batches * cells < 2**31 else torch.int64
+
+
 def cell_keys(coords: torch.Tensor, shape: Triple, pad: Triple) -> torch.Tensor:
-    """int64 keys of [N, 4] (batch, z, y, x) coords in a grid of `shape` padded by `pad` on each side."""
-    c = coords.long()
+    """Keys of [N, 4] (batch, z, y, x) coords in a grid of `shape` padded by `pad` on each side."""
     D, H, W = (s + 2 * p for s, p in zip(shape, pad))
+    c = coords.to(key_dtype(coords, D * H * W))
     return ((c[:, 0] * D + c[:, 1] + pad[0]) * H + c[:, 2] + pad[1]) * W + c[:, 3] + pad[2]
 
 
@@ -127,12 +136,12 @@ def strided_map(coords: torch.Tensor, shape: Triple, kernel_size: Triple, stride
     """
     device = coords.device
     out_shape = strided_output_shape(shape, kernel_size, stride, padding)
-    c = coords.long()
     D, H, W = out_shape
+    c = coords.to(key_dtype(coords, D * H * W))
     place = (H * W, W, 1)  # key weight of each axis
     terms, valid = [], []
     for axis in range(3):
-        k = torch.arange(kernel_size[axis], device=device).unsqueeze(1)          # [k, 1]
+        k = torch.arange(kernel_size[axis], device=device, dtype=c.dtype).unsqueeze(1)  # [k, 1]
         numerator = c[:, axis + 1].unsqueeze(0) + padding[axis] - k              # [k, N]
         q = torch.div(numerator, stride[axis], rounding_mode="floor")
         valid.append((q * stride[axis] == numerator) & (q >= 0) & (q < out_shape[axis]))
