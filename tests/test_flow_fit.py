@@ -95,9 +95,7 @@ def sweeps():
 def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
     config = load_config("small")
     assert config.model.motion_readout == "flow_fit_planar" and config.loss.motion == "flow_fit"
-    # one pass: predict_motion is then the fit to this pair's flows
-    config = config.model_copy(update={"model": config.model.model_copy(update={"motion_readout": "flow_fit",
-                                                                                "refine_passes": 1})})
+    config = config.model_copy(update={"model": config.model.model_copy(update={"motion_readout": "flow_fit"})})
     torch.manual_seed(0)
     net = build_model(config).eval()
     prev = voxelize_sweeps(sweeps[:1], config.preprocess)
@@ -123,21 +121,20 @@ def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
 
 
 def test_set_inference_changes_the_stored_config_and_keeps_the_weights(tmp_path):
-    from selfvoxelo.model.checkpoint import load_checkpoint, set_readout
+    from selfvoxelo.model.checkpoint import load_checkpoint, set_inference
     config = load_config("paper")
     assert config.model.motion_readout == "regression"
     path = tmp_path / "net.pt"
     save_checkpoint(path, build_model(config), step=3)
     before = load_checkpoint(path)
-    set_readout(path, "flow_fit")
+    set_inference(path, motion_readout="flow_fit")
     after = load_checkpoint(path)
     assert after["config"]["model"]["motion_readout"] == "flow_fit" and after["step"] == 3
     assert all(torch.equal(before["model"][k], after["model"][k]) for k in before["model"])
     assert load_model(path).config.model.motion_readout == "flow_fit"
     from selfvoxelo.errors import ConfigError
     with pytest.raises(ConfigError):
-        set_readout(path, "mean")
-    from selfvoxelo.model.checkpoint import set_inference
+        set_inference(path, motion_readout="mean")
     set_inference(path, refine_passes=3)
     assert load_model(path).config.model.refine_passes == 3
     assert all(torch.equal(before["model"][k], load_checkpoint(path)["model"][k]) for k in before["model"])
@@ -167,12 +164,12 @@ def test_losses_train_the_motion_they_score(sweeps, scored):
     assert touched(model.net.encoder)
 
 
-def test_set_readout_refuses_the_regression_head_of_a_net_trained_through_the_fit(tmp_path):
+def test_set_inference_refuses_the_regression_head_of_a_net_trained_through_the_fit(tmp_path):
     from selfvoxelo.errors import ConfigError
-    from selfvoxelo.model.checkpoint import load_checkpoint, set_readout
+    from selfvoxelo.model.checkpoint import load_checkpoint, set_inference
     config = load_config("small")  # its losses score the flow fit
     path = tmp_path / "net.pt"
     save_checkpoint(path, build_model(config))
     with pytest.raises(ConfigError, match="motion_readout must be flow_fit"):
-        set_readout(path, "regression")  # its regression head never learnt anything
+        set_inference(path, motion_readout="regression")  # its regression head never learnt anything
     assert load_checkpoint(path)["config"]["model"]["motion_readout"] == "flow_fit_planar"

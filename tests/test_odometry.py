@@ -186,6 +186,28 @@ def test_net_and_mapping_on_real_kitti_07_with_the_shipped_model(kitti_sweeps):
     assert np.all(np.isfinite(net_only.poses))
 
 
+def test_net_makes_the_configured_refinement_passes(kitti_sweeps):
+    """With model.refine_passes 2 the pipeline's net gives the motions of predict_motion (which
+    makes the passes without the pipeline's timing hooks), and not those of one pass."""
+    from selfvoxelo.model import load_model
+    from selfvoxelo.odometry.network import SHIPPED_MODEL, NetworkOdometry
+
+    seq = open_dataset(kitti_sweeps, "07")
+    sweeps = [seq[i] for i in range(3)]
+    motions = {}
+    for passes in (1, 2):
+        model = load_model(SHIPPED_MODEL).eval()
+        passes_config = model.config.model.model_copy(update={"refine_passes": passes})
+        model.config = model.config.model_copy(update={"model": passes_config})
+        result = OdometryPipeline(seq, NetworkOdometry(model=model), range(3), progress=False).run()
+        motions[passes] = g.relative_poses(result.poses)
+        for i in (1, 2):
+            R, t = model.predict_motion(sweeps[i - 1], sweeps[i])
+            assert np.allclose(motions[passes][i - 1], g.inverse_pose(g.make_pose(R, t)), atol=1e-5)
+        assert result.timer.summary("cpu", 2)["ms_per_frame"]["features"] > 0
+    assert not np.allclose(motions[1], motions[2], atol=1e-4)
+
+
 def test_net_without_checkpoint_or_shipped_model(monkeypatch, tmp_path):
     from selfvoxelo.odometry import network
 

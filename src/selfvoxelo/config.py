@@ -83,7 +83,9 @@ class ModelConfig(Section):
     refine_passes: int = Field(1, ge=1, le=10, description="passes of the network over each pair at inference "
                                "(not in the paper): each pass after the first moves the previous sweep by the motion "
                                "found so far and adds what the network finds left. A net that sees 0.8 of a yaw "
-                               "then finds 0.8 of the rest; each pass costs one more encoding of a sweep")
+                               "then finds 0.8 of the rest, but passes also multiply a net's own offset (measured: "
+                               "better on 5 of 8 town-and-net pairs, worse on 3, README); each pass costs one more "
+                               "encoding of a sweep")
 
     @model_validator(mode="after")
     def _flow_stages_exist(self):

@@ -25,7 +25,6 @@ model:
   flow_head_channels: 16
   fc_channels: 128
   motion_readout: flow_fit_planar
-  refine_passes: 2
 loss:
   motion: flow_fit
 train:

@@ -88,10 +88,6 @@ def set_inference(path: str | Path, **keys) -> None:
     write_with(path, lambda tmp: torch.save(state, tmp))
 
 
-def set_readout(path: str | Path, readout: str) -> None:
-    set_inference(path, motion_readout=readout)
-
-
 def config_differences(a: Config, b: Config, weights_only: bool = True) -> list[str]:
     """The preprocess and model keys in which a and b differ; with `weights_only`, leaving out those
     read at inference only (a checkpoint's weights serve either value)."""

@@ -121,8 +121,10 @@ class SelfVoxeLONet(nn.Module):
         are made) is encoded again and the motion the net finds between it and the current sweep is
         added on. Why: a net that under-reads a motion by a share under-reads what is left by the
         same share, so passes shrink the shortfall geometrically (measured on a held-out town: yaw
-        slope 0.81 -> 0.98 -> 1.01 over 1, 2, 3 passes). `encode` and `read` stand in for
-        `encode_points` and `motion_from_bev` (a caller that times them)."""
+        slope 0.81 -> 0.98 -> 1.01 over 1, 2, 3 passes); they converge to offset / slope, so a
+        net's own offset grows (README: better for some nets and towns, worse for others).
+        `encode` and `read` stand in for `encode_points` and `motion_from_bev` (a caller that
+        times them)."""
         encode, read = encode or self.encode_points, read or self.motion_from_bev
         R, t = read(bev_prev, bev_curr, curr)
         if self.config.model.refine_passes > 1:

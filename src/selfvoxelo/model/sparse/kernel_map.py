@@ -55,8 +55,8 @@ class KernelMap:
 
 def key_dtype(coords: torch.Tensor, cells: int) -> torch.dtype:
     """int32 when every key of the batch's grids of `cells` cells each fits, else int64: int32 keys
-    sort and search about twice as fast on CPU (the paper grid padded for a 3^3 kernel holds 45.6M
-    cells, so int32 serves batches of up to 47 sweeps)."""
+    sort about twice as fast on CPU (the strided maps' unique; searchsorted is no faster). The paper
+    grid padded for a 3^3 kernel holds 45.6M cells, so int32 serves batches of up to 47 sweeps."""
     batches = int(coords[:, 0].max()) + 1 if coords.shape[0] else 1
     return torch.int32 if batches * cells < 2**31 else torch.int64
 
