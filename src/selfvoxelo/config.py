@@ -84,7 +84,7 @@ class ModelConfig(Section):
                                "(not in the paper): each pass after the first moves the previous sweep by the motion "
                                "found so far and adds what the network finds left. A net that sees 0.8 of a yaw "
                                "then finds 0.8 of the rest, but passes also multiply a net's own offset (measured: "
-                               "better on 5 of 8 town-and-net pairs, worse on 3, README); each pass costs one more "
+                               "better on 6 of 9 town-and-net pairs, worse on 3, README); each pass costs one more "
                                "encoding of a sweep")
 
     @model_validator(mode="after")
