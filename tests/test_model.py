@@ -224,23 +224,20 @@ def test_outputs_feed_the_self_supervised_losses(sweeps):
 
 def test_refinement_passes_shrink_a_shortfall_geometrically():
     """A reader that finds a fixed share f of whatever motion is left between its two sweeps (the
-    truth by Kabsch on known correspondences, scaled): after n passes (1 - f)^n of the rotation is
+    truth by a rigid fit on known correspondences, scaled): after n passes (1 - f)^n of the rotation is
     left, exactly for a rotation about one axis (and of the translation, to 1 % here), which checks
     the order in which passes compose."""
     from selfvoxelo.geometry.rotations import so3_exp, so3_log
+    from selfvoxelo.model.flow_fit import rigid_fit
     from selfvoxelo.model.network import moved_sweep
-
-    def kabsch(a: np.ndarray, b: np.ndarray):  # b = R a + t
-        ca, cb = a.mean(0), b.mean(0)
-        U, _, Vt = np.linalg.svd((a - ca).T @ (b - cb))
-        R = Vt.T @ np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
-        return R, cb - R @ ca
 
     share = 0.7
 
-    def read(a, b, _voxels):
-        R, t = kabsch(a[:, :3].double().numpy(), b[:, :3].double().numpy())
-        return so3_exp(share * so3_log(R)), share * t
+    def read(a, b, _voxels):  # b = R a + t on known correspondences, then a share of it
+        n = a.shape[0]
+        R, t = rigid_fit(a[:, :3].double(), b[:, :3].double(), torch.full((n,), 1.0 / n, dtype=torch.float64),
+                         torch.zeros(n, dtype=torch.long), 1)
+        return so3_exp(share * so3_log(R[0].numpy())), share * t[0].numpy()
 
     rng = np.random.default_rng(0)
     prev = torch.from_numpy(np.c_[rng.uniform(-30, 30, (500, 3)), rng.uniform(0, 1, 500)].astype(np.float32))

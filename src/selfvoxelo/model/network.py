@@ -19,6 +19,7 @@ from torch import nn
 
 from ..config import Config
 from ..geometry import nearest_rotation
+from ..geometry.torch_ops import transform_points
 from ..preprocess import VoxelBatch, as_tensor, voxelize_sweeps
 from .confidence import ConfidenceDecoder
 from .encoder import Encoding, VoxelEncoder
@@ -147,4 +148,4 @@ class SelfVoxeLONet(nn.Module):
 def moved_sweep(points: torch.Tensor, R: np.ndarray, t: np.ndarray) -> torch.Tensor:
     """[N, 4] sweep with its points moved by x -> R x + t (the intensity column kept)."""
     R_, t_ = (torch.as_tensor(v, dtype=points.dtype, device=points.device) for v in (R, t))
-    return torch.cat([points[:, :3] @ R_.T + t_, points[:, 3:]], dim=1)
+    return torch.cat([transform_points(R_, t_, points[:, :3]), points[:, 3:]], dim=1)
