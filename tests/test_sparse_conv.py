@@ -1,5 +1,7 @@
 """The sparse convolution against dense conv3d / conv_transpose3d, gradcheck, and a brute-force
-neighbour gather on a real sweep at 2 threads."""
+neighbour gather on a real sweep at 2 threads. Tests of submanifold layers run once per
+implementation (`conv_path`): the gather-GEMM, in blocks of a few rows so that tiny grids span
+several, and the gather-GEMM-scatter."""
 
 import numpy as np
 import pytest
@@ -9,6 +11,18 @@ import torch.nn.functional as F
 from selfvoxelo.model.sparse import (
     SparseConv3d, SparseInverseConv3d, SparseSequential, SparseTensor, SubMConv3d, spconv_available,
 )
+
+
+@pytest.fixture(params=["gather", "pairs"])
+def conv_path(request, monkeypatch):
+    from selfvoxelo.model.sparse import functional
+    if request.param == "gather":
+        monkeypatch.setattr(functional, "GATHER_MAX_CHANNELS", 10**6)
+        if "kitti_sweeps" not in request.fixturenames:  # a real sweep spans many blocks of the default size
+            monkeypatch.setattr(functional, "GATHER_BLOCK", 27 * 4 * 7)
+    else:
+        monkeypatch.setattr(functional, "GATHER_MAX_CHANNELS", 0)
+    return request.param
 
 
 def random_sparse(rng, shape=(7, 6, 9), batch=2, density=0.25, channels=3, dtype=torch.float64):
@@ -29,7 +43,7 @@ def at_active(dense: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
     return dense[c[:, 0], :, c[:, 1], c[:, 2], c[:, 3]]
 
 
-def test_submanifold_equals_dense_conv3d_at_active_sites(rng):
+def test_submanifold_equals_dense_conv3d_at_active_sites(rng, conv_path):
     x = random_sparse(rng)
     layer = SubMConv3d(3, 4, kernel_size=3).double()
     y = layer(x)
@@ -38,7 +52,7 @@ def test_submanifold_equals_dense_conv3d_at_active_sites(rng):
     assert torch.allclose(y.features, at_active(expected, x.coords), atol=1e-12)
 
 
-def test_submanifold_anisotropic_kernel(rng):
+def test_submanifold_anisotropic_kernel(rng, conv_path):
     x = random_sparse(rng)
     layer = SubMConv3d(3, 2, kernel_size=(1, 3, 5)).double()
     expected = F.conv3d(x.dense(), dense_weight(layer), layer.bias.detach(), padding=(0, 1, 2))
@@ -115,7 +129,7 @@ def occupancy(x: SparseTensor) -> torch.Tensor:
     return mask
 
 
-def test_gradients_equal_dense_autograd(rng):
+def test_gradients_equal_dense_autograd(rng, conv_path):
     """SubM -> strided -> SubM -> inverse, against dense convs masked to the same active sets."""
     x = random_sparse(rng, channels=2)
     layers = [SubMConv3d(2, 3), SparseConv3d(3, 4), SubMConv3d(4, 4), SparseInverseConv3d(4, 2)]
@@ -148,7 +162,7 @@ def test_gradients_equal_dense_autograd(rng):
         assert torch.allclose(layer.bias.grad, b.grad, atol=1e-10)
 
 
-def test_gradcheck_float64(rng):
+def test_gradcheck_float64(rng, conv_path):
     from selfvoxelo.model.sparse.functional import sparse_conv
     x = random_sparse(rng, shape=(5, 4, 5), density=0.3, channels=2)
     for kmap in (x.submanifold_map((3, 3, 3)), x.strided_map((3, 3, 3), (2, 2, 2), (1, 1, 1))[0]):
@@ -159,7 +173,7 @@ def test_gradcheck_float64(rng):
             assert torch.autograd.gradcheck(lambda f, w: sparse_conv(f, w, m), (features, weight))
 
 
-def test_input_order_does_not_matter(rng):
+def test_input_order_does_not_matter(rng, conv_path):
     """Shuffled voxels (an unsorted input) give the same features per voxel."""
     x = random_sparse(rng, shape=(8, 8, 8), batch=2, density=0.3)
     perm = torch.from_numpy(rng.permutation(x.coords.shape[0]))
@@ -226,7 +240,7 @@ def run_layer(layer, x: SparseTensor, grad: torch.Tensor):
     return y, features.grad, layer.weight.grad
 
 
-def test_real_sweep_equals_brute_force_gather_at_two_threads(kitti_sweeps, rng):
+def test_real_sweep_equals_brute_force_gather_at_two_threads(kitti_sweeps, rng, conv_path):
     from selfvoxelo.config import PreprocessConfig
     from selfvoxelo.datasets import open_dataset
     from selfvoxelo.preprocess import voxelize_sweeps

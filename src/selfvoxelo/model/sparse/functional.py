@@ -1,10 +1,22 @@
-"""Gather-GEMM-scatter sparse convolution as one autograd Function.
+"""Sparse convolution as two autograd Functions, both computing out[o] = sum over the map's pairs
+(i, o, k) of x[i] @ W[k].
 
-out[o] = sum over pairs (i, o, k) of x[i] @ W[k]. Forward and backward loop over the kernel map's
-segments (one offset, at most CHUNK_ROWS pairs each): index_select -> matmul -> index_add_. The
-backward recomputes the gathers rather than keeping them from the forward (they would cost
-pairs x channels floats per layer). Every accumulation goes through index_add_, which is exact and
-race-free at any thread count (the fault found in spconv's CPU build).
+Gather-GEMM-scatter (any map): forward and backward loop over the kernel map's segments (one
+offset, at most CHUNK_ROWS pairs each): index_select -> matmul -> index_add_. Every accumulation
+goes through index_add_, which is exact and race-free at any thread count (the fault found in
+spconv's CPU build).
+
+Gather-GEMM (submanifold maps of narrow layers): each output row's K neighbours are gathered side
+by side from the full neighbour table (empty slots read a zero row) and multiplied by the weight
+as one [K * C_in, C_out] matrix, a block of rows at a time. It multiplies the empty slots too
+(half to three quarters of them in a KITTI sweep's first levels), but has no scatter and one
+matmul per block instead of one per offset, which wins while the channels are few (measured on a
+KITTI sweep, 2 threads: 16 and 32 channels in 0.5-0.6x the time; 64 channels no faster). A
+submanifold map is symmetric (o reads i through offset k exactly when i reads o through K-1-k),
+so the gradient of the input is the same gather of grad_out with the kernel's offsets reversed.
+
+Both backwards recompute the gathers rather than keep them from the forward (they would cost
+pairs x channels floats per layer).
 """
 
 from __future__ import annotations
@@ -59,6 +71,58 @@ class SparseConvFunction(torch.autograd.Function):
         return grad_features, grad_weight, None
 
 
+# Submanifold layers with at most this many input and output channels use the gather-GEMM.
+GATHER_MAX_CHANNELS = 32
+# Gathered elements per block (rows x K x C_in): ~1.7 MB of float32, which stays in cache.
+GATHER_BLOCK = 32768 * 27 // 2
+
+
+def _gathered_matmul(source: torch.Tensor, weight: torch.Tensor, table: torch.Tensor) -> torch.Tensor:
+    """[n_out, C_out] = concat over k of source[table[:, k]] (zeros where table = len(source)) @ weight,
+    weight being [K * C_in, C_out]."""
+    n_in, channels = source.shape
+    padded = torch.cat([source, source.new_zeros(1, channels)])
+    out = source.new_empty((table.shape[0], weight.shape[1]))
+    rows = max(1, GATHER_BLOCK // (table.shape[1] * channels))
+    for start in range(0, table.shape[0], rows):
+        block = padded.index_select(0, table[start:start + rows].reshape(-1)).view(-1, weight.shape[0])
+        torch.mm(block, weight, out=out[start:start + rows])
+    return out
+
+
+class GatheredSubmanifoldFunction(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, features: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
+        ctx.save_for_backward(features, weight)
+        ctx.kmap = kmap
+        return _gathered_matmul(features, weight.reshape(-1, weight.shape[2]), kmap.table)
+
+    @staticmethod
+    def backward(ctx, grad_out: torch.Tensor):
+        features, weight = ctx.saved_tensors
+        table = ctx.kmap.table
+        grad_out = grad_out.contiguous()
+        grad_features = grad_weight = None
+        if ctx.needs_input_grad[0]:  # mirrored offsets, each weight transposed
+            grad_features = _gathered_matmul(grad_out, weight.flip(0).transpose(1, 2).reshape(-1, weight.shape[1]), table)
+        if ctx.needs_input_grad[1]:
+            volume, c_in, c_out = weight.shape
+            grad_weight = weight.new_zeros((volume * c_in, c_out))
+            padded = torch.cat([features, features.new_zeros(1, c_in)])
+            rows = max(1, GATHER_BLOCK // (volume * c_in))
+            for start in range(0, table.shape[0], rows):
+                block = padded.index_select(0, table[start:start + rows].reshape(-1)).view(-1, volume * c_in)
+                grad_weight.addmm_(block.t(), grad_out[start:start + rows])
+            grad_weight = grad_weight.view(volume, c_in, c_out)
+        return grad_features, grad_weight, None
+
+
+def uses_gather(kmap: KernelMap, c_in: int, c_out: int) -> bool:
+    return kmap.identity_offset is not None and max(c_in, c_out) <= GATHER_MAX_CHANNELS
+
+
 def sparse_conv(features: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
     """[n_out, C_out] = sum over the map's pairs of features[in] @ weight[k]; weight is [K, C_in, C_out]."""
+    if uses_gather(kmap, weight.shape[1], weight.shape[2]):
+        return GatheredSubmanifoldFunction.apply(features, weight, kmap)
     return SparseConvFunction.apply(features, weight, kmap)

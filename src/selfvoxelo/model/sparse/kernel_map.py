@@ -3,7 +3,8 @@ which kernel offset.
 
 A map holds the (input row, output row) pairs of every kernel offset, grouped by offset, as two
 int64 vectors (the [N, K] neighbour table with its empty slots left out), plus the segment
-boundaries the convolution loops over. Cells are found with integer keys of (batch, z, y, x)
+boundaries the convolution loops over; the full table, empty slots included, is built when a
+convolution gathers by it. Cells are found with integer keys of (batch, z, y, x)
 (int32 where the batch's grids fit, else int64) in a grid padded by the kernel radius, so a
 neighbour key is the cell key plus a constant per offset and never wraps into another row;
 sorted keys (one sort, skipped when the voxels come sorted) and searchsorted build a submanifold
@@ -46,6 +47,16 @@ class KernelMap:
                 for s in range(start, start + count, CHUNK_ROWS):
                     self.segments.append((k, s, min(s + CHUNK_ROWS, start + count)))
             start += count
+
+    @cached_property
+    def table(self) -> torch.Tensor:
+        """[n_out, K] int64: the input row read by each output through each offset, n_in where
+        there is none (a row of zeros appended to the input serves those)."""
+        table = self.in_index.new_full((self.n_out, len(self.pair_counts)), self.n_in)
+        counts = torch.tensor(self.pair_counts, device=self.in_index.device)
+        offsets = torch.repeat_interleave(torch.arange(len(self.pair_counts), device=self.in_index.device), counts)
+        table[self.out_index, offsets] = self.in_index
+        return table
 
     @cached_property
     def transposed(self) -> "KernelMap":
