@@ -3,6 +3,8 @@ voxelisation, voxel feature extraction, odometry regression, total per frame, an
 step (forward + backward of a pair). Targets, paper config, 2 CPU cores: inference <= 250 ms per
 pair (a new frame against the cached previous one), training step <= 1.5 s. The per-frame and pair
 totals make the config's refinement passes (`model.refine_passes`; the paper config makes one).
+The encoder and per-frame rows are timed again with `model.encoder_dtype: bfloat16` (levels 1-3 of
+the encoder in bfloat16 at inference; training is float32 either way).
 
 The training step is timed twice: with a STAND-IN loss (squared translation + (1 - q_w) + mean
 confidences + mean squared flows: the network's own cost, every output in the backward) and with
@@ -19,7 +21,7 @@ import multiprocessing
 import torch
 
 from harness import PeakMemory, kitti_sweeps, machine_line, median_ms, parse_args, print_table
-from selfvoxelo.config import load_config
+from selfvoxelo.config import config_from_dict, load_config
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.losses import PairInputs, SelfSupervisedLoss
 from selfvoxelo.model import build_model
@@ -67,6 +69,13 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
         regress = timed(lambda: net.read_motion(net.regress(bev_prev, bev_curr), curr))
         frame = timed(lambda: net.refined_motion(prev_raw, bev_prev, *net.encode_points(curr_raw)))
         pair = timed(lambda: net.predict_motion(prev_raw, curr_raw))
+        low = config_from_dict(dict(config.to_dict(), model=dict(config.to_dict()["model"], encoder_dtype="bfloat16")),
+                               "bench_model")
+        net16 = build_model(low, device).eval()
+        net16.load_state_dict(net.state_dict())
+        encode16 = timed(lambda: net16.encode(curr))
+        frame16 = timed(lambda: net16.refined_motion(prev_raw, bev_prev, *net16.encode_points(curr_raw)))
+        del net16
 
     net.train()
 
@@ -93,10 +102,19 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
         row("voxel feature extraction (encoder, 1 sweep)", encode, "voxel feature extraction"),
         row("odometry regression", regress, "odometry regression"),
         row(f"total per frame (previous BEV cached, {passes})", frame, "total per frame", peak(inference_memory)),
+        row("encoder, 1 sweep, bfloat16 levels 1-3", encode16, "voxel feature extraction"),
+        row(f"total per frame, encoder bfloat16 ({passes})", frame16, "total per frame"),
         row(f"pair from raw sweeps (both encoded, {passes})", pair),
         row("training step (fwd + bwd of a pair, stand-in loss)", train, None, peak(train_memory)),
         row("training step (fwd + bwd of a pair, paper losses)", train_paper, None, peak(paper_memory)),
     ]
+
+
+def amx_available() -> bool:
+    try:
+        return "amx_bf16" in open("/proc/cpuinfo").read()
+    except OSError:
+        return False
 
 
 def main() -> None:
@@ -114,6 +132,8 @@ def main() -> None:
     print_table(f"Network runtime, KITTI 07 sweeps 0 -> 1; {machine_line()}, {args.device}",
                 ["config", "module", "ms", "paper ms (V100)", memory, "voxels prev+curr"], rows)
     print("targets (paper config, 2 CPU cores): total per frame <= 250 ms, training step <= 1500 ms")
+    print("bfloat16 rows: model.encoder_dtype bfloat16, the same weights; its matmuls are fast where the CPU has "
+          f"AMX (this one: {'yes' if amx_available() else 'no'}) or on a recent GPU")
 
 
 if __name__ == "__main__":

@@ -1,9 +1,10 @@
 """Set what a checkpoint's odometry does with its weights, which are not touched: the motion it
 reads (`model.motion_readout`: the regression head's, or the rigid fit, 6-DoF or planar, to the
-flow heads) and how many passes it makes over each pair (`model.refine_passes`).
+flow heads), how many passes it makes over each pair (`model.refine_passes`) and the dtype of
+the encoder's levels 1-3 (`model.encoder_dtype`).
 
     PYTHONPATH=src python scripts/set_inference.py CHECKPOINT [--readout {regression,flow_fit,flow_fit_planar}]
-        [--refine-passes N]
+        [--refine-passes N] [--encoder-dtype {float32,bfloat16}]
 """
 
 from __future__ import annotations
@@ -23,10 +24,11 @@ if __name__ == "__main__":
     parser.add_argument("checkpoint", type=Path)
     parser.add_argument("--readout", dest="motion_readout", choices=["regression", "flow_fit", "flow_fit_planar"])
     parser.add_argument("--refine-passes", type=int)
+    parser.add_argument("--encoder-dtype", choices=["float32", "bfloat16"])
     args = parser.parse_args()
     keys = {k: v for k, v in vars(args).items() if k != "checkpoint" and v is not None}
     if not keys:
-        parser.error("name --readout or --refine-passes")
+        parser.error("name --readout, --refine-passes or --encoder-dtype")
     try:
         set_inference(args.checkpoint, **keys)
     except SelfVoxeLOError as error:

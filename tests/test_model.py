@@ -251,3 +251,27 @@ def test_refinement_passes_shrink_a_shortfall_geometrically():
         left = np.degrees(np.linalg.norm(so3_log(R_true @ R.T)))
         assert left == pytest.approx((1 - share) ** passes * 8.0, abs=1e-3)
         assert np.linalg.norm(t - t_true) == pytest.approx((1 - share) ** passes * np.linalg.norm(t_true), rel=0.01)
+
+
+def test_bfloat16_encoder_reads_nearly_the_float32_motion_and_training_stays_float32(sweeps, tmp_path):
+    """bfloat16 keeps 8 mantissa bits (relative rounding 2^-9 a value) with float32 sums: the
+    shipped model set to a bfloat16 encoder gives a BEV within 2 % of its float32 one and a motion
+    within a millimetre on real sweeps; in training mode the key is not read."""
+    import shutil
+    from conftest import REPO
+    from selfvoxelo.model.checkpoint import set_inference
+    path = tmp_path / "bf16.pt"
+    shutil.copy(REPO / "models" / "selfvoxelo-small-sim.pt", path)
+    set_inference(path, encoder_dtype="bfloat16")
+    net32, net16 = load_model(REPO / "models" / "selfvoxelo-small-sim.pt").eval(), load_model(path).eval()
+    assert net16.encoder.inference_dtype == torch.bfloat16
+    _, curr = pair(sweeps, net32.config)
+    with torch.no_grad():
+        bev32, bev16 = net32.encode(curr).bev, net16.encode(curr).bev
+        (R32, t32), (R16, t16) = (net.predict_motion(sweeps[0], sweeps[1]) for net in (net32, net16))
+        net32.train(), net16.train()
+        assert torch.equal(net32.encode(curr).bev, net16.encode(curr).bev)
+    assert bev16.dtype == torch.float32 and not torch.equal(bev16, bev32)
+    assert (bev16 - bev32).abs().max() < 0.02 * bev32.abs().max()
+    assert np.abs(t16 - t32).max() < 1e-3
+    assert np.degrees(np.arccos(np.clip((np.trace(R16.T @ R32) - 1) / 2, -1, 1))) < 0.01

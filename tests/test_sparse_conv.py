@@ -1,7 +1,7 @@
 """The sparse convolution against dense conv3d / conv_transpose3d, gradcheck, and a brute-force
-neighbour gather on a real sweep at 2 threads. Tests of submanifold layers run once per
-implementation (`conv_path`): the gather-GEMM, in blocks of a few rows so that tiny grids span
-several, and the gather-GEMM-scatter."""
+neighbour gather on a real sweep at 2 threads. Every test runs once per implementation
+(`conv_path`): the gather-GEMM on every map, in blocks of a few rows so that tiny grids span
+several, and the gather-GEMM-scatter on every map."""
 
 import numpy as np
 import pytest
@@ -13,11 +13,11 @@ from selfvoxelo.model.sparse import (
 )
 
 
-@pytest.fixture(params=["gather", "pairs"])
+@pytest.fixture(params=["gather", "pairs"], autouse=True)
 def conv_path(request, monkeypatch):
     from selfvoxelo.model.sparse import functional
     if request.param == "gather":
-        monkeypatch.setattr(functional, "GATHER_MAX_CHANNELS", 10**6)
+        monkeypatch.setattr(functional, "GATHER_EVERY_MAP", (torch.float32, torch.float64, torch.bfloat16))
         if "kitti_sweeps" not in request.fixturenames:  # a real sweep spans many blocks of the default size
             monkeypatch.setattr(functional, "GATHER_BLOCK", 27 * 4 * 7)
     else:
@@ -43,7 +43,7 @@ def at_active(dense: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
     return dense[c[:, 0], :, c[:, 1], c[:, 2], c[:, 3]]
 
 
-def test_submanifold_equals_dense_conv3d_at_active_sites(rng, conv_path):
+def test_submanifold_equals_dense_conv3d_at_active_sites(rng):
     x = random_sparse(rng)
     layer = SubMConv3d(3, 4, kernel_size=3).double()
     y = layer(x)
@@ -52,7 +52,7 @@ def test_submanifold_equals_dense_conv3d_at_active_sites(rng, conv_path):
     assert torch.allclose(y.features, at_active(expected, x.coords), atol=1e-12)
 
 
-def test_submanifold_anisotropic_kernel(rng, conv_path):
+def test_submanifold_anisotropic_kernel(rng):
     x = random_sparse(rng)
     layer = SubMConv3d(3, 2, kernel_size=(1, 3, 5)).double()
     expected = F.conv3d(x.dense(), dense_weight(layer), layer.bias.detach(), padding=(0, 1, 2))
@@ -129,7 +129,7 @@ def occupancy(x: SparseTensor) -> torch.Tensor:
     return mask
 
 
-def test_gradients_equal_dense_autograd(rng, conv_path):
+def test_gradients_equal_dense_autograd(rng):
     """SubM -> strided -> SubM -> inverse, against dense convs masked to the same active sets."""
     x = random_sparse(rng, channels=2)
     layers = [SubMConv3d(2, 3), SparseConv3d(3, 4), SubMConv3d(4, 4), SparseInverseConv3d(4, 2)]
@@ -162,7 +162,7 @@ def test_gradients_equal_dense_autograd(rng, conv_path):
         assert torch.allclose(layer.bias.grad, b.grad, atol=1e-10)
 
 
-def test_gradcheck_float64(rng, conv_path):
+def test_gradcheck_float64(rng):
     from selfvoxelo.model.sparse.functional import sparse_conv
     x = random_sparse(rng, shape=(5, 4, 5), density=0.3, channels=2)
     for kmap in (x.submanifold_map((3, 3, 3)), x.strided_map((3, 3, 3), (2, 2, 2), (1, 1, 1))[0]):
@@ -173,7 +173,7 @@ def test_gradcheck_float64(rng, conv_path):
             assert torch.autograd.gradcheck(lambda f, w: sparse_conv(f, w, m), (features, weight))
 
 
-def test_input_order_does_not_matter(rng, conv_path):
+def test_input_order_does_not_matter(rng):
     """Shuffled voxels (an unsorted input) give the same features per voxel."""
     x = random_sparse(rng, shape=(8, 8, 8), batch=2, density=0.3)
     perm = torch.from_numpy(rng.permutation(x.coords.shape[0]))
@@ -240,7 +240,7 @@ def run_layer(layer, x: SparseTensor, grad: torch.Tensor):
     return y, features.grad, layer.weight.grad
 
 
-def test_real_sweep_equals_brute_force_gather_at_two_threads(kitti_sweeps, rng, conv_path):
+def test_real_sweep_equals_brute_force_gather_at_two_threads(kitti_sweeps, rng):
     from selfvoxelo.config import PreprocessConfig
     from selfvoxelo.datasets import open_dataset
     from selfvoxelo.preprocess import voxelize_sweeps

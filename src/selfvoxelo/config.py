@@ -87,6 +87,12 @@ class ModelConfig(Section):
                                "better on 6 of 9 town-and-net pairs, worse on 3, README); each pass costs one more "
                                "encoding of a sweep")
 
+    encoder_dtype: Literal["float32", "bfloat16"] = Field(
+        "float32", description="the encoder's levels 1-3 at inference (eval mode): bfloat16 runs their matmuls "
+        "~10x faster on CPUs with AMX and on recent GPUs, features rounded to 8 mantissa bits with float32 sums "
+        "(level 0, which reads the points' coordinates, and everything after the encoder stay float32; training "
+        "is float32 either way)")
+
     @model_validator(mode="after")
     def _flow_stages_exist(self):
         if len(self.flow_stages) < 1 or any(not 0 <= s < len(self.trunk_channels) for s in self.flow_stages):

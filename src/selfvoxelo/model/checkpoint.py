@@ -71,14 +71,15 @@ def load_model(path: str | Path, config: Config | str | Path | None = None,
     return model
 
 
-# Read at inference only: a checkpoint's weights serve either readout.
-INFERENCE_ONLY = {"model": {"motion_readout", "refine_passes"}}
+# Read at inference only: a checkpoint's weights serve any of their values.
+INFERENCE_ONLY = {"model": {"motion_readout", "refine_passes", "encoder_dtype"}}
 
 
 def set_inference(path: str | Path, **keys) -> None:
     """Rewrite (atomically) the inference-only `model` keys a checkpoint's stored config names
-    (`motion_readout`, `refine_passes`): its weights serve any of their values, so a model trained
-    before the flow-fit readout can use it, and a shipped one can take more passes."""
+    (`motion_readout`, `refine_passes`, `encoder_dtype`): its weights serve any of their values, so a
+    model trained before the flow-fit readout can use it, and a shipped one can take more passes or
+    encode in bfloat16."""
     unknown = set(keys) - INFERENCE_ONLY["model"]
     if unknown:
         raise ConfigError(f"{path}: {', '.join(sorted(unknown))} is not read at inference only; retrain instead")

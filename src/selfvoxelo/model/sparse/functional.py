@@ -6,14 +6,17 @@ offset, at most CHUNK_ROWS pairs each): index_select -> matmul -> index_add_. Ev
 goes through index_add_, which is exact and race-free at any thread count (the fault found in
 spconv's CPU build).
 
-Gather-GEMM (submanifold maps of narrow layers): each output row's K neighbours are gathered side
-by side from the full neighbour table (empty slots read a zero row) and multiplied by the weight
-as one [K * C_in, C_out] matrix, a block of rows at a time. It multiplies the empty slots too
-(half to three quarters of them in a KITTI sweep's first levels), but has no scatter and one
-matmul per block instead of one per offset, which wins while the channels are few (measured on a
-KITTI sweep, 2 threads: 16 and 32 channels in 0.5-0.6x the time; 64 channels no faster). A
-submanifold map is symmetric (o reads i through offset k exactly when i reads o through K-1-k),
-so the gradient of the input is the same gather of grad_out with the kernel's offsets reversed.
+Gather-GEMM (submanifold maps of narrow layers; every map in bfloat16): each output row's K
+inputs are gathered side by side from the full neighbour table (empty slots read a zero row) and
+multiplied by the weight as one [K * C_in, C_out] matrix, a block of rows at a time. It multiplies
+the empty slots too (half to three quarters of them in a KITTI sweep's first levels), but has no
+scatter and one matmul per block instead of one per offset, which wins while the channels are few
+(measured on a KITTI sweep, 2 threads, float32: 16 and 32 channels in 0.5-0.7x the time; 64
+channels no faster) and at any width in bfloat16, whose matmuls run ~10x faster on CPUs with AMX
+while gathers and scatters do not. Its sums are float32 inside the matmul, where index_add_ in
+bfloat16 would round after every offset. The gradient of the input is the same gather over the
+transposed map's table; a submanifold map is its own transpose with the offsets reversed (o reads
+i through offset k exactly when i reads o through K-1-k).
 
 Both backwards recompute the gathers rather than keep them from the forward (they would cost
 pairs x channels floats per layer).
@@ -71,8 +74,10 @@ class SparseConvFunction(torch.autograd.Function):
         return grad_features, grad_weight, None
 
 
-# Submanifold layers with at most this many input and output channels use the gather-GEMM.
+# Submanifold layers with at most this many input and output channels use the gather-GEMM, and
+# every layer in these dtypes.
 GATHER_MAX_CHANNELS = 32
+GATHER_EVERY_MAP = (torch.bfloat16,)
 # Gathered elements per block (rows x K x C_in): ~1.7 MB of float32, which stays in cache.
 GATHER_BLOCK = 32768 * 27 // 2
 
@@ -90,7 +95,7 @@ def _gathered_matmul(source: torch.Tensor, weight: torch.Tensor, table: torch.Te
     return out
 
 
-class GatheredSubmanifoldFunction(torch.autograd.Function):
+class GatheredConvFunction(torch.autograd.Function):
     @staticmethod
     def forward(ctx, features: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
         ctx.save_for_backward(features, weight)
@@ -103,8 +108,12 @@ class GatheredSubmanifoldFunction(torch.autograd.Function):
         table = ctx.kmap.table
         grad_out = grad_out.contiguous()
         grad_features = grad_weight = None
-        if ctx.needs_input_grad[0]:  # mirrored offsets, each weight transposed
-            grad_features = _gathered_matmul(grad_out, weight.flip(0).transpose(1, 2).reshape(-1, weight.shape[1]), table)
+        if ctx.needs_input_grad[0]:  # the transposed map: each weight transposed
+            if ctx.kmap.identity_offset is not None:
+                table_t, weight_t = table, weight.flip(0).transpose(1, 2)
+            else:
+                table_t, weight_t = ctx.kmap.transposed.table, weight.transpose(1, 2)
+            grad_features = _gathered_matmul(grad_out, weight_t.reshape(-1, weight.shape[1]), table_t)
         if ctx.needs_input_grad[1]:
             volume, c_in, c_out = weight.shape
             grad_weight = weight.new_zeros((volume * c_in, c_out))
@@ -117,12 +126,16 @@ class GatheredSubmanifoldFunction(torch.autograd.Function):
         return grad_features, grad_weight, None
 
 
-def uses_gather(kmap: KernelMap, c_in: int, c_out: int) -> bool:
+def uses_gather(kmap: KernelMap, c_in: int, c_out: int, dtype: torch.dtype) -> bool:
+    if dtype in GATHER_EVERY_MAP:
+        return True
     return kmap.identity_offset is not None and max(c_in, c_out) <= GATHER_MAX_CHANNELS
 
 
 def sparse_conv(features: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
-    """[n_out, C_out] = sum over the map's pairs of features[in] @ weight[k]; weight is [K, C_in, C_out]."""
-    if uses_gather(kmap, weight.shape[1], weight.shape[2]):
-        return GatheredSubmanifoldFunction.apply(features, weight, kmap)
+    """[n_out, C_out] = sum over the map's pairs of features[in] @ weight[k]; weight is [K, C_in, C_out],
+    used in the features' dtype."""
+    weight = weight.to(features.dtype)
+    if uses_gather(kmap, weight.shape[1], weight.shape[2], features.dtype):
+        return GatheredConvFunction.apply(features, weight, kmap)
     return SparseConvFunction.apply(features, weight, kmap)
