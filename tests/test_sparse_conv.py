@@ -288,3 +288,15 @@ def test_real_sweep_equals_brute_force_gather_at_two_threads(kitti_sweeps, rng):
     out_rows, in_rows, offsets = down_pairs
     z = check(up, coarse, (in_rows, out_rows, offsets), len(cells))
     assert torch.equal(z.coords, coords)
+
+
+def test_bfloat16_features_stay_bfloat16_and_near_float32(rng):
+    """Layers with float32 weights and bias on bfloat16 features compute in bfloat16 (float32 sums in
+    the matmul): within bfloat16's rounding of the float32 result, through every kind of map."""
+    x = random_sparse(rng, shape=(9, 8, 9), density=0.3, channels=8, dtype=torch.float32)
+    net = SparseSequential(SubMConv3d(8, 16), SparseConv3d(16, 16), SubMConv3d(16, 16), SparseInverseConv3d(16, 8))
+    with torch.no_grad():
+        y32 = net(x).features
+        y16 = net(x.replace_feature(x.features.bfloat16())).features
+    assert y16.dtype == torch.bfloat16
+    assert (y16.float() - y32).abs().max() < 0.02 * y32.abs().max()

@@ -16,7 +16,9 @@ channels no faster) and at any width in bfloat16, whose matmuls run ~10x faster 
 while gathers and scatters do not. Its sums are float32 inside the matmul, where index_add_ in
 bfloat16 would round after every offset. The gradient of the input is the same gather over the
 transposed map's table; a submanifold map is its own transpose with the offsets reversed (o reads
-i through offset k exactly when i reads o through K-1-k).
+i through offset k exactly when i reads o through K-1-k). The weight's gradient loops over the
+pairs as the other Function does: gathering the empty slots there costs more than the scatter
+saved (0.56-0.9x the time of the gathered version on a KITTI sweep at 8-32 channels).
 
 Both backwards recompute the gathers rather than keep them from the forward (they would cost
 pairs x channels floats per layer).
@@ -42,6 +44,17 @@ def _accumulate(out: torch.Tensor, source: torch.Tensor, weight: torch.Tensor, g
     return out
 
 
+def _weight_gradient(features: torch.Tensor, grad_out: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
+    """dL/dW[k] = sum over offset k's pairs (i, o) of features[i]^T grad_out[o]."""
+    grad_weight = torch.zeros_like(weight)
+    if kmap.identity_offset is not None:
+        grad_weight[kmap.identity_offset].addmm_(features.t(), grad_out)
+    for k, start, end in kmap.segments:
+        rows = features.index_select(0, kmap.in_index[start:end])
+        grad_weight[k].addmm_(rows.t(), grad_out.index_select(0, kmap.out_index[start:end]))
+    return grad_weight
+
+
 class SparseConvFunction(torch.autograd.Function):
     @staticmethod
     def forward(ctx, features: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
@@ -56,19 +69,19 @@ class SparseConvFunction(torch.autograd.Function):
         kmap: KernelMap = ctx.kmap
         grad_out = grad_out.contiguous()
         need_x, need_w = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
-        grad_features = features.new_zeros(features.shape) if need_x else None
+        if not need_x:
+            return None, _weight_gradient(features, grad_out, weight, kmap) if need_w else None, None
+        grad_features = features.new_zeros(features.shape)
         grad_weight = torch.zeros_like(weight) if need_w else None
         k = kmap.identity_offset
         if k is not None:
-            if need_x:
-                grad_features.addmm_(grad_out, weight[k].t())
+            grad_features.addmm_(grad_out, weight[k].t())
             if need_w:
                 grad_weight[k].addmm_(features.t(), grad_out)
-        # One gather of grad_out per segment serves both gradients.
+        # One gather of grad_out per segment serves both gradients (5-10 % faster than two loops).
         for k, start, end in kmap.segments:
             g = grad_out.index_select(0, kmap.out_index[start:end])
-            if need_x:
-                grad_features.index_add_(0, kmap.in_index[start:end], g @ weight[k].t())
+            grad_features.index_add_(0, kmap.in_index[start:end], g @ weight[k].t())
             if need_w:
                 grad_weight[k].addmm_(features.index_select(0, kmap.in_index[start:end]).t(), g)
         return grad_features, grad_weight, None
@@ -114,15 +127,8 @@ class GatheredConvFunction(torch.autograd.Function):
             else:
                 table_t, weight_t = ctx.kmap.transposed.table, weight.transpose(1, 2)
             grad_features = _gathered_matmul(grad_out, weight_t.reshape(-1, weight.shape[1]), table_t)
-        if ctx.needs_input_grad[1]:
-            volume, c_in, c_out = weight.shape
-            grad_weight = weight.new_zeros((volume * c_in, c_out))
-            padded = torch.cat([features, features.new_zeros(1, c_in)])
-            rows = max(1, GATHER_BLOCK // (volume * c_in))
-            for start in range(0, table.shape[0], rows):
-                block = padded.index_select(0, table[start:start + rows].reshape(-1)).view(-1, volume * c_in)
-                grad_weight.addmm_(block.t(), grad_out[start:start + rows])
-            grad_weight = grad_weight.view(volume, c_in, c_out)
+        if ctx.needs_input_grad[1]:  # over the pairs only: the empty slots add nothing here
+            grad_weight = _weight_gradient(features, grad_out, weight, ctx.kmap)
         return grad_features, grad_weight, None
 
 

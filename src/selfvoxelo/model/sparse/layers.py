@@ -57,7 +57,7 @@ class _SparseConvolution(SparseModule):
 
     def _output(self, x: SparseTensor, features: torch.Tensor, **changes) -> SparseTensor:
         if self.bias is not None:
-            features = features + self.bias
+            features = features + self.bias.to(features.dtype)
         fields = dict(coords=x.coords, spatial_shape=x.spatial_shape, history=x.history)
         fields.update(changes)
         return SparseTensor(features, fields["coords"], fields["spatial_shape"], x.batch_size,

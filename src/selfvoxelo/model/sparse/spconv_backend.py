@@ -76,8 +76,8 @@ def spconv_forward(layer, x: SparseTensor, record_index: int | None = None) -> S
         module = _module(layer, "strided", layer.indice_key or f"down{id(layer)}")
     else:
         module = _module(layer, "inverse", x.history[record_index].indice_key)
-    out = functional_call(module, {"weight": _spconv_weight(layer, module)}, (tensor,))
-    features = out.features if layer.bias is None else out.features + layer.bias
+    out = functional_call(module, {"weight": _spconv_weight(layer, module).to(x.features.dtype)}, (tensor,))
+    features = out.features if layer.bias is None else out.features + layer.bias.to(out.features.dtype)
     if isinstance(layer, SubMConv3d):
         return x.replace_feature(features)
     if isinstance(layer, SparseConv3d):
