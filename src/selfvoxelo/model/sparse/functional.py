@@ -98,7 +98,7 @@ GATHER_BLOCK = 32768 * 27 // 2
 def _gathered_matmul(source: torch.Tensor, weight: torch.Tensor, table: torch.Tensor) -> torch.Tensor:
     """[n_out, C_out] = concat over k of source[table[:, k]] (zeros where table = len(source)) @ weight,
     weight being [K * C_in, C_out]."""
-    n_in, channels = source.shape
+    channels = source.shape[1]
     padded = torch.cat([source, source.new_zeros(1, channels)])
     out = source.new_empty((table.shape[0], weight.shape[1]))
     rows = max(1, GATHER_BLOCK // (table.shape[1] * channels))
@@ -133,6 +133,7 @@ class GatheredConvFunction(torch.autograd.Function):
 
 
 def uses_gather(kmap: KernelMap, c_in: int, c_out: int, dtype: torch.dtype) -> bool:
+    """Whether a layer runs the gather-GEMM (the module docstring says when it wins)."""
     if dtype in GATHER_EVERY_MAP:
         return True
     return kmap.identity_offset is not None and max(c_in, c_out) <= GATHER_MAX_CHANNELS
