@@ -1,5 +1,5 @@
-"""Sparse convolution as two autograd Functions, both computing out[o] = sum over the map's pairs
-(i, o, k) of x[i] @ W[k].
+"""Sparse convolution as one autograd Function, out[o] = sum over the map's pairs (i, o, k) of
+x[i] @ W[k], in either of two ways.
 
 Gather-GEMM-scatter (any map): forward and backward loop over the kernel map's segments (one
 offset, at most CHUNK_ROWS pairs each): index_select -> matmul -> index_add_. Every accumulation
@@ -17,10 +17,10 @@ while gathers and scatters do not. Its sums are float32 inside the matmul, where
 bfloat16 would round after every offset. The gradient of the input is the same gather over the
 transposed map's table; a submanifold map is its own transpose with the offsets reversed (o reads
 i through offset k exactly when i reads o through K-1-k). The weight's gradient loops over the
-pairs as the other Function does: gathering the empty slots there costs more than the scatter
-saved (0.56-0.9x the time of the gathered version on a KITTI sweep at 8-32 channels).
+pairs in both ways: gathering the empty slots there costs more than the scatter saved
+(0.56-0.9x the time of the gathered version on a KITTI sweep at 8-32 channels).
 
-Both backwards recompute the gathers rather than keep them from the forward (they would cost
+Both ways' backwards recompute the gathers rather than keep them from the forward (they would cost
 pairs x channels floats per layer).
 """
 
@@ -55,38 +55,6 @@ def _weight_gradient(features: torch.Tensor, grad_out: torch.Tensor, weight: tor
     return grad_weight
 
 
-class SparseConvFunction(torch.autograd.Function):
-    @staticmethod
-    def forward(ctx, features: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
-        ctx.save_for_backward(features, weight)
-        ctx.kmap = kmap
-        out = features.new_zeros((kmap.n_out, weight.shape[2]))
-        return _accumulate(out, features, weight, kmap.in_index, kmap.out_index, kmap, False)
-
-    @staticmethod
-    def backward(ctx, grad_out: torch.Tensor):
-        features, weight = ctx.saved_tensors
-        kmap: KernelMap = ctx.kmap
-        grad_out = grad_out.contiguous()
-        need_x, need_w = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
-        if not need_x:
-            return None, _weight_gradient(features, grad_out, weight, kmap) if need_w else None, None
-        grad_features = features.new_zeros(features.shape)
-        grad_weight = torch.zeros_like(weight) if need_w else None
-        k = kmap.identity_offset
-        if k is not None:
-            grad_features.addmm_(grad_out, weight[k].t())
-            if need_w:
-                grad_weight[k].addmm_(features.t(), grad_out)
-        # One gather of grad_out per segment serves both gradients (5-10 % faster than two loops).
-        for k, start, end in kmap.segments:
-            g = grad_out.index_select(0, kmap.out_index[start:end])
-            grad_features.index_add_(0, kmap.in_index[start:end], g @ weight[k].t())
-            if need_w:
-                grad_weight[k].addmm_(features.index_select(0, kmap.in_index[start:end]).t(), g)
-        return grad_features, grad_weight, None
-
-
 # Submanifold layers with at most this many input and output channels use the gather-GEMM, and
 # every layer in these dtypes.
 GATHER_MAX_CHANNELS = 32
@@ -108,28 +76,48 @@ def _gathered_matmul(source: torch.Tensor, weight: torch.Tensor, table: torch.Te
     return out
 
 
-class GatheredConvFunction(torch.autograd.Function):
+def _gathered_input_gradient(grad_out: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
+    """dL/dfeatures by the gather-GEMM over the transposed map, each weight transposed."""
+    if kmap.identity_offset is not None:  # a submanifold map: its own table, the offsets reversed
+        table, weight_t = kmap.table, weight.flip(0).transpose(1, 2)
+    else:
+        table, weight_t = kmap.transposed.table, weight.transpose(1, 2)
+    return _gathered_matmul(grad_out, weight_t.reshape(-1, weight.shape[1]), table)
+
+
+class SparseConvFunction(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, features: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
+    def forward(ctx, features: torch.Tensor, weight: torch.Tensor, kmap: KernelMap, gather: bool) -> torch.Tensor:
         ctx.save_for_backward(features, weight)
-        ctx.kmap = kmap
-        return _gathered_matmul(features, weight.reshape(-1, weight.shape[2]), kmap.table)
+        ctx.kmap, ctx.gather = kmap, gather
+        if gather:
+            return _gathered_matmul(features, weight.reshape(-1, weight.shape[2]), kmap.table)
+        out = features.new_zeros((kmap.n_out, weight.shape[2]))
+        return _accumulate(out, features, weight, kmap.in_index, kmap.out_index, kmap, False)
 
     @staticmethod
     def backward(ctx, grad_out: torch.Tensor):
         features, weight = ctx.saved_tensors
-        table = ctx.kmap.table
+        kmap: KernelMap = ctx.kmap
         grad_out = grad_out.contiguous()
-        grad_features = grad_weight = None
-        if ctx.needs_input_grad[0]:  # the transposed map: each weight transposed
-            if ctx.kmap.identity_offset is not None:
-                table_t, weight_t = table, weight.flip(0).transpose(1, 2)
-            else:
-                table_t, weight_t = ctx.kmap.transposed.table, weight.transpose(1, 2)
-            grad_features = _gathered_matmul(grad_out, weight_t.reshape(-1, weight.shape[1]), table_t)
-        if ctx.needs_input_grad[1]:  # over the pairs only: the empty slots add nothing here
-            grad_weight = _weight_gradient(features, grad_out, weight, ctx.kmap)
-        return grad_features, grad_weight, None
+        need_x, need_w = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
+        if ctx.gather or not need_x:  # the weight's gradient over the pairs either way
+            grad_features = _gathered_input_gradient(grad_out, weight, kmap) if need_x else None
+            return grad_features, _weight_gradient(features, grad_out, weight, kmap) if need_w else None, None, None
+        grad_features = features.new_zeros(features.shape)
+        grad_weight = torch.zeros_like(weight) if need_w else None
+        k = kmap.identity_offset
+        if k is not None:
+            grad_features.addmm_(grad_out, weight[k].t())
+            if need_w:
+                grad_weight[k].addmm_(features.t(), grad_out)
+        # One gather of grad_out per segment serves both gradients (5-10 % faster than two loops).
+        for k, start, end in kmap.segments:
+            g = grad_out.index_select(0, kmap.out_index[start:end])
+            grad_features.index_add_(0, kmap.in_index[start:end], g @ weight[k].t())
+            if need_w:
+                grad_weight[k].addmm_(features.index_select(0, kmap.in_index[start:end]).t(), g)
+        return grad_features, grad_weight, None, None
 
 
 def uses_gather(kmap: KernelMap, c_in: int, c_out: int, dtype: torch.dtype) -> bool:
@@ -143,6 +131,5 @@ def sparse_conv(features: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -
     """[n_out, C_out] = sum over the map's pairs of features[in] @ weight[k]; weight is [K, C_in, C_out],
     used in the features' dtype."""
     weight = weight.to(features.dtype)
-    if uses_gather(kmap, weight.shape[1], weight.shape[2], features.dtype):
-        return GatheredConvFunction.apply(features, weight, kmap)
-    return SparseConvFunction.apply(features, weight, kmap)
+    gather = uses_gather(kmap, weight.shape[1], weight.shape[2], features.dtype)
+    return SparseConvFunction.apply(features, weight, kmap, gather)
