@@ -21,7 +21,7 @@ import multiprocessing
 import torch
 
 from harness import PeakMemory, kitti_sweeps, machine_line, median_ms, parse_args, print_table
-from selfvoxelo.config import config_from_dict, load_config
+from selfvoxelo.config import load_config
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.losses import PairInputs, SelfSupervisedLoss
 from selfvoxelo.model import build_model
@@ -69,8 +69,7 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
         regress = timed(lambda: net.read_motion(net.regress(bev_prev, bev_curr), curr))
         frame = timed(lambda: net.refined_motion(prev_raw, bev_prev, *net.encode_points(curr_raw)))
         pair = timed(lambda: net.predict_motion(prev_raw, curr_raw))
-        low = config_from_dict(dict(config.to_dict(), model=dict(config.to_dict()["model"], encoder_dtype="bfloat16")),
-                               "bench_model")
+        low = config.model_copy(update={"model": config.model.model_copy(update={"encoder_dtype": "bfloat16"})})
         net16 = build_model(low, device).eval()
         net16.load_state_dict(net.state_dict())
         encode16 = timed(lambda: net16.encode(curr))
