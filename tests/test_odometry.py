@@ -211,9 +211,14 @@ def test_net_makes_the_configured_refinement_passes(kitti_sweeps):
 def test_net_without_checkpoint_or_shipped_model(monkeypatch, tmp_path):
     from selfvoxelo.odometry import network
 
-    monkeypatch.setattr(network, "SHIPPED_MODEL", tmp_path / "missing.pt")
+    monkeypatch.setattr(network, "SHIPPED_MODEL_PLACES", (tmp_path / "missing.pt",))
     with pytest.raises(ConfigError, match="method net needs --checkpoint"):
         make_method("net")
+    installed = tmp_path / "share" / "selfvoxelo" / "models" / network.SHIPPED_MODEL.name
+    installed.parent.mkdir(parents=True)
+    installed.write_bytes(network.SHIPPED_MODEL.read_bytes())
+    monkeypatch.setattr(network, "SHIPPED_MODEL_PLACES", (tmp_path / "missing.pt", installed))
+    assert network.resolve_checkpoint(None) == installed
     with pytest.raises(DataError, match="no such checkpoint file"):
         make_method("net", checkpoint=tmp_path / "nope.pt")
 

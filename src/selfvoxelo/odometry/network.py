@@ -9,6 +9,8 @@ x_t = R x_{t-1} + t; the pipeline's motion inv(T_{t-1}) T_t is its inverse.
 
 from __future__ import annotations
 
+import site
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -24,14 +26,22 @@ if TYPE_CHECKING:
     from ..preprocess import VoxelBatch
 
 SHIPPED_MODEL = Path(__file__).resolve().parents[3] / "models" / "selfvoxelo-small-sim.pt"
+# A checkout (the editable install of `make venv`) reads the model from the repository; a wheel
+# carries it as a data file (pyproject's data-files), installed under the environment's prefix, or
+# the user base for `pip install --user`.
+SHIPPED_MODEL_PLACES = (SHIPPED_MODEL,
+                        *(Path(base) / "share" / "selfvoxelo" / "models" / SHIPPED_MODEL.name
+                          for base in (sys.prefix, site.getuserbase())))
 
 
 def resolve_checkpoint(checkpoint: str | Path | None) -> Path:
     if checkpoint:
         return Path(checkpoint)
-    if SHIPPED_MODEL.is_file():
-        return SHIPPED_MODEL
-    raise ConfigError("method net needs --checkpoint (no shipped model found at models/selfvoxelo-small-sim.pt)")
+    for place in SHIPPED_MODEL_PLACES:
+        if place.is_file():
+            return place
+    raise ConfigError(f"method net needs --checkpoint (no shipped model found at "
+                      f"{' or '.join(str(p) for p in SHIPPED_MODEL_PLACES)})")
 
 
 def synchronize(device: torch.device) -> None:
