@@ -102,11 +102,10 @@ def test_resume_gives_the_same_loss_curve(kitti_copy, tmp_path, monkeypatch):
     assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "resumed" / "tb").iterdir())
 
 
-def test_a_time_budget_replans_the_schedule_from_the_runs_own_rate(kitti_copy, tmp_path, monkeypatch):
-    # A clock that moves 1 s each time the trainer reads it: a step then takes 1 s, whatever the
-    # machine, so the plan is known: from step 1 (elapsed 2 s) to step 4 (5 s), 1 s a step, and
-    # 98 % of the 13 s left of an 18 s budget: 16 steps. Its warm-up (pct_start 0.5) ends at step 7,
-    # which re-plans again (7 + 98 % of 10 s: 16) and keeps the rate's peak there.
+@pytest.fixture
+def one_second_steps(monkeypatch):
+    """A clock that moves 1 s each time the trainer reads it: a step then takes 1 s, whatever the
+    machine; the budget times its rate from step 1 and first re-plans at step 4."""
     class Clock:
         now = 0.0
 
@@ -117,6 +116,12 @@ def test_a_time_budget_replans_the_schedule_from_the_runs_own_rate(kitti_copy, t
     monkeypatch.setattr(trainer_module, "time", Clock())
     monkeypatch.setattr(trainer_module.budget, "TIMED_FROM", 1)
     monkeypatch.setattr(trainer_module.budget, "FIRST_PLAN", 4)
+
+
+def test_a_time_budget_replans_the_schedule_from_the_runs_own_rate(kitti_copy, tmp_path, one_second_steps):
+    # From step 1 (elapsed 2 s) to step 4 (5 s), 1 s a step, and 98 % of the 13 s left of an 18 s
+    # budget: 16 steps. Its warm-up (pct_start 0.5) ends at step 7, which re-plans again
+    # (7 + 98 % of 10 s: 16) and keeps the rate's peak there.
     config = config_file(tmp_path)
     config = config.model_copy(update={"train": config.train.model_copy(update={"pct_start": 0.5})})
     summary = Trainer(config, kitti_copy, ["00"], tmp_path / "run", minutes=18 / 60, progress=False).run()
@@ -128,6 +133,16 @@ def test_a_time_budget_replans_the_schedule_from_the_runs_own_rate(kitti_copy, t
     assert max(range(16), key=rates.__getitem__) + 1 == 7 and rates[6] == pytest.approx(config.train.lr, rel=1e-6)
     # the schedule ran to its end inside the budget (a row logs the rate set for the next step)
     assert rates[-2] < 1e-3 * config.train.lr
+
+
+def test_a_time_budget_capped_by_max_steps_says_so(kitti_copy, tmp_path, one_second_steps, caplog):
+    config = config_file(tmp_path)
+    # The plan of the test above (16 steps at step 4), with a config that allows 12.
+    config = config.model_copy(update={"train": config.train.model_copy(update={"max_steps": 12, "pct_start": 0.5})})
+    with caplog.at_level("WARNING", logger="selfvoxelo"):
+        summary = Trainer(config, kitti_copy, ["00"], tmp_path / "run", minutes=18 / 60, progress=False).run()
+    assert summary.steps == 12
+    assert "the budget would hold 16 steps, but train.max_steps caps the run at 12" in caplog.text
 
 
 def test_ground_truth_is_never_read(kitti_copy, tmp_path):

@@ -140,7 +140,8 @@ class TrainConfig(Section):
 
     seed: int = 0
     batch_size: int = Field(2, ge=1, description="pairs per optimiser step (per rank)")
-    max_steps: int = Field(3000, ge=1)
+    max_steps: int = Field(3000, ge=1, description="length of the one-cycle schedule; with --minutes, the most "
+                                                  "steps the budget may plan")
     lr: float = 1e-3
     uncertainty_lr: float = Field(1e-3, gt=0.0, description="learning rate of the uncertainty weights s "
                                   "(u(l) = exp(-s) l + s), without weight decay. Measured: at 0.05 the rotation "

@@ -142,12 +142,17 @@ class Trainer:
     def _replan(self, state: dict, timed_from: tuple[int, float], budget_s: float) -> int:
         """The run's new length from its own rate (all ranks agree on the shortest)."""
         per_step = (state["elapsed_s"] - timed_from[1]) / (state["step"] - timed_from[0])
-        steps = budget.steps_that_fit(state["step"], state["elapsed_s"], per_step, budget_s, self.train_cfg.max_steps)
-        steps = torch.tensor([steps], device=self.device)
+        cap = self.train_cfg.max_steps
+        fit = budget.steps_that_fit(state["step"], state["elapsed_s"], per_step, budget_s, math.inf)
+        steps = torch.tensor([min(fit, cap)], device=self.device)
         if self.dist.active:
             torch.distributed.all_reduce(steps, op=torch.distributed.ReduceOp.MIN)
         log.info("step %d: %.2f s a step, planning %d steps for %.1f min", state["step"], per_step, int(steps),
                  budget_s / 60)
+        if fit > cap:  # say so, or a user reads the plan as filling the budget
+            log.warning("the budget would hold %d steps, but train.max_steps caps the run at %d (about %.0f min): "
+                        "raise it in the config to use the whole budget", fit, cap,
+                        (state["elapsed_s"] + (cap - state["step"]) * per_step) / 60)
         return int(steps)
 
     def _loader(self, sampler: ResumableSampler):
