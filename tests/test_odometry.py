@@ -14,6 +14,7 @@ from selfvoxelo.odometry import (
     MotionGuard,
     OdometryMethod,
     OdometryPipeline,
+    RegistrationFailed,
     available_methods,
     make_method,
     parse_frames,
@@ -238,7 +239,8 @@ def test_simulated_sequence_every_method(sim_root, tmp_path):
 
 
 class ScriptedMotions:
-    """Stands in for the network inside net+mapping: replays given motions (None for the first sweep)."""
+    """Stands in for the network inside net+mapping: replays given motions (None for the first
+    sweep; an exception in the list is raised, as a network that cannot encode a sweep does)."""
 
     def __init__(self, motions):
         self.motions, self.k = motions, 0
@@ -251,7 +253,10 @@ class ScriptedMotions:
 
     def register(self, points, timer, prior=None):
         self.k += 1
-        return None if self.k == 1 else self.motions[self.k - 2]
+        motion = None if self.k == 1 else self.motions[self.k - 2]
+        if isinstance(motion, Exception):
+            raise motion
+        return motion
 
 
 def test_mapping_keeps_the_prediction_when_registration_is_not_trusted(kitti_sweeps, caplog):
@@ -277,3 +282,51 @@ def test_mapping_keeps_the_prediction_when_registration_is_not_trusted(kitti_swe
     starved.network = ScriptedMotions(list(truth))
     OdometryPipeline(seq, starved, progress=False).run()
     assert starved.untrusted == 4
+
+
+def test_mapping_after_a_pipeline_fallback(kitti_sweeps):
+    """After a frame the pipeline replaced by constant velocity, the map holds no sweep at a refused
+    pose, and a network that lost its previous sweep still gets the map's refinement, seeded by
+    the prior. Every sweep is a keyframe here (keyframe_m 1 cm), so a misplaced one would be in
+    the map the next frame registers to."""
+    from selfvoxelo.odometry.mapping import NetworkWithMapping
+
+    seq = open_dataset(kitti_sweeps, "07")
+    truth = g.relative_poses(seq.poses)
+    # Frame 2: the network fails; frame 3: it has no previous sweep (None), as NetworkOdometry does.
+    method = NetworkWithMapping(keyframe_m=0.01)
+    method.network = ScriptedMotions([truth[0], RegistrationFailed("too few voxels"), None, truth[3]])
+    result = OdometryPipeline(seq, method, progress=False).run()
+    assert [index for index, _ in result.fallbacks] == [2]  # frame 3 registered, seeded by the prior
+    refined = g.inverse_pose(result.poses[1]) @ result.poses[3]  # to the map, whatever frame 2's error
+    assert np.linalg.norm(refined[:3, 3] - (truth[1] @ truth[2])[:3, 3]) < 0.02
+    # Frame 2: a 5 m jump, which the pipeline's guard refuses (over 4 m) after the registration
+    # kept or refined it: that sweep must not stay in the map at that pose, or frame 3 would
+    # register to it and be refused too.
+    jump = truth.copy()
+    jump[1, 0, 3] += 5.0
+    untrusted = []
+    for frames in (range(3), range(5)):
+        method = NetworkWithMapping(keyframe_m=0.01)
+        method.network = ScriptedMotions(list(jump))
+        result = OdometryPipeline(seq, method, frames, progress=False).run()
+        untrusted.append(method.untrusted)
+    assert [index for index, _ in result.fallbacks] == [2]
+    assert untrusted[1] == untrusted[0]  # none after the jump
+    motions = g.relative_poses(result.poses)
+    for k in (2, 3):
+        assert np.linalg.norm(motions[k, :3, 3] - truth[k, :3, 3]) < 0.02, k
+
+
+def test_device_names_are_checked_in_one_line():
+    import torch
+
+    from selfvoxelo.devices import torch_device
+    assert torch_device("cpu") == torch.device("cpu")
+    with pytest.raises(ConfigError, match="--device gpu: not a device"):
+        torch_device("gpu")
+    with pytest.raises(ConfigError, match="--device meta: selfvoxelo runs on cpu or cuda"):
+        torch_device("meta")
+    if not torch.cuda.is_available():
+        with pytest.raises(ConfigError, match="--device cuda:0: no CUDA device is available"):
+            torch_device("cuda:0")

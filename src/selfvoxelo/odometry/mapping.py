@@ -11,7 +11,9 @@ and a share of the sweep), or one that moved more than `max_disagreement_m` / `_
 prediction, is not trusted: the frame keeps the network's motion (logged) so one bad alignment
 cannot corrupt the trajectory, and the local map restarts from this sweep at that pose, so that the
 map and the trajectory agree again (registering to the old map would pull every later frame back
-by the same offset, and be refused each time).
+by the same offset, and be refused each time). The map restarts the same way when the pipeline
+refuses a frame's motion (`correct`), and where the network has no motion because it could not
+encode the sweep before, the registration is seeded by the pipeline's prior (the last motion).
 
 The bounds are wide (1.5 m, 8 deg) on purpose: the network is the weaker of the two, off by a few
 tenths of a metre and up to several degrees on unseen streets, and a converged registration with
@@ -77,6 +79,7 @@ class NetworkWithMapping(OdometryMethod):
         self._new_map()
         self.pose = np.eye(4)          # refined pose of the last sweep in the map frame
         self._origin = np.eye(4)       # refined pose of the sweep before this one
+        self._last_cloud = None        # the last sweep, downsampled (None where it failed before that)
 
     def _new_map(self) -> None:
         self.local_map = small_gicp.GaussianVoxelMap(self.map_voxel)
@@ -101,13 +104,16 @@ class NetworkWithMapping(OdometryMethod):
 
     def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
         self._origin = self.pose
+        self._last_cloud = None
         predicted = self.network.register(points, timer, prior)
-        cloud = self._cloud(points, timer)
-        if predicted is None:  # the first sweep starts the map
+        cloud = self._last_cloud = self._cloud(points, timer)
+        if predicted is None and self.keyframe is None:  # the first sweep starts the map
             self.pose = np.eye(4)
             with timer.stage("mapping"):
                 self._maybe_insert(cloud, self.pose)
             return None
+        if predicted is None:  # the network could not encode the sweep before; the map still can seed from the prior
+            predicted = prior if prior is not None else np.eye(4)
         guess = self.pose @ predicted
         with timer.stage("mapping"):
             result = small_gicp.align(self.local_map, cloud, guess, max_correspondence_distance=self.max_correspondence_distance,
@@ -131,8 +137,12 @@ class NetworkWithMapping(OdometryMethod):
         return motion
 
     def correct(self, motion: np.ndarray) -> None:
-        # The pipeline replaced this frame's motion: re-anchor on it.
+        # The pipeline replaced this frame's motion: re-anchor on it. If register got as far as this
+        # sweep's cloud, it may have put it in the map at the refused pose: restart the map from it.
         self.pose = self._origin @ motion
+        if self._last_cloud is not None:
+            self._new_map()
+            self._maybe_insert(self._last_cloud, self.pose)
 
 
 register_method("net+mapping")(NetworkWithMapping)

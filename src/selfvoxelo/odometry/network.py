@@ -9,14 +9,15 @@ x_t = R x_{t-1} + t; the pipeline's motion inv(T_{t-1}) T_t is its inverse.
 
 from __future__ import annotations
 
-import site
-import sys
+import os
+import sysconfig
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
+from ..devices import torch_device
 from ..errors import ConfigError
 from ..geometry import inverse_pose, make_pose
 from .method import OdometryMethod, RegistrationFailed, register_method
@@ -27,11 +28,11 @@ if TYPE_CHECKING:
 
 SHIPPED_MODEL = Path(__file__).resolve().parents[3] / "models" / "selfvoxelo-small-sim.pt"
 # A checkout (the editable install of `make venv`) reads the model from the repository; a wheel
-# carries it as a data file (pyproject's data-files), installed under the environment's prefix, or
-# the user base for `pip install --user`.
-SHIPPED_MODEL_PLACES = (SHIPPED_MODEL,
-                        *(Path(base) / "share" / "selfvoxelo" / "models" / SHIPPED_MODEL.name
-                          for base in (sys.prefix, site.getuserbase())))
+# carries it as a data file (pyproject's data-files), which pip puts under the install scheme's
+# data folder: the environment's prefix, /usr/local on Debian's system Python, or the user base.
+SHIPPED_MODEL_PLACES = (SHIPPED_MODEL, *(
+    Path(sysconfig.get_path("data", scheme)) / "share" / "selfvoxelo" / "models" / SHIPPED_MODEL.name
+    for scheme in (sysconfig.get_default_scheme(), f"{os.name}_user")))
 
 
 def resolve_checkpoint(checkpoint: str | Path | None) -> Path:
@@ -56,9 +57,7 @@ class NetworkOdometry(OdometryMethod):
     def __init__(self, checkpoint: str | Path | None = None, device: str = "cpu", model=None, **_ignored):
         from ..model.checkpoint import load_model
 
-        self.device = torch.device(device)
-        if device == "cuda" and not torch.cuda.is_available():
-            raise ConfigError("--device cuda: no CUDA device is available to torch here")
+        self.device = next(model.parameters()).device if model is not None else torch_device(device)
         self.checkpoint = None if model is not None else resolve_checkpoint(checkpoint)
         self.model = model if model is not None else load_model(self.checkpoint, device=self.device)
         self.model.eval()
