@@ -61,6 +61,18 @@ def test_kitti_written_then_read_back(tmp_path, rng):
     assert np.allclose(seq.lidar_to_camera, TR, atol=1e-9)
 
 
+def test_written_files_take_the_umask_mode(tmp_path, rng):
+    """Atomic writes go through a temporary file, which mkstemp makes 0600; the renamed file must
+    read as any other file this process writes (a dataset shared with another user, say)."""
+    import os
+    make_kitti(tmp_path, rng)
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    expected = plain.stat().st_mode & 0o777
+    written = [tmp_path / "poses" / "03.txt", *sorted((tmp_path / "sequences" / "03" / "velodyne").iterdir())]
+    assert {oct(os.stat(p).st_mode & 0o777) for p in written} == {oct(expected)}
+
+
 def test_kitti_without_poses(tmp_path, rng):
     make_kitti(tmp_path, rng, sequence="11", poses=False)
     seq = open_dataset(tmp_path, "11")
@@ -308,4 +320,9 @@ def test_ground_truth_false_opens_no_poses_file(tmp_path, rng, monkeypatch):
     seq = open_dataset(tmp_path, "03", ground_truth=False)
     assert seq.poses is None and len(seq) == 4
     with pytest.raises(AssertionError):
+        open_dataset(tmp_path, "03")
+    # Nor calib.txt, which only places the poses: the sweeps alone train.
+    (tmp_path / "sequences" / "03" / "calib.txt").unlink()
+    assert len(open_dataset(tmp_path, "03", ground_truth=False)) == 4
+    with pytest.raises(DataError, match="calib.txt"):
         open_dataset(tmp_path, "03")

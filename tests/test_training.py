@@ -174,7 +174,12 @@ def test_validation_without_ground_truth_scores_the_loss(kitti_copy, tmp_path):
 def test_trained_net_runs_as_odometry_method(kitti_copy, tmp_path):
     config = config_file(tmp_path)
     run = tmp_path / "run"
-    Trainer(config, kitti_copy, ["00"], run, max_steps=2, validation="00", progress=False).run()
+    root = shutil.copytree(kitti_copy, tmp_path / "two", symlinks=True)  # 01: the same sweeps, held out
+    shutil.copytree(root / "sequences" / "00", root / "sequences" / "01", symlinks=True)
+    shutil.copy(root / "poses" / "00.txt", root / "poses" / "01.txt")
+    with pytest.raises(ConfigError, match="--val-sequence 0: sequence 00 is also trained on"):
+        Trainer(config, root, ["00"], run, max_steps=2, validation="0", progress=False)
+    Trainer(config, root, ["00"], run, max_steps=2, validation="1", progress=False).run()
     out = subprocess.run([sys.executable, "-m", "selfvoxelo", "odometry", "--data", str(kitti_copy), "--sequence", "00",
                           "--method", "net", "--checkpoint", str(run / "checkpoints" / "best.pt"), "--out",
                           str(tmp_path / "odo"), "--quiet"], capture_output=True, text=True)
@@ -220,6 +225,57 @@ def test_bad_input(kitti_copy, tmp_path, monkeypatch):
         Trainer(config, kitti_copy, ["00"], run, resume=True, progress=False).run()
     assert (run / "checkpoints" / "last.pt").read_bytes() == before
     assert not [p for p in (run / "checkpoints").iterdir() if p.name.endswith(".tmp")]
+
+
+@pytest.mark.filterwarnings("ignore:Detected call of `lr_scheduler.step\\(\\)` before `optimizer.step\\(\\)`")
+def test_a_non_finite_gradient_skips_the_update_and_many_stop_the_run(kitti_copy, tmp_path, monkeypatch, caplog):
+    from selfvoxelo.training.objective_module import SelfSupervisedModel
+    forward = SelfSupervisedModel.forward
+
+    def poisoned(self, prev, curr):  # the loss of the steps in poisoned.steps made NaN
+        out = forward(self, prev, curr)
+        poisoned.calls += 1
+        return {**out, "total": out["total"] * float("nan")} if poisoned.calls in poisoned.steps else out
+
+    monkeypatch.setattr(SelfSupervisedModel, "forward", poisoned)
+    config = config_file(tmp_path)
+    poisoned.calls, poisoned.steps = 0, {2}
+    with caplog.at_level("WARNING", logger="selfvoxelo"):
+        Trainer(config, kitti_copy, ["00"], tmp_path / "one", max_steps=3, progress=False).run()
+    assert "step 2: the gradient is not finite (loss nan); the update is skipped" in caplog.text
+    weights = torch.load(tmp_path / "one" / "checkpoints" / "last.pt", map_location="cpu", weights_only=False)["model"]
+    assert all(torch.isfinite(w).all() for w in weights.values())
+
+    monkeypatch.setattr(trainer_module, "NONFINITE_LIMIT", 2)
+    poisoned.calls, poisoned.steps = 0, set(range(1, 100))
+    with pytest.raises(SelfVoxeLOError, match="training diverged at step 2: 2 steps in a row had non-finite gradients"):
+        Trainer(config, kitti_copy, ["00"], tmp_path / "all", max_steps=5, progress=False).run()
+
+
+def test_a_bad_sweep_read_by_a_worker_is_one_line(kitti_copy, tmp_path):
+    """A truncated .bin met in a DataLoader worker reaches the user as its own DataError, not as
+    the loader's RuntimeError with the worker's traceback inside."""
+    root = tmp_path / "truncated"
+    velodyne = root / "sequences" / "00" / "velodyne"
+    velodyne.mkdir(parents=True)
+    shutil.copy(kitti_copy / "sequences" / "00" / "calib.txt", velodyne.parent)
+    for name in ("000000.bin", "000001.bin"):
+        shutil.copy(kitti_copy / "sequences" / "00" / "velodyne" / name, velodyne)
+    bad = velodyne / "000001.bin"
+    bad.write_bytes(bad.read_bytes()[:1000 * 16 + 6])
+    with pytest.raises(DataError, match="000001.bin: .*not a multiple of 16"):
+        Trainer(config_file(tmp_path, workers=1), root, ["00"], tmp_path / "run", max_steps=2, progress=False).run()
+
+
+def test_every_rank_gets_as_many_pairs():
+    """Ranks that trained on different numbers of batches would wait on each other's collectives
+    at an epoch's end for ever: the last size % world items are left out instead."""
+    from selfvoxelo.training.sampler import ResumableSampler
+    shares = [list(ResumableSampler(11, seed=3, rank=r, world_size=3)) for r in range(3)]
+    assert [len(s) for s in shares] == [3, 3, 3]
+    items = [k for share in shares for _, k in share]
+    assert len(set(items)) == 9 and set(items) <= set(range(11))
+    assert sorted(k for _, k in ResumableSampler(11, seed=3)) == list(range(11))  # one rank: all of them
 
 
 def test_cli_unknown_config_is_one_line(kitti_copy, tmp_path):

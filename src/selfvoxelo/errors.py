@@ -20,6 +20,9 @@ class DataError(SelfVoxeLOError):
         self.fault = fault
         super().__init__(f"{path}: {fault}")
 
+    def __reduce__(self):  # pickled from a DataLoader worker: rebuild from both parts, not the message
+        return type(self), (self.path, self.fault)
+
 
 class ConfigError(SelfVoxeLOError):
     """A configuration, checkpoint or option that does not fit."""

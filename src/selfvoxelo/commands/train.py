@@ -28,12 +28,13 @@ def train(
     import torch
 
     from ..config import load_config
-    from ..datasets import list_sequences
+    from ..datasets import list_sequences, sequence_name
     from ..training import Trainer
 
     torch.set_num_threads(threads)
     cfg = load_config(config)
-    names = split_values(sequences) or [s for s in list_sequences(data) if s != validation] or [None]
+    held_out = sequence_name(validation) if validation else None
+    names = split_values(sequences) or [s for s in list_sequences(data) if s != held_out] or [None]
     summary = Trainer(cfg, data, names, out, max_steps=max_steps, minutes=minutes, resume=resume, device=device,
                       validation=validation, progress=not quiet).run()
     state = "interrupted" if summary.interrupted else "done"

@@ -11,14 +11,14 @@ from pathlib import Path
 from ..errors import DataError
 from .apollo import ApolloSouthBay, apollo_sequences, is_apollo_root
 from .folder import PointCloudFolder, sweep_files
-from .kitti import KittiOdometry, kitti_sequences
+from .kitti import KittiOdometry, kitti_sequences, sequence_name
 from .kitti_writer import KittiWriter
 from .rosbag import RosBag, is_bag
 from .sequence import LidarSequence, Scan
 
 __all__ = [
     "ApolloSouthBay", "KittiOdometry", "KittiWriter", "LidarSequence", "PointCloudFolder", "RosBag", "Scan",
-    "list_sequences", "open_dataset",
+    "list_sequences", "open_dataset", "sequence_name",
 ]
 
 LAYOUTS = "a KITTI root (sequences/NN/velodyne), an Apollo-SouthBay root or sequence (pcds/), " \

@@ -22,10 +22,15 @@ def kitti_sequences(root: str | Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir() if (p / "velodyne").is_dir())
 
 
+def sequence_name(sequence: str | int) -> str:
+    """A KITTI sequence's folder name: 7, "7" and "07" are all "07"; other names stay as they are."""
+    return f"{int(sequence):02d}" if str(sequence).isdigit() else str(sequence)
+
+
 class KittiOdometry(LidarSequence):
     def __init__(self, root: str | Path, sequence: str | int, ground_truth: bool = True):
         self.root = Path(root)
-        self.name = f"{int(sequence):02d}" if str(sequence).isdigit() else str(sequence)
+        self.name = sequence_name(sequence)
         self.folder = self.root / "sequences" / self.name
         velodyne = self.folder / "velodyne"
         if not velodyne.is_dir():
@@ -34,7 +39,11 @@ class KittiOdometry(LidarSequence):
         self.files = sorted(velodyne.glob("*.bin"))
         if not self.files:
             raise DataError(velodyne, "holds no .bin sweeps")
-        self.lidar_to_camera = read_velo_to_cam(self.folder / "calib.txt")
+        calib = self.folder / "calib.txt"
+        # Training reads no poses and writes none, so KITTI's velodyne download alone (its
+        # calib.txt comes in another archive) trains; poses need Tr to reach the LiDAR frame.
+        if ground_truth or calib.is_file():
+            self.lidar_to_camera = read_velo_to_cam(calib)
         self.timestamps = self._read_times(self.folder / "times.txt")
         poses_path = self.root / "poses" / f"{self.name}.txt"
         self.poses_path = poses_path if ground_truth and poses_path.is_file() else None

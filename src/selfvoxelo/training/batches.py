@@ -3,9 +3,12 @@ collate into two VoxelBatches. Runs in DataLoader workers, on the CPU."""
 
 from __future__ import annotations
 
+import signal
+
 import numpy as np
 import torch
 
+from ..errors import SelfVoxeLOError
 from ..preprocess import VoxelBatch, grid_of, preprocess_sweep
 from .augment import augment_pair
 from .pairs import SweepPairs
@@ -25,22 +28,41 @@ class PreprocessedPairs(torch.utils.data.Dataset):
 
     def __getitem__(self, item):
         epoch, k = item
-        prev, curr = self.pairs[k]
-        rng = np.random.default_rng([self.train.seed, epoch, k])
-        prev, curr = augment_pair(prev, curr, rng, self.train)
-        return (preprocess_sweep(torch.from_numpy(prev), self.preprocess),
-                preprocess_sweep(torch.from_numpy(curr), self.preprocess))
+        try:
+            prev, curr = self.pairs[k]
+            rng = np.random.default_rng([self.train.seed, epoch, k])
+            prev, curr = augment_pair(prev, curr, rng, self.train)
+            return (preprocess_sweep(torch.from_numpy(prev), self.preprocess),
+                    preprocess_sweep(torch.from_numpy(curr), self.preprocess))
+        except SelfVoxeLOError as error:  # handed back, not raised: see raise_worker_errors
+            return error
 
 
 class CollatePairs:
     def __init__(self, preprocess):
         self.grid = grid_of(preprocess)
 
-    def __call__(self, items) -> tuple[VoxelBatch, VoxelBatch]:
+    def __call__(self, items) -> tuple[VoxelBatch, VoxelBatch] | SelfVoxeLOError:
+        for item in items:
+            if isinstance(item, SelfVoxeLOError):
+                return item
         return (VoxelBatch.collate([p for p, _ in items], self.grid),
                 VoxelBatch.collate([c for _, c in items], self.grid))
+
+
+def raise_worker_errors(batches):
+    """The batches, raising here an error a worker met reading a sweep (a truncated file, say). A
+    DataLoader re-raises a worker's own exceptions as a traceback-laden RuntimeError, so the
+    workers hand them back as values instead and the user gets their one line."""
+    for batch in batches:
+        if isinstance(batch, SelfVoxeLOError):
+            raise batch
+        yield batch
 
 
 def worker_init(_worker_id: int) -> None:
     # Workers preprocess one pair at a time; more threads each would only fight the training step.
     torch.set_num_threads(1)
+    # Ctrl-C reaches the whole process group: the main process checkpoints and stops its workers;
+    # a worker that died of it first would end the run in "DataLoader worker exited unexpectedly".
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -1,8 +1,10 @@
 """A resumable, shardable order of training pairs.
 
-Epoch e's order is a permutation seeded by (seed, e); rank r of w takes every w-th item of it, and
-a resumed run skips the items it has already trained on. Each item carries its epoch, so the
-augmentation of a pair (seeded by seed, epoch, item) is the same in any worker and after a resume.
+Epoch e's order is a permutation seeded by (seed, e); rank r of w takes every w-th item of it (the
+last size % w items left out, so that every rank has as many batches and their collectives pair
+up to the epoch's end), and a resumed run skips the items it has already trained on. Each item
+carries its epoch, so the augmentation of a pair (seeded by seed, epoch, item) is the same in any
+worker and after a resume.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ class ResumableSampler(torch.utils.data.Sampler):
         self.skip = 0
 
     def per_rank(self) -> int:
-        return len(range(self.rank, self.size, self.world_size))
+        return self.size // self.world_size
 
     def set_position(self, epoch: int, skip: int) -> None:
         """Start epoch `epoch` after its first `skip` items of this rank."""
@@ -31,6 +33,7 @@ class ResumableSampler(torch.utils.data.Sampler):
         return self.per_rank() - self.skip
 
     def __iter__(self):
-        order = np.random.default_rng([self.seed, self.epoch]).permutation(self.size)[self.rank::self.world_size]
+        order = np.random.default_rng([self.seed, self.epoch]).permutation(self.size)
+        order = order[:self.per_rank() * self.world_size][self.rank::self.world_size]
         for k in order[self.skip:]:
             yield (self.epoch, int(k))

@@ -24,18 +24,22 @@ from tqdm import tqdm
 
 from .. import atomic
 from ..config import Config, config_from_dict
+from ..devices import torch_device
 from ..errors import ConfigError, SelfVoxeLOError, log
 from ..losses import SelfSupervisedLoss
 from ..model.checkpoint import config_differences, load_checkpoint, save_checkpoint, summarise
 from ..model.network import SelfVoxeLONet
 from . import budget
-from .batches import CollatePairs, PreprocessedPairs, worker_init
+from .batches import CollatePairs, PreprocessedPairs, raise_worker_errors, worker_init
 from .objective_module import SelfSupervisedModel
 from .pairs import SweepPairs, open_training_sequences
 from .sampler import ResumableSampler
 from .validation import Validator
 
 LOSS_TERMS = ("total", "sr", "eu", "ra", "tr", "fs")
+# Non-finite gradients in a row after which a run stops: one such step is skipped (an SVD's
+# near-equal singular values can make one), this many means the run has diverged.
+NONFINITE_LIMIT = 10
 
 
 @dataclass
@@ -83,11 +87,9 @@ class Trainer:
         self.config = config
         self.train_cfg = config.train
         self.out = Path(out)
-        self.device = torch.device(device)
+        self.device = torch_device(device)
         if self.device.type == "cuda":
-            if not torch.cuda.is_available():
-                raise ConfigError("--device cuda: no CUDA device is available to torch here")
-            local = int(os.environ.get("LOCAL_RANK", "0"))
+            local = int(os.environ.get("LOCAL_RANK", self.device.index or 0))  # torchrun sets it
             self.device = torch.device("cuda", local)
             torch.cuda.set_device(self.device)
         self.dist = Distributed(self.device)
@@ -115,6 +117,9 @@ class Trainer:
         # --minutes without --max-steps: the schedule's length follows the measured rate (budget.py)
         self.fit_to_budget = bool(minutes and not max_steps)
         self.validator = Validator(data, validation, config, self.device) if validation else None
+        if self.validator and self.validator.name in [seq.name for seq in self.pairs.sequences]:
+            raise ConfigError(f"--val-sequence {validation}: sequence {self.validator.name} is also trained on; "
+                              f"validation needs a held-out sequence")
 
     # ---- building ----------------------------------------------------------------------------
 
@@ -188,7 +193,7 @@ class Trainer:
                               f"{len(state['optimizer']['param_groups'])} parameter group(s); start a new run")
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
-        torch.set_rng_state(state["rng"]["torch"])
+        torch.set_rng_state(state["rng"]["torch"].cpu())  # the checkpoint was mapped to the device
         return state["training"]
 
     # ---- the loop ------------------------------------------------------------------------------
@@ -212,7 +217,7 @@ class Trainer:
         bar = tqdm(total=self.max_steps, initial=state["step"], unit="step", disable=not self.progress, dynamic_ncols=True)
         start = time.perf_counter() - state["elapsed_s"]
         first_step = state["step"]  # a resumed run times its own steps
-        timed_from, plans_done = None, 0
+        timed_from, plans_done, nonfinite = None, 0, 0
         replan_at = budget.next_plan(first_step, first_step, self.max_steps, self.train_cfg.pct_start, 0) \
             if self.fit_to_budget else None
         model.train()
@@ -220,12 +225,25 @@ class Trainer:
             while state["step"] < self.max_steps:
                 sampler.set_position(state["epoch"], state["position"] * self.train_cfg.batch_size)
                 tick = time.perf_counter()
-                for prev, curr in self._loader(sampler):
+                for prev, curr in raise_worker_errors(self._loader(sampler)):
                     losses = wrapped(prev.to(self.device), curr.to(self.device))
                     optimizer.zero_grad(set_to_none=True)
                     losses["total"].backward()
-                    torch.nn.utils.clip_grad_norm_(model.parameters(), self.train_cfg.grad_clip)
-                    optimizer.step()
+                    norm = torch.nn.utils.clip_grad_norm_(model.parameters(), self.train_cfg.grad_clip)
+                    # One NaN update would make every weight and every later checkpoint NaN. The norm
+                    # is the same on every rank (DDP averaged the gradients), so all skip together.
+                    if torch.isfinite(norm):
+                        optimizer.step()
+                        nonfinite = 0
+                    else:
+                        nonfinite += 1
+                        log.warning("step %d: the gradient is not finite (loss %s); the update is skipped",
+                                    state["step"] + 1, f"{float(losses['total'].detach()):.4g}")
+                        if nonfinite >= NONFINITE_LIMIT:
+                            raise SelfVoxeLOError(
+                                f"training diverged at step {state['step'] + 1}: {nonfinite} steps in a row had "
+                                f"non-finite gradients; {self.last_path} holds the last checkpoint written "
+                                f"before them, if any (lower train.lr, or check the data)")
                     scheduler.step()
                     state["step"] += 1
                     state["position"] += 1
@@ -244,7 +262,8 @@ class Trainer:
                         bar.total = self.max_steps
                     pairs_per_s = self.train_cfg.batch_size * self.dist.world_size / max(now - tick, 1e-9)
                     tick = now
-                    values = {k: float(losses[k].detach()) for k in LOSS_TERMS if k in losses}
+                    logged = [k for k in LOSS_TERMS if k in losses]  # one copy to the host, not one per term
+                    values = dict(zip(logged, torch.stack([losses[k].detach().float() for k in logged]).tolist()))
                     if logger:
                         logger.add(state, scheduler.get_last_lr()[0], values, pairs_per_s)
                     bar.update(1)
@@ -266,6 +285,10 @@ class Trainer:
                 if state["elapsed_s"] >= budget_s:
                     log.info("time budget of %.1f min reached at step %d", self.minutes, state["step"])
                     break
+        except BaseException:
+            if logger:
+                logger.close()  # what was logged stays readable, TensorBoard's events included
+            raise
         finally:
             bar.close()
             stop.restore()
@@ -339,10 +362,14 @@ class TrainingLog:
         if resume_step and self.path.is_file():
             with open(self.path) as f:
                 rows = [r for r in csv.DictReader(f) if int(r["step"]) <= resume_step]
-        with open(self.path, "w", newline="") as f:
-            writer = csv.DictWriter(f, self.COLUMNS)
-            writer.writeheader()
-            writer.writerows(rows)
+
+        def write(path: Path) -> None:  # atomically: a kill here must not lose the run's history
+            with open(path, "w", newline="") as f:
+                writer = csv.DictWriter(f, self.COLUMNS)
+                writer.writeheader()
+                writer.writerows(rows)
+
+        atomic.write_with(self.path, write)
         self.file = open(self.path, "a", newline="")
         self.writer = csv.DictWriter(self.file, self.COLUMNS)
         from torch.utils.tensorboard import SummaryWriter
