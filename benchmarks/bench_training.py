@@ -53,7 +53,8 @@ def main() -> None:
     print("| method | t_rel % | r_rel deg/100m | segments |\n|---|---|---|---|")
     for method, r in results.items():
         m = r["sequences"]["03"]
-        print(f"| {method} | {m['t_rel']:.2f} | {m['r_rel']:.2f} | {m['segments']} |")
+        t_rel, r_rel = ("-" if v is None else f"{v:.2f}" for v in (m["t_rel"], m["r_rel"]))  # null: no segment
+        print(f"| {method} | {t_rel} | {r_rel} | {m['segments']} |")
 
 
 if __name__ == "__main__":

@@ -121,6 +121,24 @@ def run_cli(*args):
     return subprocess.run([sys.executable, "-m", "selfvoxelo", *args], capture_output=True, text=True)
 
 
+def test_a_sequence_too_short_for_segments_writes_null_not_nan(tmp_path):
+    """Under 100 m there is no segment and no t_rel: the metrics file says null (strict JSON),
+    where Python's default would write a bare NaN that jq and JavaScript refuse."""
+    gt_dir, est_dir = tmp_path / "gt", tmp_path / "est"
+    g.write_kitti_poses(gt_dir / "04.txt", straight_line(20))
+    g.write_kitti_poses(est_dir / "04.txt", straight_line(20, step=1.01))
+    out = run_cli("evaluate", "--gt-dir", str(gt_dir), "--est-dir", str(est_dir), "--sequences", "04",
+                  "--json", str(tmp_path / "m.json"))
+    assert out.returncode == 0, out.stderr
+
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+
+    metrics = json.loads((tmp_path / "m.json").read_text(), parse_constant=refuse)
+    assert metrics["sequences"]["04"]["segments"] == 0
+    assert metrics["sequences"]["04"]["t_rel"] is None and metrics["all"]["t_rel"] is None
+
+
 def test_evaluate_cli(tmp_path):
     gt_dir, est_dir = tmp_path / "gt", tmp_path / "est"
     gt = straight_line(300)

@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
 from typing import Callable, Iterator
+
+_UMASK = os.umask(0)
+os.umask(_UMASK)  # read once, at import: os.umask can only be read by setting it
 
 
 @contextlib.contextmanager
@@ -20,6 +24,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600; a written file should read like any other
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -36,8 +41,21 @@ def write_text(path: str | Path, text: str) -> None:
         tmp.write_text(text)
 
 
+def finite_or_null(obj):
+    """`obj` with every non-finite float as None: JSON has no NaN (Python writes a bare NaN that
+    jq and JavaScript refuse), and a figure that could not be computed, such as t_rel of a
+    sequence without a 100 m segment, is null."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite_or_null(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_or_null(v) for v in obj]
+    return obj
+
+
 def write_json(path: str | Path, obj) -> None:
-    write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+    write_text(path, json.dumps(finite_or_null(obj), indent=2, sort_keys=False, allow_nan=False) + "\n")
 
 
 def write_with(path: str | Path, writer: Callable[[Path], None]) -> None:
