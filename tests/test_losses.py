@@ -224,3 +224,23 @@ def test_range_alignment_lowers_the_confidence_of_a_moving_car(sim_root):
     confidence = torch.sigmoid(logit_curr).detach()
     moving, static = confidence[moving_voxel].mean().item(), confidence[~moving_voxel].mean().item()
     assert moving < static - 0.2, (moving, static)
+
+
+def test_brute_force_neighbours_of_the_cuda_path_match_the_tree(kitti_pair, monkeypatch):
+    """The search CUDA uses (chunked brute force), run on the CPU, finds the same neighbours as the
+    k-d tree on real sweeps out to 70 m: distances by differences, not the float32 expansion
+    |a|^2 + |b|^2 - 2ab, which at 70 m would reorder neighbours a few centimetres apart."""
+    from selfvoxelo.losses import correspondence
+
+    monkeypatch.setattr(correspondence, "_CUDA_CHUNK", 1024)  # blocks of [1024, references] distances
+    p0, p1, *_ = kitti_pair
+    p0 = p0[::4]
+    assert float(p1.norm(dim=1).max()) > 60
+    tree_index, tree_found = correspondence.NeighborIndex(p1).query(p0, within=1.0)
+    brute_index, brute_found = correspondence.NeighborIndex(p1, brute_force=True).query(p0, within=1.0)
+    assert torch.equal(tree_found, brute_found)
+    assert torch.equal(brute_index[~brute_found], torch.zeros_like(brute_index[~brute_found]))
+    d_tree = (p0 - p1[tree_index]).norm(dim=1)[tree_found]
+    d_brute = (p0 - p1[brute_index]).norm(dim=1)[brute_found]
+    assert torch.allclose(d_tree, d_brute, atol=1e-6)  # a tie may pick another row at the same distance
+    assert float((tree_index == brute_index)[tree_found].double().mean()) > 0.999

@@ -13,14 +13,16 @@ import torch
 from scipy.spatial import cKDTree
 
 _CUDA_CHUNK = 8192
+_CANDIDATES = 8  # nearest rows by cdist's rounded distances, re-ranked exactly
 
 
 class NeighborIndex:
     """A search structure over fixed `reference` points [M, 3], queried many times (ICP iterations)."""
 
-    def __init__(self, reference: torch.Tensor):
+    def __init__(self, reference: torch.Tensor, brute_force: bool | None = None):
+        """`brute_force` defaults to the reference being on CUDA (a test runs it on the CPU too)."""
         self.device = reference.device
-        if reference.is_cuda:
+        if reference.is_cuda if brute_force is None else brute_force:
             self.reference = reference.detach().float()
             self.tree = None
         else:
@@ -36,8 +38,17 @@ class NeighborIndex:
             distance = torch.empty(len(points), dtype=torch.float32, device=self.device)
             for start in range(0, len(points), _CUDA_CHUNK):
                 block = points[start:start + _CUDA_CHUNK].detach().float()
-                distance[start:start + len(block)], index[start:start + len(block)] = torch.cdist(block, self.reference).min(dim=1)
-            return index, distance < within
+                # cdist's fast form, |a|^2 + |b|^2 - 2ab, rounds by ~1e-3 m^2 in float32 at 70 m,
+                # enough to reorder neighbours centimetres apart (its exact form is hundreds of
+                # times slower on CUDA): it picks candidates, and exact differences choose among them.
+                candidates = torch.cdist(block, self.reference).topk(min(_CANDIDATES, len(self.reference)), dim=1,
+                                                                      largest=False).indices
+                exact = (block[:, None, :] - self.reference[candidates]).square().sum(dim=2)
+                best, pick = exact.min(dim=1)
+                rows = slice(start, start + len(block))
+                distance[rows], index[rows] = best.sqrt(), candidates.gather(1, pick[:, None]).squeeze(1)
+            found = distance < within
+            return torch.where(found, index, 0), found
         distance, index = self.tree.query(np.asarray(points.detach().cpu(), dtype=np.float64), k=1, workers=-1,
                                           distance_upper_bound=within)
         found = np.isfinite(distance)
