@@ -45,6 +45,9 @@ def test_a_file_without_name_is_named_after_it(tmp_path):
     ({"model": {"bev_correlation": -1}}, "bev_correlation"),
     ({"model": {"pool_cells": [0, 4]}}, "pool_cells"),
     ({"loss": {"motion": "flow_fit"}}, "model.motion_readout must be flow_fit"),
+    ({"loss": {"spherical": False, "range_alignment": False, "transformation_residual": False,
+               "flow_supervision": False}}, "every loss term is off"),
+    ({"model": {"flow_stages": [0, 1, 2]}}, "loss.flow_head_weights has 2 weight(s) for 3 flow heads"),
 ])
 def test_bad_keys_give_one_line_naming_file_and_key(tmp_path, content, key):
     path = tmp_path / "bad.yaml"

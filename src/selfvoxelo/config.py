@@ -182,6 +182,14 @@ class Config(Section):
         if self.loss.motion == "flow_fit" and self.model.motion_readout == "regression":
             raise ValueError("loss.motion flow_fit trains the flow heads, not the regression head: "
                              "model.motion_readout must be flow_fit (or flow_fit_planar) too")
+        loss = self.loss
+        if not (loss.spherical or loss.euclidean or loss.range_alignment or loss.transformation_residual
+                or loss.flow_supervision):
+            raise ValueError("every loss term is off (loss.spherical, euclidean, range_alignment, "
+                             "transformation_residual, flow_supervision): nothing would train")
+        if loss.flow_supervision and len(loss.flow_head_weights) < len(self.model.flow_stages):
+            raise ValueError(f"loss.flow_head_weights has {len(loss.flow_head_weights)} weight(s) for "
+                             f"{len(self.model.flow_stages)} flow heads (model.flow_stages)")
         return self
 
     def to_dict(self) -> dict:
