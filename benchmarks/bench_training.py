@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from harness import REPO, machine_line
+from selfvoxelo.evaluation.report import format_figure
 
 TOWNS = {"00": "urban", "01": "suburban", "02": "mixed", "03": "urban"}  # 00-02 train, 03 test
 SEED, FRAMES = 100, 1000
@@ -53,8 +54,7 @@ def main() -> None:
     print("| method | t_rel % | r_rel deg/100m | segments |\n|---|---|---|---|")
     for method, r in results.items():
         m = r["sequences"]["03"]
-        t_rel, r_rel = ("-" if v is None else f"{v:.2f}" for v in (m["t_rel"], m["r_rel"]))  # null: no segment
-        print(f"| {method} | {t_rel} | {r_rel} | {m['segments']} |")
+        print(f"| {method} | {format_figure(m['t_rel'], 2)} | {format_figure(m['r_rel'], 2)} | {m['segments']} |")
 
 
 if __name__ == "__main__":

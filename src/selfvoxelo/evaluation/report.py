@@ -77,7 +77,8 @@ def score_directories(gt_dir: str | Path, est_dir: str | Path, sequences: list[s
     return scores
 
 
-def _fmt(value: float, digits: int = 4) -> str:
+def format_figure(value: float | None, digits: int = 4) -> str:
+    """A table cell: "-" for a figure that could not be computed (None, as JSON has it, or NaN)."""
     return "-" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
 
 
@@ -86,9 +87,9 @@ def format_table(metrics: dict) -> str:
     header = f"{'seq':>6} {'frames':>7} {'t_rel %':>9} {'r_rel deg/100m':>15} {'segments':>9} {'ATE m':>9} {'RPE m':>8} {'RPE deg':>8}"
     lines = [header, "-" * len(header)]
     for name, m in metrics["sequences"].items():
-        lines.append(f"{name:>6} {m['frames']:>7d} {_fmt(m['t_rel']):>9} {_fmt(m['r_rel']):>15} {m['segments']:>9d} "
-                     f"{_fmt(m['ate'], 3):>9} {_fmt(m['rpe_m']):>8} {_fmt(m['rpe_deg']):>8}")
+        lines.append(f"{name:>6} {m['frames']:>7d} {format_figure(m['t_rel']):>9} {format_figure(m['r_rel']):>15} {m['segments']:>9d} "
+                     f"{format_figure(m['ate'], 3):>9} {format_figure(m['rpe_m']):>8} {format_figure(m['rpe_deg']):>8}")
     a = metrics["all"]
     lines.append("-" * len(header))
-    lines.append(f"{'all':>6} {'':>7} {_fmt(a['t_rel']):>9} {_fmt(a['r_rel']):>15} {a['segments']:>9d}")
+    lines.append(f"{'all':>6} {'':>7} {format_figure(a['t_rel']):>9} {format_figure(a['r_rel']):>15} {a['segments']:>9d}")
     return "\n".join(lines)

@@ -16,6 +16,7 @@ from .. import atomic
 from ..datasets import open_dataset
 from ..evaluation import SEGMENT_LENGTHS
 from ..evaluation.plots import LIDAR_PLANE, plot_errors_by_length, plot_trajectories
+from ..evaluation.report import format_figure
 from .method import make_method
 from .pipeline import OdometryPipeline, parse_frames
 from .results import file_stem, timing as timing_json, write_results
@@ -76,10 +77,6 @@ def _method_json(runs: MethodRuns) -> dict:
     return {"sequences": seqs, "all": pooled, "timing": runs.timing}
 
 
-def _cell(value) -> str:
-    return "-" if value is None or not np.isfinite(value) else f"{value:.2f}"
-
-
 def format_benchmark(results: dict, sequences: list[str]) -> str:
     """Markdown: the accuracy table in the layout of the paper's Table 1, then the runtime table."""
     lines = ["## Accuracy (KITTI metric: t_rel %, r_rel deg/100 m over 100-800 m segments)", ""]
@@ -90,11 +87,11 @@ def format_benchmark(results: dict, sequences: list[str]) -> str:
         for s in sequences:
             m = r["sequences"].get(s)
             t, rr = (m["t_rel"], m["r_rel"]) if m and m["segments"] else (None, None)
-            cells += [_cell(t), _cell(rr)]
+            cells += [format_figure(t, 2), format_figure(rr, 2)]
             if t is not None:
                 t_all.append(t)
                 r_all.append(rr)
-        avg = (_cell(np.mean(t_all)), _cell(np.mean(r_all))) if t_all else ("-", "-")
+        avg = (format_figure(np.mean(t_all), 2), format_figure(np.mean(r_all), 2)) if t_all else ("-", "-")
         lines.append(f"| {method} | " + " | ".join(cells) + f" | {avg[0]} | {avg[1]} |")
     lines += ["", "avg: mean of the sequences' figures, as the paper's table; results.json `all` pools every segment (devkit stats.txt).", ""]
     lines += ["## Runtime per frame (ms; median of the per-frame totals, mean of each stage)", ""]

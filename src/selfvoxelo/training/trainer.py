@@ -285,20 +285,16 @@ class Trainer:
                 if state["elapsed_s"] >= budget_s:
                     log.info("time budget of %.1f min reached at step %d", self.minutes, state["step"])
                     break
-        except BaseException:
-            if logger:
-                logger.close()  # what was logged stays readable, TensorBoard's events included
-            raise
         finally:
             bar.close()
             stop.restore()
+            if logger:  # also when the run fails: what was logged stays readable, TensorBoard's events included
+                logger.close()
         interrupted = stop.requested
         if interrupted:
             log.warning("interrupted at step %d; saving %s (continue with --resume)", state["step"], self.last_path)
         if self.dist.is_main:
             self._save(self.last_path, model, optimizer, scheduler, state)
-            if logger:
-                logger.close()
         if not interrupted:
             self._validate(state, model, optimizer, scheduler, why="end of training")
         self.dist.barrier()
