@@ -62,7 +62,7 @@ def config_file(tmp_path, workers=0):
 
 def losses(run: Path) -> list[dict]:
     with open(run / "log.csv") as f:
-        return [{k: float(v) for k, v in row.items() if k in ("step", "total", "sr", "ra", "tr", "fs")} for row in csv.DictReader(f)]
+        return [{k: float(v) for k, v in row.items() if k in ("step", "total", "sr", "ra", "tr", "fs", "s_alpha", "s_beta")} for row in csv.DictReader(f)]
 
 
 def assert_same_curve(a: list[dict], b: list[dict]) -> None:
@@ -96,6 +96,9 @@ def test_resume_gives_the_same_loss_curve(kitti_copy, tmp_path, monkeypatch):
     a, b = losses(tmp_path / "straight"), losses(tmp_path / "resumed")
     assert [r["step"] for r in b] == [1, 2, 3, 4]
     assert_same_curve(a, b)
+    # the uncertainty weights are logged: s starts at 0 and the optimiser moves it
+    assert a[0]["s_alpha"] == a[0]["s_beta"] == 0.0
+    assert a[-1]["s_alpha"] != 0.0 and a[-1]["s_beta"] != 0.0
     for name in ("last.pt", "best.pt"):
         assert (tmp_path / "resumed" / "checkpoints" / name).is_file()
     assert (tmp_path / "resumed" / "config.yaml").read_text().startswith("name: test-small")

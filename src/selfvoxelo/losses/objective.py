@@ -43,8 +43,9 @@ class SelfSupervisedLoss(nn.Module):
         self.u_beta = UncertaintyWeight()   # rotation residual
 
     def forward(self, pairs: list[PairInputs], flows: list | None = None) -> dict[str, torch.Tensor]:
-        """Loss terms averaged over the pairs, their weighted sum under "total", and the rectified
-        motions (R*, t*) under "rectified_rotation" / "rectified_translation" (detached)."""
+        """Loss terms averaged over the pairs, their weighted sum under "total", the rectified motions
+        (R*, t*) under "rectified_rotation" / "rectified_translation" and the uncertainty weights
+        under "s_alpha" / "s_beta" (all detached)."""
         cfg = self.config
         terms: dict[str, list[torch.Tensor]] = {}
         R_stars, t_stars = [], []
@@ -82,4 +83,6 @@ class SelfSupervisedLoss(nn.Module):
                                                    cfg.flow_head_weights, self.u_alpha)
         weight = {"sr": cfg.w_sr, "eu": cfg.w_sr, "ra": cfg.w_ra, "tr": cfg.w_tr, "fs": cfg.w_fs}
         out["total"] = sum(weight[k] * v for k, v in out.items() if k in weight)
+        # cloned: a detached parameter shares its storage, and the optimiser steps before the log reads it
+        out["s_alpha"], out["s_beta"] = self.u_alpha.s.detach().clone(), self.u_beta.s.detach().clone()
         return out

@@ -37,6 +37,9 @@ from .sampler import ResumableSampler
 from .validation import Validator
 
 LOSS_TERMS = ("total", "sr", "eu", "ra", "tr", "fs")
+# The learnt uncertainty weights s of u(l) = exp(-s) l + s: logged because their equilibrium,
+# s = log l, is far off, and how far they got in a run sets how strongly each residual pulls.
+WEIGHT_TERMS = ("s_alpha", "s_beta")
 # Non-finite gradients in a row after which a run stops: one such step is skipped (an SVD's
 # near-equal singular values can make one), this many means the run has diverged.
 NONFINITE_LIMIT = 10
@@ -262,7 +265,7 @@ class Trainer:
                         bar.total = self.max_steps
                     pairs_per_s = self.train_cfg.batch_size * self.dist.world_size / max(now - tick, 1e-9)
                     tick = now
-                    logged = [k for k in LOSS_TERMS if k in losses]  # one copy to the host, not one per term
+                    logged = [k for k in (*LOSS_TERMS, *WEIGHT_TERMS) if k in losses]  # one copy to the host
                     values = dict(zip(logged, torch.stack([losses[k].detach().float() for k in logged]).tolist()))
                     if logger:
                         logger.add(state, scheduler.get_last_lr()[0], values, pairs_per_s)
@@ -350,7 +353,7 @@ class StopRequest:
 class TrainingLog:
     """log.csv (one row per step) and TensorBoard scalars; a resumed run drops rows past its step."""
 
-    COLUMNS = ("step", "epoch", "lr", *LOSS_TERMS, "pairs_per_s", "elapsed_s")
+    COLUMNS = ("step", "epoch", "lr", *LOSS_TERMS, *WEIGHT_TERMS, "pairs_per_s", "elapsed_s")
 
     def __init__(self, out: Path, resume_step: int):
         self.path = out / "log.csv"
@@ -379,7 +382,7 @@ class TrainingLog:
         self.writer.writerow(row)
         self.file.flush()
         for k, v in values.items():
-            self.tensorboard.add_scalar(f"loss/{k}", v, state["step"])
+            self.tensorboard.add_scalar(f"{'uncertainty' if k in WEIGHT_TERMS else 'loss'}/{k}", v, state["step"])
         self.tensorboard.add_scalar("train/lr", lr, state["step"])
         self.tensorboard.add_scalar("train/pairs_per_s", pairs_per_s, state["step"])
 
