@@ -27,6 +27,7 @@ from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import inverse_pose  # noqa: E402
 from selfvoxelo.model.checkpoint import load_model  # noqa: E402
+from selfvoxelo.model.flow import occupied_cells  # noqa: E402
 from selfvoxelo.model.flow_fit import planar_fit  # noqa: E402
 from selfvoxelo.model.network import ENCODER_STRIDE, stack_pair  # noqa: E402
 from selfvoxelo.preprocess import voxelize_sweeps  # noqa: E402
@@ -37,10 +38,7 @@ STEEP = 0.7  # |n_z| below this: a steep surface
 def steep_share(curr, stride: int, H: int, W: int) -> torch.Tensor:
     """Per flow cell, in the flow head's order (sorted cell keys), the point-weighted share of the
     current sweep's voxels on steep surfaces."""
-    c = curr.coords.long()
-    jy = torch.div(c[:, 2] + stride // 2, stride, rounding_mode="floor").clamp_max(H - 1)
-    jx = torch.div(c[:, 3] + stride // 2, stride, rounding_mode="floor").clamp_max(W - 1)
-    cells, inverse = torch.unique((c[:, 0] * H + jy) * W + jx, sorted=True, return_inverse=True)
+    cells, inverse = occupied_cells(curr, stride, H, W)
     weight = curr.counts.double()
     steep = (curr.normals[:, 2].abs() < STEEP) & (curr.normals.norm(dim=1) > 0.5)
     total = weight.new_zeros(len(cells)).index_add_(0, inverse, weight)

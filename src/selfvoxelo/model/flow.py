@@ -26,6 +26,15 @@ class Flow(NamedTuple):
     flow: torch.Tensor         # [M, 3] predicted x_t - x_{t-1}, metres
 
 
+def occupied_cells(curr: VoxelBatch, stride: int, H: int, W: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The flow map cells (b * H + y) * W + x that the current sweep's voxels fall in, sorted, and
+    each voxel's index into them: the order in which a head returns its flows."""
+    c = curr.coords.long()
+    jy = torch.div(c[:, 2] + stride // 2, stride, rounding_mode="floor").clamp_max(H - 1)
+    jx = torch.div(c[:, 3] + stride // 2, stride, rounding_mode="floor").clamp_max(W - 1)
+    return torch.unique((c[:, 0] * H + jy) * W + jx, sorted=True, return_inverse=True)
+
+
 class FlowHead(nn.Module):
     def __init__(self, c_in: int, hidden: int):
         super().__init__()
@@ -35,11 +44,7 @@ class FlowHead(nn.Module):
     def forward(self, stage_map: torch.Tensor, curr: VoxelBatch, stride: int) -> Flow:
         flow_map = self.body(stage_map)                                            # [B, 3, H, W]
         H, W = flow_map.shape[2:]
-        c = curr.coords.long()
-        jy = torch.div(c[:, 2] + stride // 2, stride, rounding_mode="floor").clamp_max(H - 1)
-        jx = torch.div(c[:, 3] + stride // 2, stride, rounding_mode="floor").clamp_max(W - 1)
-        cell = (c[:, 0] * H + jy) * W + jx
-        cells, inverse = torch.unique(cell, sorted=True, return_inverse=True)
+        cells, inverse = occupied_cells(curr, stride, H, W)
         weight = curr.counts.to(curr.features.dtype)  # a voxel mean stands for `count` points
         z_sum = weight.new_zeros(cells.shape[0]).index_add_(0, inverse, weight * curr.points[:, 2])
         n_sum = weight.new_zeros(cells.shape[0]).index_add_(0, inverse, weight)
