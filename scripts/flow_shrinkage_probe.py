@@ -33,6 +33,12 @@ from selfvoxelo.model.network import ENCODER_STRIDE, stack_pair  # noqa: E402
 from selfvoxelo.preprocess import voxelize_sweeps  # noqa: E402
 
 STEEP = 0.7  # |n_z| below this: a steep surface
+# How each cell weighs in the refitted motion, from its steep share (each head then normalised).
+WEIGHTINGS = {
+    "uniform weights (shipped)": torch.ones_like,
+    "weights = steep share + 0.05": lambda share: share + 0.05,
+    "steep cells only (share >= 0.3)": lambda share: (share >= 0.3).double() + 1e-9,
+}
 
 
 def steep_share(curr, stride: int, H: int, W: int) -> torch.Tensor:
@@ -65,8 +71,7 @@ def main() -> None:
         if sequence.poses is None:
             raise SelfVoxeLOError(f"{args.data}: sequence {args.sequence} has no poses to compare with")
         cells = {"bare (steep share < 0.1)": [], "some structure (0.1-0.3)": [], "structure (>= 0.3)": []}
-        yaws = {"truth": [], "uniform weights (shipped)": [], "weights = steep share + 0.05": [],
-                "steep cells only (share >= 0.3)": []}
+        truth, yaws = [], {name: [] for name in WEIGHTINGS}
         with torch.no_grad():
             for k in np.linspace(0, len(sequence) - 2, args.pairs).astype(int):
                 motion = inverse_pose(sequence.poses[k + 1]) @ sequence.poses[k]  # x_t = R x_{t-1} + t
@@ -75,8 +80,8 @@ def main() -> None:
                 both = net.encode(stack_pair(prev, curr))
                 regressed = net.regress(both.bev[:1], both.bev[1:])
                 flows = net.flows(regressed, curr)
-                yaws["truth"].append(np.degrees(np.arctan2(motion[1, 0], motion[0, 0])))
-                sources, targets, shares, index = [], [], [], []
+                truth.append(np.degrees(np.arctan2(motion[1, 0], motion[0, 0])))
+                sources, targets, shares = [], [], []
                 for flow, s in zip(flows, net.flow_stages):
                     stride = ENCODER_STRIDE * 2 ** (s + 1)
                     H, W = regressed.stage_maps[s].shape[2:]
@@ -89,21 +94,14 @@ def main() -> None:
                     sources.append(centres - pred)
                     targets.append(centres)
                     shares.append(share)
-                    index.append(torch.full((len(share),), len(sources) - 1))
-                for name, weight in (("uniform weights (shipped)", None), ("weights = steep share + 0.05", 0.05),
-                                     ("steep cells only (share >= 0.3)", "only")):
-                    w = []
-                    for share in shares:  # every head the same total weight, as motion_from_flows
-                        if weight is None:
-                            raw = torch.ones_like(share)
-                        elif weight == "only":
-                            raw = (share >= 0.3).double() + 1e-9
-                        else:
-                            raw = share + weight
-                        w.append(raw / raw.sum() / len(shares))
-                    zeros = torch.zeros(sum(len(s) for s in shares), dtype=torch.long)
-                    Rf, _ = planar_fit(torch.cat(sources), torch.cat(targets), torch.cat(w), zeros, 1)
-                    yaws[name].append(float(np.degrees(torch.atan2(Rf[0, 1, 0], Rf[0, 0, 0]))))
+                sources, targets = torch.cat(sources), torch.cat(targets)
+                one_pair = torch.zeros(len(sources), dtype=torch.long)
+                for name, weighting in WEIGHTINGS.items():
+                    raw = [weighting(share) for share in shares]
+                    # every head the same total weight, as motion_from_flows gives them
+                    w = torch.cat([r / r.sum() / len(raw) for r in raw])
+                    Rf, _ = planar_fit(sources, targets, w, one_pair, 1)
+                    yaws[name].append(np.degrees(torch.atan2(Rf[0, 1, 0], Rf[0, 0, 0]).item()))
         print(f"{args.checkpoint.name} on sequence {args.sequence}, {args.pairs} consecutive pairs")
         print("| cells | share of cells | flow x slope | flow y slope | flow rms error m |\n|---|---|---|---|---|")
         n_all = sum(len(np.concatenate(v)) for v in cells.values())
@@ -112,7 +110,7 @@ def main() -> None:
             rms = np.sqrt(((a[:, :2] - a[:, 2:]) ** 2).sum(1).mean())
             print(f"| {name} | {len(a) / n_all:.2f} | {slope(a[:, 0], a[:, 2]):.3f} | {slope(a[:, 1], a[:, 3]):.3f} "
                   f"| {rms:.3f} |")
-        truth = np.array(yaws.pop("truth"))
+        truth = np.array(truth)
         print("\n| motion read with | yaw slope | yaw rms error deg |\n|---|---|---|")
         for name, values in yaws.items():
             values = np.array(values)
