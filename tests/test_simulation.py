@@ -16,7 +16,8 @@ from selfvoxelo.datasets import open_dataset
 from selfvoxelo.geometry import inverse_pose, se3_log
 from selfvoxelo.simulation import PROFILES, SensorConfig, SequenceSimulator, SimulationConfig
 from selfvoxelo.simulation.agents import AgentSet
-from selfvoxelo.simulation.materials import MOVING_LABELS, Label
+from selfvoxelo.simulation.block_layout import build_block
+from selfvoxelo.simulation.materials import MOVING_LABELS, Label, Material
 from selfvoxelo.simulation.profiles import DISTRICTS
 from selfvoxelo.simulation.route import build_route
 from selfvoxelo.simulation.tiles import HYSTERESIS, TileBuilder
@@ -283,6 +284,23 @@ def test_highway_has_little_beside_the_road():
         return np.isin(labels, GROUND_LABELS, invert=True).mean()
     highway, urban = structure_share("highway"), structure_share("urban")
     assert highway < 0.5 * urban
+
+
+def test_highway_verges_carry_marker_posts_every_50_m():
+    """Delineators, the white 1 m posts of German roads (KITTI's), stand along every highway block
+    side at the profile's spacing, and nowhere in a town or the countryside."""
+    def posts(profile):
+        sim = SequenceSimulator(7, 0, 10, SimulationConfig(profile=profile, sensor=COARSE))
+        block = build_block(sim.grid, 0, 0)
+        boxes = block.boxes
+        tall = (boxes["material"] == Material.SIGN) & np.isclose(boxes["height"], 1.05)
+        return np.stack([boxes["u"][tall], boxes["v"][tall]], axis=1), block.rect
+    points, (u0, u1, v0, v1) = posts("highway")
+    perimeter = 2 * (u1 - u0) + 2 * (v1 - v0)
+    assert abs(len(points) - perimeter / DISTRICTS["highway"].delineator_spacing) <= 4
+    gaps = np.sort(np.linalg.norm(points[:, None] - points[None], axis=2), axis=1)[:, 1]
+    assert np.median(gaps) == pytest.approx(50.0, abs=1e-6)
+    assert len(posts("urban")[0]) == 0 and len(posts("mixed")[0]) == 0
 
 
 def test_mixed_profile_changes_district_along_the_route():

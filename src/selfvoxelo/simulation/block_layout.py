@@ -365,13 +365,16 @@ class _BlockBuilder:
     def country_side(self, side: Side, k: int) -> None:
         rng, style = self.rng, self.style
         length = side.length
+        rail = None
         if rng.random() < style.guard_rail_probability:
-            n = rng.uniform(0.5, 1.2)
+            rail = n = rng.uniform(0.5, 1.2)
             a0, a1 = 2.0, length - 2.0
             self.strip(side, a0, a1, n, 0.45, 0.06, 0.32, "wall", Material.GUARD_RAIL)
             spacing = rng.uniform(2.0, 4.0)
             for a in np.arange(a0, a1, spacing):
                 self.box(side.point(a, n + 0.12), 0.0, 0.1, 0.16, 0.75, side.yaw, Material.GUARD_RAIL)
+        if style.delineator_spacing > 0:  # on the rail where there is one, else at the verge
+            self.delineators(side, 0.3 if rail is None else rail - 0.05)
         band = style.country_band
         for _ in range(rng.poisson(style.country_trees * length / 100.0)):
             self.tree(side.point(rng.uniform(0, length), rng.uniform(*band)), 0.0, scale=rng.uniform(1.0, 1.6))
@@ -399,6 +402,12 @@ class _BlockBuilder:
         if style.name == "highway" and rng.random() < 0.25:  # a few light poles near junctions
             for a in np.arange(rng.uniform(5, 30), min(300.0, length), rng.uniform(40, 60)):
                 self.lamp(side, a, 2.0, 0.0)
+
+    def delineators(self, side: Side, n: float) -> None:
+        """White marker posts, 1 m tall, at a fixed spacing along the verge (as on German rural roads and
+        highways): sparse, regular landmarks along a road that otherwise looks the same for kilometres."""
+        for a in np.arange(self.rng.uniform(0.0, self.style.delineator_spacing), side.length, self.style.delineator_spacing):
+            self.box(side.point(a, n), 0.0, 0.12, 0.1, 1.05, side.yaw, Material.SIGN)
 
     def _owned_segments(self):
         """The block's south and west line segments between the junctions (each has one owner):

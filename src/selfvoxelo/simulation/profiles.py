@@ -59,6 +59,7 @@ class DistrictStyle:
     country_band: Range  # metres from the road edge
     guard_rail_probability: float
     embankment: Range  # height of the ground beside the road (negative: a ditch)
+    delineator_spacing: float = 0.0  # m between the white marker posts along the verge (0: none)
 
 
 @dataclass(frozen=True)
@@ -147,8 +148,9 @@ DISTRICTS: dict[str, DistrictStyle] = {
         building_width=(0.0, 0.0), building_gap_probability=0.0, building_gap=(0.0, 0.0), setback=(0.0, 0.0),
         building_depth=(0.0, 0.0), floors=(0, 0), floor_height=3.0, facade_detail_probability=0.0,
         yard_boundary_probability=0.0, street_tree_probability=0.0, street_tree_spacing=(0.0, 0.0),
-        yard_trees=0.0, bushes=1.0, lamp_spacing=(0.0, 0.0), sign_probability=0.2, parked_car_occupancy=0.0,
-        country_trees=1.2, country_band=(12.0, 60.0), guard_rail_probability=0.7, embankment=(-1.5, 3.0)),
+        yard_trees=0.0, bushes=8.0, lamp_spacing=(0.0, 0.0), sign_probability=0.2, parked_car_occupancy=0.0,
+        country_trees=10.0, country_band=(4.0, 35.0), guard_rail_probability=0.7, embankment=(-1.5, 3.0),
+        delineator_spacing=50.0),
 }
 
 TOWN_DRIVING = DrivingStyle(
