@@ -261,23 +261,29 @@ class ScriptedMotions:
 
 def test_mapping_keeps_the_prediction_when_registration_is_not_trusted(kitti_sweeps, caplog):
     """A registration that lands far from the prediction (here: the truth, 0.8 m away from a wrong
-    guess) or that has too few inliers is not trusted: the frame keeps the network's motion, with a
-    warning, the map restarts there, and the next frames are refined again."""
+    guess) with no trusted motion before it to agree with, or that has too few inliers, is not
+    trusted: the frame keeps the network's motion, with a warning, the map restarts there, and the
+    next frames are refined again. Where the last frame's trusted motion agrees with the
+    registration (constant velocity), it vouches for it instead."""
     from selfvoxelo.odometry.mapping import NetworkWithMapping
 
     seq = open_dataset(kitti_sweeps, "07")
     truth = g.relative_poses(seq.poses)
-    wrong = truth.copy()
-    wrong[1, 0, 3] += 0.8
-    method = NetworkWithMapping(max_disagreement_m=0.5)
-    method.network = ScriptedMotions(list(wrong))
-    with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
-        result = OdometryPipeline(seq, method, progress=False).run()
-    motions = g.relative_poses(result.poses)
-    assert np.allclose(motions[1], wrong[1], atol=1e-5)  # kept (to rounding), not replaced by the registration
-    assert method.untrusted == 1 and "not trusted" in caplog.text
-    for k in (0, 2, 3):  # within the ground truth's own 1-2 cm here, far from the 0.8 m fault
-        assert np.linalg.norm(motions[k, :3, 3] - truth[k, :3, 3]) < 0.02, k
+    for wrong_frame in (0, 1):  # the first motion has no trusted one before it; the second has
+        wrong = truth.copy()
+        wrong[wrong_frame, 0, 3] += 0.8
+        method = NetworkWithMapping(max_disagreement_m=0.5)
+        method.network = ScriptedMotions(list(wrong))
+        with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
+            result = OdometryPipeline(seq, method, progress=False).run()
+        motions = g.relative_poses(result.poses)
+        if wrong_frame == 0:
+            assert np.allclose(motions[0], wrong[0], atol=1e-5)  # kept (to rounding), not replaced by the registration
+            assert method.untrusted == 1 and method.vouched == 0 and "not trusted" in caplog.text
+        else:
+            assert method.untrusted == 0 and method.vouched == 1
+        for k in (1, 2, 3) if wrong_frame == 0 else range(4):  # within the ground truth's own 1-2 cm here
+            assert np.linalg.norm(motions[k, :3, 3] - truth[k, :3, 3]) < 0.02, k
     starved = NetworkWithMapping(min_inliers=10**9)
     starved.network = ScriptedMotions(list(truth))
     OdometryPipeline(seq, starved, progress=False).run()

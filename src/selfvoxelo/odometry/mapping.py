@@ -7,9 +7,10 @@ map of the last keyframes, starting from the previous refined pose times that pr
 refined pose is the next prediction's origin. A sweep becomes a keyframe once the car has moved
 `keyframe_m` or turned `keyframe_deg` since the last one; voxels no keyframe has touched for
 `window` keyframes are dropped (small_gicp's LRU). A registration with too few inliers (a count,
-and a share of the sweep), or one that moved more than `max_disagreement_m` / `_deg` away from the
-prediction, is not trusted: the frame keeps the network's motion (logged) so one bad alignment
-cannot corrupt the trajectory, and the local map restarts from this sweep at that pose, so that the
+and a share of the sweep), or one that moved more than `max_disagreement_m` / `_deg` away from both
+the prediction and the last trusted frame's motion (constant velocity), is not trusted: the frame
+keeps the network's motion (logged) so one bad alignment cannot corrupt the trajectory, and the
+local map restarts from this sweep at that pose, so that the
 map and the trajectory agree again (registering to the old map would pull every later frame back
 by the same offset, and be refused each time). The map restarts the same way when the pipeline
 refuses a frame's motion (`correct`), and where the network has no motion because it could not
@@ -19,7 +20,9 @@ The bounds are wide (1.5 m, 8 deg) on purpose: the network is the weaker of the 
 tenths of a metre and up to several degrees on unseen streets, and a converged registration with
 most of the sweep as inliers is then right. Measured on 300 held-out simulated urban frames:
 with bounds of 0.5 m / 3 deg, 52 correct registrations were refused and the end point was 145 m
-off; with these, none were and it was 8 cm off.
+off; with these, none were and it was 8 cm off. Where the network is off by more than the bounds
+(a highway at twice the speeds it was trained on), the last motion vouches for a registration that
+agrees with it: two of the three estimates agree.
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ class NetworkWithMapping(OdometryMethod):
         self.max_disagreement_m = max_disagreement_m
         self.max_disagreement_deg = max_disagreement_deg
         self.untrusted = 0
+        self.vouched = 0  # registrations trusted on the last motion's word, not the network's
         self.reset()
 
     def settings(self) -> dict:
@@ -80,6 +84,7 @@ class NetworkWithMapping(OdometryMethod):
         self.pose = np.eye(4)          # refined pose of the last sweep in the map frame
         self._origin = np.eye(4)       # refined pose of the sweep before this one
         self._last_cloud = None        # the last sweep, downsampled (None where it failed before that)
+        self._last_trusted = None      # the last frame's motion where its registration was trusted
 
     def _new_map(self) -> None:
         self.local_map = small_gicp.GaussianVoxelMap(self.map_voxel)
@@ -119,27 +124,39 @@ class NetworkWithMapping(OdometryMethod):
             result = small_gicp.align(self.local_map, cloud, guess, max_correspondence_distance=self.max_correspondence_distance,
                                       num_threads=self.threads, max_iterations=self.max_iterations)
         refined = np.asarray(result.T_target_source)
-        disagreement = inverse_pose(guess) @ refined
-        step = float(translation_norm(disagreement))
-        turn = float(np.degrees(rotation_angle(disagreement[:3, :3])))
+        step, turn = self._disagreement(guess, refined)
         inliers = result.num_inliers / max(cloud.size(), 1)
-        if result.num_inliers < self.min_inliers or inliers < self.min_inlier_ratio or step > self.max_disagreement_m \
-                or turn > self.max_disagreement_deg or not np.all(np.isfinite(refined)):
+        converged = result.num_inliers >= self.min_inliers and inliers >= self.min_inlier_ratio \
+            and bool(np.all(np.isfinite(refined)))
+        agrees = step <= self.max_disagreement_m and turn <= self.max_disagreement_deg
+        if converged and not agrees and self._last_trusted is not None:
+            by_last = self._disagreement(self.pose @ self._last_trusted, refined)
+            agrees = by_last[0] <= self.max_disagreement_m and by_last[1] <= self.max_disagreement_deg
+            self.vouched += int(agrees)
+        if not (converged and agrees):
             log.warning("net+mapping: registration not trusted (%d inliers, %.0f%% of the sweep; %.2f m / %.2f deg from "
                         "the prediction); keeping the network's motion", result.num_inliers, 100 * inliers, step, turn)
             self.untrusted += 1
             refined = guess
             self._new_map()
         motion = inverse_pose(self.pose) @ refined
+        self._last_trusted = motion if converged and agrees else None
         self.pose = refined
         with timer.stage("mapping"):
             self._maybe_insert(cloud, refined)
         return motion
 
+    @staticmethod
+    def _disagreement(guess: np.ndarray, refined: np.ndarray) -> tuple[float, float]:
+        """(metres, degrees) between two poses of the same sweep."""
+        delta = inverse_pose(guess) @ refined
+        return float(translation_norm(delta)), float(np.degrees(rotation_angle(delta[:3, :3])))
+
     def correct(self, motion: np.ndarray) -> None:
         # The pipeline replaced this frame's motion: re-anchor on it. If register got as far as this
         # sweep's cloud, it may have put it in the map at the refused pose: restart the map from it.
         self.pose = self._origin @ motion
+        self._last_trusted = None
         if self._last_cloud is not None:
             self._new_map()
             self._maybe_insert(self._last_cloud, self.pose)
