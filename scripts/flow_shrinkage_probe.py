@@ -13,7 +13,6 @@ motion with weights that favour such cells. Reads the ground truth: a diagnosis,
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -23,7 +22,6 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
-from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import inverse_pose  # noqa: E402
 from selfvoxelo.model.checkpoint import load_model  # noqa: E402
@@ -31,6 +29,7 @@ from selfvoxelo.model.flow import occupied_cells  # noqa: E402
 from selfvoxelo.model.flow_fit import planar_fit  # noqa: E402
 from selfvoxelo.model.network import ENCODER_STRIDE, stack_pair  # noqa: E402
 from selfvoxelo.preprocess import voxelize_sweeps  # noqa: E402
+from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
 
 STEEP = 0.7  # |n_z| below this: a steep surface
 # How each cell weighs in the refitted motion, from its steep share (each head then normalised).
@@ -58,18 +57,14 @@ def slope(pred: np.ndarray, true: np.ndarray) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, required=True)
-    parser.add_argument("--sequence", default="03")
+    parser = probe_parser(__doc__, "03")
     parser.add_argument("--checkpoint", type=Path, default=REPO / "models" / "selfvoxelo-small-sim.pt")
     parser.add_argument("--pairs", type=int, default=200)
     args = parser.parse_args()
     torch.set_num_threads(2)
     try:
         net = load_model(args.checkpoint).eval()
-        sequence = open_dataset(args.data, args.sequence)
-        if sequence.poses is None:
-            raise SelfVoxeLOError(f"{args.data}: sequence {args.sequence} has no poses to compare with")
+        sequence = sequence_with_poses(args.data, args.sequence)
         cells = {"bare (steep share < 0.1)": [], "some structure (0.1-0.3)": [], "structure (>= 0.3)": []}
         truth, yaws = [], {name: [] for name in WEIGHTINGS}
         with torch.no_grad():

@@ -12,7 +12,6 @@ the translation found against the true one. Reads the ground truth: a diagnosis,
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -24,11 +23,11 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
 from selfvoxelo.config import load_config  # noqa: E402
-from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import inverse_pose  # noqa: E402
 from selfvoxelo.losses.transformation_residual import icp_residual  # noqa: E402
 from selfvoxelo.preprocess import preprocess_sweep  # noqa: E402
+from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
 
 
 def downsampled(points: np.ndarray, voxel: float = 0.25):
@@ -58,9 +57,7 @@ def translations(prev: np.ndarray, curr: np.ndarray, capped, uncapped) -> dict[s
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, required=True)
-    parser.add_argument("--sequence", default="05")
+    parser = probe_parser(__doc__, "05")
     parser.add_argument("--config", default="small")
     parser.add_argument("--pairs", type=int, default=15)
     args = parser.parse_args()
@@ -68,9 +65,7 @@ def main() -> None:
     try:
         capped = load_config(args.config)
         uncapped = capped.model_copy(update={"preprocess": capped.preprocess.model_copy(update={"max_voxels": 10**7})})
-        sequence = open_dataset(args.data, args.sequence)
-        if sequence.poses is None:
-            raise SelfVoxeLOError(f"{args.data}: sequence {args.sequence} has no poses to compare with")
+        sequence = sequence_with_poses(args.data, args.sequence)
         rows: dict[str, list[float]] = {}
         truth = []
         for k in np.linspace(0, len(sequence) - 2, args.pairs).astype(int):

@@ -13,7 +13,6 @@ targets back.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -24,11 +23,11 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
 from selfvoxelo.config import load_config  # noqa: E402
-from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import inverse_pose  # noqa: E402
 from selfvoxelo.losses.transformation_residual import icp_residual  # noqa: E402
 from selfvoxelo.preprocess import preprocess_sweep  # noqa: E402
+from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
 
 GROUND_NZ = 0.8  # |n_z| above this counts as ground
 
@@ -51,9 +50,7 @@ def target_errors(sequence, config, skip: int, start_share: float, no_ground: bo
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, required=True)
-    parser.add_argument("--sequence", default="05")
+    parser = probe_parser(__doc__, "05")
     parser.add_argument("--config", default="small")
     parser.add_argument("--skip", type=int, nargs="+", default=[1, 2], help="frames between the sweeps of a pair")
     parser.add_argument("--start", type=float, nargs="+", default=[0.0, 0.5], help="share of the true translation to start from")
@@ -63,9 +60,7 @@ def main() -> None:
     torch.set_num_threads(2)
     try:
         config = load_config(args.config)
-        sequence = open_dataset(args.data, args.sequence)
-        if sequence.poses is None:
-            raise SelfVoxeLOError(f"{args.data}: sequence {args.sequence} has no poses to compare with")
+        sequence = sequence_with_poses(args.data, args.sequence)
         print(f"sequence {args.sequence}, {args.pairs} pairs, {config.loss.icp_iterations} steps, matches within "
               f"{config.loss.icp_max_distance} m{', ground left out' if args.no_ground else ''}")
         print("| pair | start (share of truth) | true |t| m | target |t| m | target error m (median, max) |\n|---|---|---|---|---|")

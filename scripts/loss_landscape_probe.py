@@ -12,7 +12,6 @@ truth: a diagnosis, not part of training.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -23,7 +22,6 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
 from selfvoxelo.config import load_config  # noqa: E402
-from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import inverse_pose  # noqa: E402
 from selfvoxelo.geometry.torch_ops import transform_points  # noqa: E402
@@ -31,6 +29,7 @@ from selfvoxelo.losses.correspondence import nearest_neighbors  # noqa: E402
 from selfvoxelo.losses.spherical_reprojection import euclidean_loss, spherical_reprojection_loss  # noqa: E402
 from selfvoxelo.losses.transformation_residual import icp_residual, rectified_motion  # noqa: E402
 from selfvoxelo.preprocess import preprocess_sweep  # noqa: E402
+from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
 
 SCALES = np.round(np.arange(0.0, 1.41, 0.1), 2)
 
@@ -61,9 +60,7 @@ def landscape(prev: torch.Tensor, curr: torch.Tensor, normals: torch.Tensor, tru
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, required=True)
-    parser.add_argument("--sequence", default="03")
+    parser = probe_parser(__doc__, "03")
     parser.add_argument("--config", default="small")
     parser.add_argument("--min-yaw", type=float, default=0.5, help="deg: the pairs that turn at least this much")
     parser.add_argument("--pairs", type=int, default=20)
@@ -71,9 +68,7 @@ def main() -> None:
     torch.set_num_threads(2)
     try:
         config = load_config(args.config)
-        sequence = open_dataset(args.data, args.sequence)
-        if sequence.poses is None:
-            raise SelfVoxeLOError(f"{args.data}: sequence {args.sequence} has no poses to compare with")
+        sequence = sequence_with_poses(args.data, args.sequence)
         truths = [inverse_pose(sequence.poses[k + 1]) @ sequence.poses[k] for k in range(len(sequence) - 1)]
         turning = [k for k, T in enumerate(truths) if abs(np.degrees(yaw_of(T[:3, :3]))) >= args.min_yaw]
         if not turning:

@@ -75,6 +75,7 @@ class NetworkWithMapping(OdometryMethod):
             "max_iterations": self.max_iterations,
             "min_inliers": self.min_inliers, "min_inlier_ratio": self.min_inlier_ratio,
             "max_disagreement_m": self.max_disagreement_m, "max_disagreement_deg": self.max_disagreement_deg,
+            "trusted_within_bounds_of": "the prediction or the last trusted motion",
             "threads": self.threads,
         }
 
