@@ -23,7 +23,7 @@ sys.path.insert(0, str(REPO / "src"))
 
 from selfvoxelo.config import load_config  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
-from selfvoxelo.geometry import inverse_pose  # noqa: E402
+from selfvoxelo.geometry import inverse_pose, so3_exp  # noqa: E402
 from selfvoxelo.geometry.torch_ops import transform_points  # noqa: E402
 from selfvoxelo.losses.correspondence import nearest_neighbors  # noqa: E402
 from selfvoxelo.losses.spherical_reprojection import euclidean_loss, spherical_reprojection_loss  # noqa: E402
@@ -38,18 +38,13 @@ def yaw_of(R: np.ndarray) -> float:
     return float(np.arctan2(R[1, 0], R[0, 0]))
 
 
-def rot_z(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def landscape(prev: torch.Tensor, curr: torch.Tensor, normals: torch.Tensor, truth: np.ndarray, cfg) -> np.ndarray:
     """[len(SCALES), 3]: L_sr, L_eu and the ICP target's yaw / the true yaw, at each yaw scale."""
     yaw = yaw_of(truth[:3, :3])
     t = torch.tensor(truth[:3, 3], dtype=torch.float32)
     rows = []
     for s in SCALES:
-        R = torch.tensor(rot_z((s - 1.0) * yaw) @ truth[:3, :3], dtype=torch.float32)
+        R = torch.tensor(so3_exp(np.array([0.0, 0.0, (s - 1.0) * yaw])) @ truth[:3, :3], dtype=torch.float32)
         moved = transform_points(R, t, prev)
         match = nearest_neighbors(curr, moved)
         residual = icp_residual(moved, curr, normals, iterations=cfg.icp_iterations, max_distance=cfg.icp_max_distance)

@@ -129,10 +129,9 @@ class NetworkWithMapping(OdometryMethod):
         inliers = result.num_inliers / max(cloud.size(), 1)
         converged = result.num_inliers >= self.min_inliers and inliers >= self.min_inlier_ratio \
             and bool(np.all(np.isfinite(refined)))
-        agrees = step <= self.max_disagreement_m and turn <= self.max_disagreement_deg
+        agrees = self._within_bounds(step, turn)
         if converged and not agrees and self._last_trusted is not None:
-            by_last = self._disagreement(self.pose @ self._last_trusted, refined)
-            agrees = by_last[0] <= self.max_disagreement_m and by_last[1] <= self.max_disagreement_deg
+            agrees = self._within_bounds(*self._disagreement(self.pose @ self._last_trusted, refined))
             self.vouched += int(agrees)
         if not (converged and agrees):
             log.warning("net+mapping: registration not trusted (%d inliers, %.0f%% of the sweep; %.2f m / %.2f deg from "
@@ -146,6 +145,9 @@ class NetworkWithMapping(OdometryMethod):
         with timer.stage("mapping"):
             self._maybe_insert(cloud, refined)
         return motion
+
+    def _within_bounds(self, step: float, turn: float) -> bool:
+        return step <= self.max_disagreement_m and turn <= self.max_disagreement_deg
 
     @staticmethod
     def _disagreement(guess: np.ndarray, refined: np.ndarray) -> tuple[float, float]:
