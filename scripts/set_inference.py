@@ -1,10 +1,11 @@
 """Set what a checkpoint's odometry does with its weights, which are not touched: the motion it
 reads (`model.motion_readout`: the regression head's, or the rigid fit, 6-DoF or planar, to the
-flow heads), how many passes it makes over each pair (`model.refine_passes`) and the dtype of
-the encoder's levels 1-3 (`model.encoder_dtype`).
+flow heads), how many passes it makes over each pair (`model.refine_passes`), the dtype of
+the encoder's levels 1-3 (`model.encoder_dtype`) and which of its weights it reads
+(`model.inference_weights`: the moving average training kept with `train.ema_decay`, or the last).
 
     PYTHONPATH=src python scripts/set_inference.py CHECKPOINT [--readout {regression,flow_fit,flow_fit_planar}]
-        [--refine-passes N] [--encoder-dtype {float32,bfloat16}]
+        [--refine-passes N] [--encoder-dtype {float32,bfloat16}] [--weights {average,last}]
 """
 
 from __future__ import annotations
@@ -25,10 +26,11 @@ if __name__ == "__main__":
     parser.add_argument("--readout", dest="motion_readout", choices=["regression", "flow_fit", "flow_fit_planar"])
     parser.add_argument("--refine-passes", type=int)
     parser.add_argument("--encoder-dtype", choices=["float32", "bfloat16"])
+    parser.add_argument("--weights", dest="inference_weights", choices=["average", "last"])
     args = parser.parse_args()
     keys = {k: v for k, v in vars(args).items() if k != "checkpoint" and v is not None}
     if not keys:
-        parser.error("name --readout, --refine-passes or --encoder-dtype")
+        parser.error("name --readout, --refine-passes, --encoder-dtype or --weights")
     try:
         set_inference(args.checkpoint, **keys)
     except SelfVoxeLOError as error:

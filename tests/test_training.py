@@ -17,8 +17,10 @@ import torch
 from conftest import REPO, shared_path
 from selfvoxelo.config import load_config
 from selfvoxelo.errors import ConfigError, DataError, SelfVoxeLOError
+from selfvoxelo.model.checkpoint import load_checkpoint, load_model, set_inference
 from selfvoxelo.training import Trainer
 from selfvoxelo.training import trainer as trainer_module
+from selfvoxelo.training.weight_average import WeightAverage
 
 TEST_CONFIG = """\
 base: small
@@ -29,6 +31,7 @@ train:
   validate_every: 0
   workers: {workers}
   validation_frames: 5
+  ema_decay: {ema_decay}
 """
 
 
@@ -54,9 +57,9 @@ def without_poses(root: Path, dest: Path) -> Path:
     return dest
 
 
-def config_file(tmp_path, workers=0):
+def config_file(tmp_path, workers=0, ema_decay=0.0):
     path = tmp_path / "test-small.yaml"
-    path.write_text(TEST_CONFIG.format(workers=workers))
+    path.write_text(TEST_CONFIG.format(workers=workers, ema_decay=ema_decay))
     return load_config(path)
 
 
@@ -75,7 +78,7 @@ def assert_same_curve(a: list[dict], b: list[dict]) -> None:
 
 
 def test_resume_gives_the_same_loss_curve(kitti_copy, tmp_path, monkeypatch):
-    config = config_file(tmp_path, workers=1)
+    config = config_file(tmp_path, workers=1, ema_decay=0.9)
     straight = Trainer(config, kitti_copy, ["00"], tmp_path / "straight", max_steps=4, progress=False).run()
     assert straight.steps == 4 and not straight.interrupted
 
@@ -101,6 +104,18 @@ def test_resume_gives_the_same_loss_curve(kitti_copy, tmp_path, monkeypatch):
     assert a[-1]["s_alpha"] != 0.0 and a[-1]["s_beta"] != 0.0
     for name in ("last.pt", "best.pt"):
         assert (tmp_path / "resumed" / "checkpoints" / name).is_file()
+    # the moving average of the weights resumes too, and odometry reads it unless told otherwise
+    states = [load_checkpoint(tmp_path / run / "checkpoints" / "last.pt") for run in ("straight", "resumed")]
+    assert states[1]["average"]["updates"] == 4
+    for key, value in states[0]["average"]["weights"].items():
+        torch.testing.assert_close(states[1]["average"]["weights"][key], value, rtol=1e-5, atol=1e-7)
+    last = tmp_path / "straight" / "checkpoints" / "last.pt"
+    read = load_model(last).state_dict()
+    averaged = [k for k, v in states[0]["average"]["weights"].items()
+                if v.is_floating_point() and not torch.equal(v, states[0]["model"][k])]
+    assert averaged and all(torch.equal(read[k], states[0]["average"]["weights"][k]) for k in averaged)
+    set_inference(last, inference_weights="last")
+    assert all(torch.equal(load_model(last).state_dict()[k], states[0]["model"][k]) for k in averaged)
     assert (tmp_path / "resumed" / "config.yaml").read_text().startswith("name: test-small")
     assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "resumed" / "tb").iterdir())
 
@@ -401,3 +416,22 @@ def test_augmentation_keeps_the_pair_rigid_and_reverses_about_half():
         assert found[1, 3] == pytest.approx(0.1 if yaw > 0 else -0.1, abs=1e-4)
         mirrored += bool(yaw < 0)
     assert 70 < mirrored < 130
+
+
+def test_the_weight_average_follows_a_step_change_geometrically():
+    """After a weight jumps from 1 to 0, an average with decay d holds d^k after k updates (once past
+    its warm-up, whose decay (1 + n) / (10 + n) after n updates is below 0.5 until n = 8)."""
+    net = torch.nn.BatchNorm1d(1)
+    average = WeightAverage(net, decay=0.5)
+    for _ in range(20):  # past the warm-up; the weight is still its initial 1
+        average.update(net)
+    with torch.no_grad():
+        net.weight.fill_(0.0)
+        net.num_batches_tracked.fill_(7)
+    for k in range(1, 4):
+        average.update(net)
+        assert float(average.average["weight"]) == pytest.approx(0.5 ** k)
+    assert int(average.average["num_batches_tracked"]) == 7  # integer buffers are copied
+    with average.swapped_into(net):
+        assert float(net.weight.detach()) == pytest.approx(0.125)
+    assert float(net.weight.detach()) == 0.0

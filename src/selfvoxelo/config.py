@@ -92,6 +92,10 @@ class ModelConfig(Section):
         "~10x faster on CPUs with AMX and on recent GPUs, features rounded to 8 mantissa bits with float32 sums "
         "(level 0, which reads the points' coordinates, and everything after the encoder stay float32; training "
         "is float32 either way)")
+    inference_weights: Literal["average", "last"] = Field(
+        "average", description="the weights odometry reads from a checkpoint: the moving average that training "
+        "keeps when train.ema_decay is set ('average'; the last step's weights where a checkpoint has none), or "
+        "the last step's")
 
     @model_validator(mode="after")
     def _flow_stages_exist(self):
@@ -164,6 +168,9 @@ class TrainConfig(Section):
     point_dropout: float = Field(0.1, ge=0.0, lt=1.0, description="share of points dropped per sweep")
     reverse_pairs: float = Field(0.5, ge=0.0, le=1.0, description="share of pairs fed as (t, t - gap): without "
                                  "them every pair moves forwards and a net can learn the usual speed of a street")
+    ema_decay: float = Field(0.0, ge=0.0, lt=1.0, description="decay of a moving average of the weights kept "
+                             "beside them (not in the paper; 0: none). Checkpoints store it, odometry and "
+                             "validation read it (model.inference_weights)")
     workers: int = Field(1, ge=0, description="DataLoader workers doing the CPU preprocessing")
     checkpoint_every: int = Field(100, ge=1, description="steps between last.pt writes")
     validate_every: int = Field(500, ge=0, description="steps between validations (also at each epoch end)")

@@ -1,7 +1,8 @@
 """Checkpoints: the model's weights with the full config that built them and the code version.
 
 A checkpoint is a dict {"config": plain dict, "code_version": str, "model": state dict} to which
-training adds "optimizer", "scheduler", "step" and whatever else it needs. Writes are atomic.
+training adds "optimizer", "scheduler", "step" and whatever else it needs, and "average" (the moving
+average of the weights) when `train.ema_decay` is set. Writes are atomic.
 """
 
 from __future__ import annotations
@@ -67,19 +68,27 @@ def load_model(path: str | Path, config: Config | str | Path | None = None,
                               f"from config {wanted.name!r} in {summarise(differing)}")
         stored = wanted
     model = SelfVoxeLONet(stored).to(device)
-    model.load_state_dict(state["model"])
+    model.load_state_dict(inference_weights(state, stored))
     return model
 
 
+def inference_weights(state: dict, config: Config) -> dict:
+    """The state dict odometry reads: the moving average where the checkpoint has one and the config
+    asks for it (`model.inference_weights`), the last step's weights otherwise."""
+    if config.model.inference_weights == "average" and "average" in state:
+        return state["average"]["weights"]
+    return state["model"]
+
+
 # Read at inference only: a checkpoint's weights serve any of their values.
-INFERENCE_ONLY = {"model": {"motion_readout", "refine_passes", "encoder_dtype"}}
+INFERENCE_ONLY = {"model": {"motion_readout", "refine_passes", "encoder_dtype", "inference_weights"}}
 
 
 def set_inference(path: str | Path, **keys) -> None:
     """Rewrite (atomically) the inference-only `model` keys a checkpoint's stored config names
-    (`motion_readout`, `refine_passes`, `encoder_dtype`): its weights serve any of their values, so a
-    model trained before the flow-fit readout can use it, and a shipped one can take more passes or
-    encode in bfloat16."""
+    (`motion_readout`, `refine_passes`, `encoder_dtype`, `inference_weights`): its weights serve any
+    of their values, so a model trained before the flow-fit readout can use it, and a shipped one can
+    take more passes, encode in bfloat16 or read its last step's weights instead of their average."""
     unknown = set(keys) - INFERENCE_ONLY["model"]
     if unknown:
         raise ConfigError(f"{path}: {', '.join(sorted(unknown))} is not read at inference only; retrain instead")

@@ -10,6 +10,7 @@ DistributedDataParallel (NCCL on GPUs, gloo on CPUs); rank 0 alone writes.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 import os
@@ -35,6 +36,7 @@ from .objective_module import SelfSupervisedModel
 from .pairs import SweepPairs, open_training_sequences
 from .sampler import ResumableSampler
 from .validation import Validator
+from .weight_average import WeightAverage
 
 LOSS_TERMS = ("total", "sr", "eu", "ra", "tr", "fs")
 # The learnt uncertainty weights s of u(l) = exp(-s) l + s: logged because their equilibrium,
@@ -132,6 +134,7 @@ class Trainer:
         loss = SelfSupervisedLoss(self.config.loss).to(self.device)
         model = SelfSupervisedModel(net, loss)
         wrapped = model
+        self.average = WeightAverage(net, self.train_cfg.ema_decay) if self.train_cfg.ema_decay else None
         if self.dist.active:
             ids = [self.device.index] if self.device.type == "cuda" else None
             wrapped = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids, find_unused_parameters=True)
@@ -173,10 +176,11 @@ class Trainer:
     # ---- checkpoints ---------------------------------------------------------------------------
 
     def _save(self, path: Path, model, optimizer, scheduler, state: dict) -> None:
+        extra = {"average": self.average.state_dict()} if self.average else {}
         try:
             save_checkpoint(path, model.net, loss=model.loss.state_dict(), optimizer=optimizer.state_dict(),
                             scheduler=scheduler.state_dict(), training=state,
-                            rng={"torch": torch.get_rng_state()})
+                            rng={"torch": torch.get_rng_state()}, **extra)
         except OSError as error:
             raise SelfVoxeLOError(f"{path}: could not save the checkpoint ({error.strerror or error}); "
                                   f"the previous one is intact") from None
@@ -191,6 +195,10 @@ class Trainer:
                               f"from config {self.config.name!r} in {summarise(differing)}")
         model.net.load_state_dict(state["model"])
         model.loss.load_state_dict(state["loss"])
+        if self.average and "average" in state:
+            self.average.load_state_dict(state["average"])
+        elif self.average:  # a run begun without one averages from here on
+            self.average = WeightAverage(model.net, self.train_cfg.ema_decay)
         if len(state["optimizer"]["param_groups"]) != len(optimizer.param_groups):
             raise ConfigError(f"{self.last_path}: written by an older selfvoxelo whose optimiser had "
                               f"{len(state['optimizer']['param_groups'])} parameter group(s); start a new run")
@@ -237,6 +245,8 @@ class Trainer:
                     # is the same on every rank (DDP averaged the gradients), so all skip together.
                     if torch.isfinite(norm):
                         optimizer.step()
+                        if self.average:
+                            self.average.update(model.net)
                         nonfinite = 0
                     else:
                         nonfinite += 1
@@ -319,7 +329,8 @@ class Trainer:
             self._save(self.best_path, model, optimizer, scheduler, state)
         else:
             model.eval()
-            score, summary = self.validator.score(model)
+            with self.average.swapped_into(model.net) if self.average else contextlib.nullcontext():
+                score, summary = self.validator.score(model)
             model.train()
             log.info("validation (%s) on %s: %s", why, self.validator.name, summary)
             if state["best_score"] is None or score < state["best_score"]:
