@@ -186,6 +186,12 @@ def test_validation_without_ground_truth_scores_the_loss(kitti_copy, tmp_path):
         score, summary = Validator(no_poses, "00", config, torch.device("cpu")).score(model)
         _, with_truth = Validator(kitti_copy, "00", config, torch.device("cpu")).score(model)
     assert math.isfinite(score) and summary.startswith("self-supervised loss") and "no ground truth" in summary
+    # the score does not follow the learnt uncertainty weights, which fall as training goes on
+    with torch.no_grad():
+        model.loss.u_alpha.s.fill_(-3.0)
+        model.loss.u_beta.s.fill_(-5.0)
+        moved_weights, _ = Validator(no_poses, "00", config, torch.device("cpu")).score(model)
+    assert moved_weights == pytest.approx(score, rel=1e-6)
     assert with_truth.startswith("per-frame translation error")  # 5 frames: too short for 100 m segments
 
 
@@ -305,7 +311,7 @@ def test_cli_unknown_config_is_one_line(kitti_copy, tmp_path):
 
 def test_two_gloo_ranks_hold_identical_weights(kitti_copy, tmp_path):
     config = tmp_path / "test-small.yaml"
-    config.write_text(TEST_CONFIG.format(workers=0))
+    config.write_text(TEST_CONFIG.format(workers=0, ema_decay=0.9))
     worker = Path(__file__).with_name("ddp_worker.py")
     env = {**os.environ, "PYTHONPATH": str(REPO / "src"), "OMP_NUM_THREADS": "1"}
     out = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",
