@@ -2,6 +2,8 @@
 simulated pairs); the ICP residual recovers the truth; gradients are finite; L_ra lowers the
 confidence of a moving car's points."""
 
+import math
+
 import numpy as np
 import pytest
 import small_gicp
@@ -244,3 +246,17 @@ def test_brute_force_neighbours_of_the_cuda_path_match_the_tree(kitti_pair, monk
     d_brute = (p0 - p1[brute_index]).norm(dim=1)[brute_found]
     assert torch.allclose(d_tree, d_brute, atol=1e-6)  # a tie may pick another row at the same distance
     assert float((tree_index == brute_index)[tree_found].double().mean()) > 0.999
+
+
+def test_the_rotation_lever_weighs_a_yaw_error_by_the_displacement_it_makes():
+    """With lever L, a yaw error theta costs what it moves two orthogonal points at L metres in the
+    horizontal plane: each by the chord 2 L sin(theta / 2)."""
+    theta, lever = math.radians(0.06), 20.0
+    R_pred = torch.tensor([[math.cos(theta), -math.sin(theta), 0.0], [math.sin(theta), math.cos(theta), 0.0],
+                           [0.0, 0.0, 1.0]], dtype=torch.float64)
+    eye, t = torch.eye(3, dtype=torch.float64), torch.zeros(3, dtype=torch.float64)
+    paper = transformation_residual_loss(R_pred, t, eye, t, UncertaintyWeight(), UncertaintyWeight())
+    levered = transformation_residual_loss(R_pred, t, eye, t, UncertaintyWeight(), UncertaintyWeight(), lever)
+    chord = 2 * lever * math.sin(theta / 2)
+    assert float(levered) == pytest.approx(2 * chord**2, rel=1e-9)
+    assert float(levered) == pytest.approx(lever**2 * float(paper), rel=1e-9)

@@ -130,6 +130,10 @@ class LossConfig(Section):
                                           "large errors would set alpha and mute the translation residual")
     gamma: float = Field(0.05, description="weight of -log M in L_ra")
     epsilon: float = Field(0.1, description="added to normalised ICP weights (paper Eq. 8)")
+    rotation_lever_m: float = Field(0.0, ge=0.0, description="L_tr's rotation residual as the displacement it makes "
+                                    "at this many metres, L^2 |R* - R|_F^2 (not in the paper; 0: the paper's "
+                                    "|R* - R|_F^2, in which a 0.06 deg yaw error is 2e-6 against 1e-2 for a 10 cm "
+                                    "translation error, so a heading bias that ICP sees hardly pulls)")
     icp_iterations: int = Field(6, description="Gauss-Newton steps of the ICP residual ('a few')")
     icp_max_distance: float = Field(1.5, description="metres; farther ICP matches are left out (a young network "
                                                       "is off by about a metre on skip-one pairs)")

@@ -74,7 +74,8 @@ class SelfSupervisedLoss(nn.Module):
                 t_stars.append(t_star)
                 if cfg.transformation_residual:
                     terms.setdefault("tr", []).append(transformation_residual_loss(
-                        pair.rotation, pair.translation, R_star, t_star, self.u_alpha, self.u_beta))
+                        pair.rotation, pair.translation, R_star, t_star, self.u_alpha, self.u_beta,
+                        cfg.rotation_lever_m))
         out = {name: torch.stack(values).mean() for name, values in terms.items()}
         if R_stars:
             out["rectified_rotation"], out["rectified_translation"] = torch.stack(R_stars), torch.stack(t_stars)

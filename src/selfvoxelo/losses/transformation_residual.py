@@ -76,8 +76,13 @@ def rectified_motion(R_pred: torch.Tensor, t_pred: torch.Tensor, residual: IcpRe
 
 
 def transformation_residual_loss(R_pred: torch.Tensor, t_pred: torch.Tensor, R_star: torch.Tensor, t_star: torch.Tensor,
-                                 u_alpha: UncertaintyWeight, u_beta: UncertaintyWeight) -> torch.Tensor:
-    """u_alpha(|t* - t_pred|^2) + u_beta(|R* - R_pred|_F^2), batched over leading dimensions and averaged."""
+                                 u_alpha: UncertaintyWeight, u_beta: UncertaintyWeight,
+                                 rotation_lever_m: float = 0.0) -> torch.Tensor:
+    """u_alpha(|t* - t_pred|^2) + u_beta(|R* - R_pred|_F^2), batched over leading dimensions and averaged;
+    with a lever L > 0 the rotation residual is L^2 |R* - R_pred|_F^2, the squared displacement the
+    rotation error makes at L metres (summed over the axes)."""
     translation = (t_star - t_pred).square().sum(dim=-1).mean()
     rotation = (R_star - R_pred).square().sum(dim=(-2, -1)).mean()
+    if rotation_lever_m:
+        rotation = rotation * rotation_lever_m**2
     return u_alpha(translation) + u_beta(rotation)
