@@ -1,7 +1,7 @@
 """Can a net be judged without ground truth by how much point-to-plane ICP would correct it?
 
 For each estimated trajectory (a benchmark's `runs/net/SEQ/SEQ.txt`), every `--every`-th frame's
-motion moves the previous sweep's voxel means onto the current sweep's, L_tr's Gauss-Newton ICP
+motion moves the previous sweep's voxel means (in `small`'s grid) onto the current sweep's, L_tr's Gauss-Newton ICP
 (no confidences, 10 steps) finds the correction (dR, dt) that remains, and the correction's mean
 displacement of the moved points, mean |dR p + dt - p|, is that frame's disagreement in metres, and
 the yaw of dR its heading correction. It prints each trajectory's median disagreement and mean
@@ -78,6 +78,8 @@ def main() -> None:
     for name, median, bias, t_rel in sorted(rows, key=lambda r: r[3]):
         print(f"| {name} | {100 * median:.2f} | {bias:+.4f} | {t_rel:.2f} |")
     t_rels = [r[3] for r in rows]
+    if len(rows) < 3:
+        return
     print(f"\nrank correlation with t_rel: disagreement {spearman([r[1] for r in rows], t_rels):.2f}, "
           f"size of the heading correction {spearman([abs(r[2]) for r in rows], t_rels):.2f}")
 

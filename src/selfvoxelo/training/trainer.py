@@ -4,8 +4,9 @@ opened with `ground_truth=False`; only validation, on a held-out sequence, may s
 RUN/ holds `config.yaml`, `checkpoints/{last,best}.pt` (atomic: write, then rename), `log.csv` and
 TensorBoard events under `tb/`. `resume=True` continues from last.pt with the model, optimiser,
 scheduler, loss weights, data position and step (and the weights' moving average, with
-`train.ema_decay`), so on the CPU the loss curve is the same as an uninterrupted run. Under `torchrun` each rank trains on its own shard of pairs with
-DistributedDataParallel (NCCL on GPUs, gloo on CPUs); rank 0 alone writes.
+`train.ema_decay`), so on the CPU the loss curve is the same as an uninterrupted run. Under
+`torchrun` each rank trains on its own shard of pairs with DistributedDataParallel (NCCL on GPUs,
+gloo on CPUs); rank 0 alone writes.
 """
 
 from __future__ import annotations
