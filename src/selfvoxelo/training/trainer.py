@@ -135,7 +135,6 @@ class Trainer:
         loss = SelfSupervisedLoss(self.config.loss).to(self.device)
         model = SelfSupervisedModel(net, loss)
         wrapped = model
-        self.average = WeightAverage(net, self.train_cfg.ema_decay) if self.train_cfg.ema_decay else None
         if self.dist.active:
             ids = [self.device.index] if self.device.type == "cuda" else None
             wrapped = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids, find_unused_parameters=True)
@@ -174,6 +173,16 @@ class Trainer:
                                            num_workers=cfg.workers, collate_fn=CollatePairs(self.config.preprocess),
                                            worker_init_fn=worker_init, persistent_workers=False)
 
+    def _weight_average(self, net) -> WeightAverage | None:
+        """The weights' moving average (`train.ema_decay`) as the resumed checkpoint left it; a run
+        begun without one averages from the weights it has now."""
+        if not self.train_cfg.ema_decay:
+            return None
+        average = WeightAverage(net, self.train_cfg.ema_decay)
+        if self.resume_state is not None and "average" in self.resume_state:
+            average.load_state_dict(self.resume_state["average"])
+        return average
+
     # ---- checkpoints ---------------------------------------------------------------------------
 
     def _save(self, path: Path, model, optimizer, scheduler, state: dict) -> None:
@@ -196,10 +205,6 @@ class Trainer:
                               f"from config {self.config.name!r} in {summarise(differing)}")
         model.net.load_state_dict(state["model"])
         model.loss.load_state_dict(state["loss"])
-        if self.average and "average" in state:
-            self.average.load_state_dict(state["average"])
-        elif self.average:  # a run begun without one averages from here on
-            self.average = WeightAverage(model.net, self.train_cfg.ema_decay)
         if len(state["optimizer"]["param_groups"]) != len(optimizer.param_groups):
             raise ConfigError(f"{self.last_path}: written by an older selfvoxelo whose optimiser had "
                               f"{len(state['optimizer']['param_groups'])} parameter group(s); start a new run")
@@ -218,6 +223,7 @@ class Trainer:
             state = self._restore(model, optimizer, scheduler)
             if state["step"] >= self.max_steps:
                 log.info("training already reached %d steps", state["step"])
+        self.average = self._weight_average(model.net)
         if self.dist.is_main:
             self.out.mkdir(parents=True, exist_ok=True)
             atomic.write_text(self.out / "config.yaml", self.config.to_yaml())

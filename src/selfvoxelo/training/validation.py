@@ -19,6 +19,7 @@ from ..odometry.network import NetworkOdometry
 from ..odometry.pipeline import OdometryPipeline
 from ..odometry.results import score as score_result
 from ..preprocess import voxelize_sweeps
+from .objective_module import SelfSupervisedModel
 
 
 class Validator:
@@ -44,7 +45,7 @@ class Validator:
 
     def _loss(self, model, pairs: int = 20) -> float:
         fixed = SelfSupervisedLoss(self.config.loss).to(self.device)  # s = 0: u(l) = l
-        scored = type(model)(model.net, fixed)
+        scored = SelfSupervisedModel(model.net, fixed)
         values = []
         for t in np.linspace(1, len(self.frames) - 1, num=min(pairs, len(self.frames) - 1)).astype(int):
             prev = voxelize_sweeps([self.sequence[int(t) - 1]], self.config.preprocess, self.device)
