@@ -1,10 +1,8 @@
 """Can a net be judged without ground truth by how much point-to-plane ICP would correct it?
 
 For each estimated trajectory (a benchmark's `runs/net/SEQ/SEQ.txt`), every `--every`-th frame's
-motion moves the previous sweep's voxel means (in `small`'s grid) onto the current sweep's, L_tr's Gauss-Newton ICP
-(no confidences, 10 steps) finds the correction (dR, dt) that remains, and the correction's mean
-displacement of the moved points, mean |dR p + dt - p|, is that frame's disagreement in metres, and
-the yaw of dR its heading correction. It prints each trajectory's median disagreement and mean
+motion is scored by `evaluation/icp_agreement.py` in `small`'s voxel grid: the mean displacement of
+ICP's remaining correction (that frame's disagreement in metres) and its yaw. It prints each trajectory's median disagreement and mean
 heading correction (a bias, which accumulates into drift) beside its t_rel (read from the run's
 metrics.json, the only thing here that came from the ground truth), and the rank correlations of
 the disagreement and of the bias's size with t_rel over the trajectories.
@@ -19,7 +17,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import torch
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "scripts"))
@@ -29,22 +26,10 @@ from probe_inputs import probe_parser  # noqa: E402
 from selfvoxelo.config import load_config  # noqa: E402
 from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
+from selfvoxelo.evaluation.icp_agreement import icp_correction  # noqa: E402
 from selfvoxelo.geometry import camera_to_lidar  # noqa: E402
 from selfvoxelo.geometry.pose_files import read_kitti_poses  # noqa: E402
-from selfvoxelo.geometry.torch_ops import transform_points  # noqa: E402
-from selfvoxelo.losses.transformation_residual import icp_residual  # noqa: E402
 from selfvoxelo.preprocess import voxelize_sweeps  # noqa: E402
-
-
-def disagreement(prev, curr, motion: np.ndarray) -> tuple[float, float]:
-    """Mean displacement (m) of ICP's remaining correction of the previous voxel means moved by the
-    pose-graph `motion` (inv(T_{t-1}) T_t, so the points move by its inverse), and its yaw (deg)."""
-    to_curr = torch.as_tensor(np.linalg.inv(motion), dtype=torch.float32)
-    moved = transform_points(to_curr[:3, :3], to_curr[:3, 3], prev.points)
-    residual = icp_residual(moved, curr.points, curr.normals, iterations=10, max_distance=1.5)
-    corrected = moved.double() @ residual.rotation.double().T + residual.translation.double()
-    yaw = torch.atan2(residual.rotation[1, 0], residual.rotation[0, 0])
-    return float((corrected - moved.double()).norm(dim=1).mean()), float(torch.rad2deg(yaw))
 
 
 def spearman(a, b) -> float:
@@ -68,8 +53,9 @@ def main() -> None:
             if len(poses) != len(sequence):
                 raise SelfVoxeLOError(f"{path}: {len(poses)} poses, the sequence has {len(sequence)} sweeps")
             t_rel = json.loads((path.parent / "metrics.json").read_text())["sequences"][sequence.name]["t_rel"]
-            values = np.array([disagreement(sweeps[f - 1], sweeps[f], np.linalg.inv(poses[f - 1]) @ poses[f])
-                               for f in frames])
+            corrections = [icp_correction(sweeps[f - 1].points, sweeps[f].points, sweeps[f].normals,
+                                          np.linalg.inv(poses[f - 1]) @ poses[f]) for f in frames]
+            values = np.array([(c.displacement_m, c.yaw_deg) for c in corrections])
             rows.append((str(path), float(np.median(values[:, 0])), float(np.mean(values[:, 1])), t_rel))
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")

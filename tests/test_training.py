@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -35,19 +36,23 @@ train:
 """
 
 
-@pytest.fixture(scope="module")
-def kitti_copy(tmp_path_factory):
-    """KITTI 00 (11 real sweeps) in a fresh root we may delete poses from."""
-    source = shared_path("kitti_sweeps")
-    root = tmp_path_factory.mktemp("kitti")
+def linked_root(source: Path, root: Path, poses: bool = True) -> Path:
+    """Sequence 00 of the data root `source` in a fresh `root`, its sweeps linked, with or without its poses."""
     seq = root / "sequences" / "00"
     seq.mkdir(parents=True)
     (seq / "velodyne").symlink_to(source / "sequences" / "00" / "velodyne")
     for name in ("calib.txt", "times.txt"):
         shutil.copy(source / "sequences" / "00" / name, seq / name)
-    (root / "poses").mkdir()
-    shutil.copy(source / "poses" / "00.txt", root / "poses" / "00.txt")
+    if poses:
+        (root / "poses").mkdir()
+        shutil.copy(source / "poses" / "00.txt", root / "poses" / "00.txt")
     return root
+
+
+@pytest.fixture(scope="module")
+def kitti_copy(tmp_path_factory):
+    """KITTI 00 (11 real sweeps) in a fresh root we may delete poses from."""
+    return linked_root(shared_path("kitti_sweeps"), tmp_path_factory.mktemp("kitti"))
 
 
 def without_poses(root: Path, dest: Path) -> Path:
@@ -178,21 +183,90 @@ def test_validation_without_ground_truth_scores_the_loss(kitti_copy, tmp_path):
     from selfvoxelo.training.objective_module import SelfSupervisedModel
     from selfvoxelo.training.validation import Validator
     config = config_file(tmp_path)
-    config = config.model_copy(update={"loss": config.loss.model_copy(update={"motion": "flow_fit"})})
+    config = config.model_copy(update={"loss": config.loss.model_copy(update={"motion": "flow_fit"}),
+                                       "train": config.train.model_copy(update={"validation_score": "loss"})})
     no_poses = without_poses(kitti_copy, tmp_path / "no_poses")
     torch.manual_seed(0)
     model = SelfSupervisedModel(build_model(config), SelfSupervisedLoss(config.loss)).eval()
     with torch.no_grad():
         score, summary = Validator(no_poses, "00", config, torch.device("cpu")).score(model)
-        _, with_truth = Validator(kitti_copy, "00", config, torch.device("cpu")).score(model)
+        with_truth = Validator(kitti_copy, "00", config, torch.device("cpu"))
     assert math.isfinite(score) and summary.startswith("self-supervised loss") and "no ground truth" in summary
+    assert with_truth.sequence.poses is None  # the loss reads none even where they are
     # the score does not follow the learnt uncertainty weights, which fall as training goes on
     with torch.no_grad():
         model.loss.u_alpha.s.fill_(-3.0)
         model.loss.u_beta.s.fill_(-5.0)
         moved_weights, _ = Validator(no_poses, "00", config, torch.device("cpu")).score(model)
     assert moved_weights == pytest.approx(score, rel=1e-6)
-    assert with_truth.startswith("per-frame translation error")  # 5 frames: too short for 100 m segments
+
+
+def erred(motion, yaw_deg: float = 0.0, forward_m: float = 0.0):
+    """A pose-graph motion followed by an error: a further yaw and a step forward in the current sensor's frame."""
+    from selfvoxelo.geometry import make_pose
+    from selfvoxelo.geometry.rotations import so3_exp
+    return motion @ make_pose(so3_exp(np.array([0.0, 0.0, math.radians(yaw_deg)])), np.array([forward_m, 0.0, 0.0]))
+
+
+def test_icp_correction_is_the_estimates_error(sim_root):
+    from selfvoxelo.datasets import open_dataset
+    from selfvoxelo.evaluation.icp_agreement import icp_correction
+    from selfvoxelo.preprocess import voxelize_sweeps
+    # simulated: real KITTI sweeps are not deskewed, and there scan-to-scan ICP and the poses
+    # disagree by ~0.1 deg a frame (KITTI 00, frames 4-5: -0.12 deg, 13 cm)
+    sequence = open_dataset(sim_root, "00")
+    grid = load_config("small").preprocess
+    prev, curr = (voxelize_sweeps([sequence[t]], grid, "cpu") for t in (50, 51))
+    truth = np.linalg.inv(sequence.poses[50]) @ sequence.poses[51]
+    step = np.linalg.norm(truth[:3, 3])
+    exact = icp_correction(prev.points, curr.points, curr.normals, truth)
+    assert abs(exact.yaw_deg) < 0.05 and exact.displacement_m < 0.05 and np.linalg.norm(exact.translation) < 0.02
+    for yaw, forward in ((-0.5, 0.0), (0.5, 0.0), (0.0, 0.3)):
+        off = icp_correction(prev.points, curr.points, curr.normals, erred(truth, yaw, forward))
+        assert off.yaw_deg == pytest.approx(yaw, abs=0.05)
+        assert off.translation == pytest.approx((forward, 0.0, 0.0), abs=0.03)
+        assert off.step_m == pytest.approx(step, abs=0.03)  # ICP's reading of the step is the truth's
+        assert off.displacement_m > 5 * exact.displacement_m  # 0.5 deg moves a point 20 m out by 17 cm
+
+
+def test_validation_by_icp_drift_reads_no_poses_and_sees_a_bias(kitti_copy, sim_root, tmp_path, monkeypatch):
+    from selfvoxelo.datasets import open_dataset
+    from selfvoxelo.evaluation.icp_agreement import SEGMENT_M
+    from selfvoxelo.losses import SelfSupervisedLoss
+    from selfvoxelo.model import build_model
+    from selfvoxelo.odometry.network import NetworkOdometry
+    from selfvoxelo.training.objective_module import SelfSupervisedModel
+    from selfvoxelo.training.validation import Validator
+    config = config_file(tmp_path)
+    model = SelfSupervisedModel(build_model(config), SelfSupervisedLoss(config.loss)).eval()
+    with_truth = Validator(kitti_copy, "00", config, torch.device("cpu"))  # auto with poses: the KITTI metric
+    assert with_truth.kind == "t_rel"
+    assert with_truth.score(model)[1].startswith("per-frame translation error")  # 5 frames: too short for 100 m
+    # simulated (real sweeps are not deskewed: test_icp_correction_is_the_estimates_error), 4 pairs over 60 frames
+    no_poses = linked_root(sim_root, tmp_path / "no_poses", poses=False)
+    truth = open_dataset(sim_root, "00").poses
+    config = config.model_copy(update={"train": config.train.model_copy(update={"validation_frames": 60,
+                                                                                "validation_pairs": 4})})
+    validator = Validator(no_poses, "00", config, torch.device("cpu"))  # auto without: icp_drift
+    assert validator.kind == "icp_drift" and validator.sequence.poses is None
+    assert validator.pair_ends == [1, 20, 39, 59]
+    motions = [np.linalg.inv(truth[t - 1]) @ truth[t] for t in validator.pair_ends]
+    step = np.mean([np.linalg.norm(m[:3, 3]) for m in motions])
+
+    def score_with(yaw_deg: float = 0.0, forward_m: float = 0.0) -> tuple[float, str]:
+        # a net whose every motion is the truth followed by the same error
+        estimates = iter([erred(m, yaw_deg, forward_m) for m in motions])
+        monkeypatch.setattr(NetworkOdometry, "predict", lambda *args, **kwargs: next(estimates))
+        return validator.score(model)
+
+    exact, summary = score_with()
+    assert "no ground truth" in summary and exact < 5.0  # ICP's own noise, against ~100 % for the biases below
+    # |b| / d + h L / (2 d): a 0.3 deg heading bias makes ~40 m of lateral error over 450 m
+    assert score_with(yaw_deg=-0.3)[0] == pytest.approx(100 * math.radians(0.3) * SEGMENT_M / (2 * step), rel=0.15)
+    assert score_with(forward_m=-0.1)[0] == pytest.approx(100 * 0.1 / step, rel=0.15)
+    strict = config.model_copy(update={"train": config.train.model_copy(update={"validation_score": "t_rel"})})
+    with pytest.raises(ConfigError, match="t_rel needs the sequence's poses, and 00 has none"):
+        Validator(no_poses, "00", strict, torch.device("cpu"))
 
 
 def test_trained_net_runs_as_odometry_method(kitti_copy, tmp_path):

@@ -179,6 +179,14 @@ class TrainConfig(Section):
     checkpoint_every: int = Field(100, ge=1, description="steps between last.pt writes")
     validate_every: int = Field(500, ge=0, description="steps between validations (also at each epoch end)")
     validation_frames: int = Field(300, ge=2, description="frames of the held-out sequence scored")
+    validation_score: Literal["auto", "t_rel", "icp_drift", "loss"] = Field(
+        "auto", description="how validation ranks checkpoints (lower is better): t_rel, the KITTI metric "
+        "against the held-out sequence's poses; icp_drift, the drift over a 450 m segment that the mean "
+        "of point-to-plane ICP's corrections of the net's motions would make (no ground truth read); "
+        "loss, the self-supervised loss at fixed weights (no ground truth read); auto: t_rel where the "
+        "sequence has poses, else icp_drift")
+    validation_pairs: int = Field(48, ge=1, description="pairs scored by icp_drift and loss, evenly "
+                                  "spaced over validation_frames")
 
 
 class Config(Section):
