@@ -18,9 +18,14 @@ FIRST_PLAN = 40   # step of the first re-plan
 SAFETY = 0.98     # share of the remaining time planned: the budget check stops the run anyway
 
 
-def steps_that_fit(step: int, elapsed_s: float, per_step_s: float, budget_s: float, cap: int) -> int:
+def steps_that_fit(step: int, elapsed_s: float, per_step_s: float, budget_s: float, cap: int,
+                   validation_s: float = 0.0, validate_every: int = 0) -> int:
     """Total steps of a run at `step` after `elapsed_s` of its `budget_s`, at `per_step_s`: the steps
-    done and those the remaining time holds, at most `cap`, and at least one more."""
+    done and those the remaining time holds, at most `cap`, and at least one more. Validations of
+    `validation_s` every `validate_every` steps, and one at the end, take their share of the time."""
+    if validation_s and validate_every:
+        per_step_s += validation_s / validate_every
+        budget_s -= validation_s
     remaining = max(budget_s - elapsed_s, 0.0)
     return max(step + 1, min(cap, step + int(SAFETY * remaining / max(per_step_s, 1e-9))))
 

@@ -123,6 +123,7 @@ class Trainer:
         # --minutes without --max-steps: the schedule's length follows the measured rate (budget.py)
         self.fit_to_budget = bool(minutes and not max_steps)
         self.validator = Validator(data, validation, config, self.device) if validation else None
+        self.validating_s, self.last_validation_s = 0.0, None  # this process's time in validation
         if self.validator and self.validator.name in [seq.name for seq in self.pairs.sequences]:
             raise ConfigError(f"--val-sequence {validation}: sequence {self.validator.name} is also trained on; "
                               f"validation needs a held-out sequence")
@@ -150,20 +151,22 @@ class Trainer:
         return budget.one_cycle(optimizer, [cfg.lr, cfg.uncertainty_lr], total_steps,
                                 cfg.pct_start if pct_start is None else pct_start, at_step)
 
-    def _replan(self, state: dict, timed_from: tuple[int, float], budget_s: float) -> int:
-        """The run's new length from its own rate (all ranks agree on the shortest)."""
-        per_step = (state["elapsed_s"] - timed_from[1]) / (state["step"] - timed_from[0])
-        cap = self.train_cfg.max_steps
-        fit = budget.steps_that_fit(state["step"], state["elapsed_s"], per_step, budget_s, math.inf)
+    def _replan(self, state: dict, timed_from: tuple[int, float, float], budget_s: float, validation_s: float = 0.0) -> int:
+        """The run's new length from its own rate, validations left out of it (all ranks agree on the
+        shortest). A validation of `validation_s` is planned every validate_every steps and at the end."""
+        validated = self.validating_s - timed_from[2]
+        per_step = (state["elapsed_s"] - timed_from[1] - validated) / (state["step"] - timed_from[0])
+        cap, every = self.train_cfg.max_steps, self.train_cfg.validate_every
+        fit = budget.steps_that_fit(state["step"], state["elapsed_s"], per_step, budget_s, math.inf, validation_s, every)
         steps = torch.tensor([min(fit, cap)], device=self.device)
         if self.dist.active:
             torch.distributed.all_reduce(steps, op=torch.distributed.ReduceOp.MIN)
-        log.info("step %d: %.2f s a step, planning %d steps for %.1f min", state["step"], per_step, int(steps),
-                 budget_s / 60)
+        log.info("step %d: %.2f s a step%s, planning %d steps for %.1f min", state["step"], per_step,
+                 f" and {validation_s:.1f} s a validation" if validation_s else "", int(steps), budget_s / 60)
         if fit > cap:  # say so, or a user reads the plan as filling the budget
             log.warning("the budget would hold %d steps, but train.max_steps caps the run at %d (about %.0f min): "
                         "raise it in the config to use the whole budget", fit, cap,
-                        (state["elapsed_s"] + (cap - state["step"]) * per_step) / 60)
+                        (state["elapsed_s"] + (cap - state["step"]) * (per_step + validation_s / max(every, 1))) / 60)
         return int(steps)
 
     def _loader(self, sampler: ResumableSampler):
@@ -270,10 +273,17 @@ class Trainer:
                     now = time.perf_counter()
                     state["elapsed_s"] = now - start
                     if replan_at and state["step"] == first_step + budget.TIMED_FROM:
-                        timed_from = (state["step"], state["elapsed_s"])
+                        timed_from = (state["step"], state["elapsed_s"], self.validating_s)
                     if replan_at == state["step"]:
-                        self.max_steps = state["total_steps"] = self._replan(state, timed_from, budget_s)
                         plans_done = 1 if state["step"] == first_step + budget.FIRST_PLAN else 2
+                        validation_s = 0.0
+                        if plans_done == 2 and self.validator and self.train_cfg.validate_every:
+                            # the anneal's length is fixed now: leave room for the validations to come
+                            if self.last_validation_s is None:
+                                self._validate(state, model, optimizer, scheduler, why="end of warm-up")
+                                state["elapsed_s"] = time.perf_counter() - start
+                            validation_s = self.last_validation_s
+                        self.max_steps = state["total_steps"] = self._replan(state, timed_from, budget_s, validation_s)
                         # the second plan keeps the warm-up ending here, at the peak rate
                         pct = (state["step"] + 1) / self.max_steps if plans_done == 2 else None
                         scheduler = self._scheduler(optimizer, self.max_steps, state["step"], pct)
@@ -328,7 +338,14 @@ class Trainer:
             self._validate(state, model, optimizer, scheduler, why=f"step {state['step']}")
 
     def _validate(self, state, model, optimizer, scheduler, why: str) -> None:
-        """Score on the held-out sequence (rank 0) and keep best.pt; without one, best.pt follows last."""
+        """Score on the held-out sequence (rank 0) and keep best.pt; without one, best.pt follows last.
+        Timed on every rank (the others wait at the barrier), for the budget's plan."""
+        began = time.perf_counter()
+        self._validate_once(state, model, optimizer, scheduler, why)
+        self.last_validation_s = time.perf_counter() - began
+        self.validating_s += self.last_validation_s
+
+    def _validate_once(self, state, model, optimizer, scheduler, why: str) -> None:
         if not self.dist.is_main:
             self.dist.barrier()
             return
