@@ -168,6 +168,20 @@ def test_a_time_budget_capped_by_max_steps_says_so(kitti_copy, tmp_path, one_sec
     assert "the budget would hold 16 steps, but train.max_steps caps the run at 12" in caplog.text
 
 
+def test_a_time_budget_leaves_room_for_validations(kitti_copy, tmp_path, one_second_steps, caplog):
+    # A validation every 4 steps on a held-out copy of the sequence: one at the start times it, and
+    # the plan at the end of the warm-up leaves the validations to come their time.
+    config = config_file(tmp_path)
+    config = config.model_copy(update={"train": config.train.model_copy(update={"pct_start": 0.5, "validate_every": 4})})
+    root = shutil.copytree(kitti_copy, tmp_path / "two", symlinks=True)
+    shutil.copytree(root / "sequences" / "00", root / "sequences" / "01", symlinks=True)
+    with caplog.at_level("INFO", logger="selfvoxelo"):
+        Trainer(config, root, ["00"], tmp_path / "run", minutes=30 / 60, validation="1", progress=False).run()
+    # on this clock a validation takes 1 s (its two readings); the plan's arithmetic is test_budget's
+    assert "validation (start)" in caplog.text
+    assert "step 12: 1.18 s a step and 1.0 s a validation, planning 18 steps" in caplog.text
+
+
 def test_ground_truth_is_never_read(kitti_copy, tmp_path):
     config = config_file(tmp_path)
     with_poses = Trainer(config, kitti_copy, ["00"], tmp_path / "with", max_steps=3, progress=False)

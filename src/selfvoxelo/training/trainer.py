@@ -166,7 +166,7 @@ class Trainer:
         if fit > cap:  # say so, or a user reads the plan as filling the budget
             log.warning("the budget would hold %d steps, but train.max_steps caps the run at %d (about %.0f min): "
                         "raise it in the config to use the whole budget", fit, cap,
-                        (state["elapsed_s"] + (cap - state["step"]) * (per_step + validation_s / max(every, 1))) / 60)
+                        (state["elapsed_s"] + (cap - state["step"]) * (per_step + validation_s / (every or 1))) / 60)
         return int(steps)
 
     def _loader(self, sampler: ResumableSampler):
@@ -241,6 +241,8 @@ class Trainer:
         timed_from, plans_done, nonfinite = None, 0, 0
         replan_at = budget.next_plan(first_step, first_step, self.max_steps, self.train_cfg.pct_start, 0) \
             if self.fit_to_budget else None
+        if replan_at and self.validator and self.train_cfg.validate_every:
+            self._validate(state, model, optimizer, scheduler, why="start")  # timed for the plan
         model.train()
         try:
             while state["step"] < self.max_steps:
@@ -276,13 +278,8 @@ class Trainer:
                         timed_from = (state["step"], state["elapsed_s"], self.validating_s)
                     if replan_at == state["step"]:
                         plans_done = 1 if state["step"] == first_step + budget.FIRST_PLAN else 2
-                        validation_s = 0.0
-                        if plans_done == 2 and self.validator and self.train_cfg.validate_every:
-                            # the anneal's length is fixed now: leave room for the validations to come
-                            if self.last_validation_s is None:
-                                self._validate(state, model, optimizer, scheduler, why="end of warm-up")
-                                state["elapsed_s"] = time.perf_counter() - start
-                            validation_s = self.last_validation_s
+                        # the anneal's length is fixed now: leave room for the validations to come
+                        validation_s = (self.last_validation_s or 0.0) if plans_done == 2 else 0.0
                         self.max_steps = state["total_steps"] = self._replan(state, timed_from, budget_s, validation_s)
                         # the second plan keeps the warm-up ending here, at the peak rate
                         pct = (state["step"] + 1) / self.max_steps if plans_done == 2 else None
@@ -341,11 +338,11 @@ class Trainer:
         """Score on the held-out sequence (rank 0) and keep best.pt; without one, best.pt follows last.
         Timed on every rank (the others wait at the barrier), for the budget's plan."""
         began = time.perf_counter()
-        self._validate_once(state, model, optimizer, scheduler, why)
+        self._score_and_keep_best(state, model, optimizer, scheduler, why)
         self.last_validation_s = time.perf_counter() - began
         self.validating_s += self.last_validation_s
 
-    def _validate_once(self, state, model, optimizer, scheduler, why: str) -> None:
+    def _score_and_keep_best(self, state, model, optimizer, scheduler, why: str) -> None:
         if not self.dist.is_main:
             self.dist.barrier()
             return
