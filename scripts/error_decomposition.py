@@ -41,10 +41,10 @@ def yaw_of(motions: np.ndarray) -> np.ndarray:
     return np.arctan2(motions[:, 1, 0], motions[:, 0, 0])
 
 
-def with_true_yaw(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """The estimate's motions with their yaw replaced by the truth's (R = Rz(true) Rz(-est) R)."""
+def with_yaw(estimate: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """The estimate's motions with their yaw replaced by `yaw` (radians; R = Rz(yaw) Rz(-est) R)."""
     out = estimate.copy()
-    change = yaw_of(truth) - yaw_of(estimate)
+    change = yaw - yaw_of(estimate)
     correction = rotation_zyx(change, np.zeros_like(change), np.zeros_like(change))
     out[:, :3, :3] = correction @ estimate[:, :3, :3]
     return out
@@ -75,7 +75,7 @@ def main() -> None:
     true_translation[:, :3, 3] = truth[:, :3, 3]
     print("| motions | t_rel % | r_rel deg/100 m |\n|---|---|---|")
     for name, motions in [("as estimated", estimate), ("true rotation", true_rotation),
-                          ("true yaw", with_true_yaw(estimate, truth)), ("true translation", true_translation)]:
+                          ("true yaw", with_yaw(estimate, yaw_of(truth))), ("true translation", true_translation)]:
         scores = segment_errors(accumulate(truth), accumulate(motions)).summary()
         print(f"| {name} | {scores['t_rel']:.2f} | {scores['r_rel']:.2f} |")
 
