@@ -5,7 +5,7 @@ On the calibration town (`--calibrate`, opened without its poses) the checkpoint
 `--every`-th pair of the first `--frames`, point-to-plane ICP corrects each prediction
 (evaluation/icp_agreement.py), and least squares fits corrected yaw = k x net yaw + b. The estimate
 of `--sequence` (a benchmark's `runs/net/SEQ/SEQ.txt` from the same checkpoint) then has each
-motion's yaw replaced by k x yaw + b (and, as a second row, by yaw + the mean correction alone) and
+motion's yaw replaced by k x yaw + b (and, in further rows, by k x yaw, and by yaw + the mean correction) and
 is scored against the sequence's ground truth, beside the fit of the net's yaw against the truth
 there, which a perfect calibration would invert. A probe, not a method: the scoring reads the truth.
 
@@ -80,6 +80,7 @@ def main() -> None:
     yaw = yaw_of(estimate)
     print(f"| {sequence.name}'s motions | t_rel % | r_rel deg/100 m |\n|---|---|---|")
     for name, motions in [("as estimated", estimate), ("yaw calibrated, k x yaw + b", with_yaw(estimate, k * yaw + b)),
+                          ("the slope alone, k x yaw", with_yaw(estimate, k * yaw)),
                           ("yaw + the mean correction", with_yaw(estimate, yaw + offset)),
                           ("true yaw", with_yaw(estimate, yaw_of(truth)))]:
         scores = segment_errors(accumulate(truth), accumulate(motions)).summary()
