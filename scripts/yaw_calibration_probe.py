@@ -42,10 +42,7 @@ def icp_yaws(sequence, checkpoint: Path, frames: range) -> tuple[np.ndarray, np.
     timer = StageTimer()
     net, corrected = [], []
     for t in frames:
-        points_prev = sequence[t - 1]
-        bev_prev, prev = method.encode(points_prev, timer)
-        bev_curr, curr = method.encode(sequence[t], timer)
-        motion = method.predict((points_prev, bev_prev), bev_curr, timer, curr)
+        motion, prev, curr = method.pair_motion(sequence[t - 1], sequence[t], timer)
         correction = icp_correction(prev.points, curr.points, curr.normals, motion)
         net.append(float(yaw_of(motion[None])[0]))
         corrected.append(net[-1] - np.radians(correction.yaw_deg))  # corrected = motion inv(C); yaws about z add

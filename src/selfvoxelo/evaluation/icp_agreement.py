@@ -46,7 +46,7 @@ def icp_correction(prev_points: torch.Tensor, curr_points: torch.Tensor, curr_no
     moved = transform_points(to_curr[:3, :3], to_curr[:3, 3], prev_points)
     residual = icp_residual(moved, curr_points, curr_normals, iterations=ITERATIONS, max_distance=MAX_DISTANCE_M)
     src = moved.double()
-    corrected = src @ residual.rotation.double().T.contiguous() + residual.translation.double()
+    corrected = transform_points(residual.rotation.double(), residual.translation.double(), src)
     displacement = (corrected - src).norm(dim=1).mean()
     correction = np.eye(4)
     correction[:3, :3] = residual.rotation.cpu().numpy()  # one 4 x 4 to the host a pair

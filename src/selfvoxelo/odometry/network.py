@@ -99,6 +99,13 @@ class NetworkOdometry(OdometryMethod):
                                          encode=lambda points: self.encode(points, timer), read=read)
         return inverse_pose(make_pose(R, t))
 
+    def pair_motion(self, points_prev: np.ndarray, points_curr: np.ndarray, timer: StageTimer):
+        """(pose-graph motion, previous voxels, current voxels) of a standalone pair of sweeps, outside
+        the sequence this method registers; RegistrationFailed where a sweep has hardly any voxels."""
+        bev_prev, prev = self.encode(points_prev, timer)
+        bev_curr, curr = self.encode(points_curr, timer)
+        return self.predict((points_prev, bev_prev), bev_curr, timer, curr), prev, curr
+
     def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
         try:
             bev, batch = self.encode(points, timer)

@@ -76,13 +76,10 @@ class Validator:
         timer = StageTimer()
         corrections = []
         for t in self.pair_ends:
-            points_prev = self.sequence[t - 1]
             try:
-                bev_prev, prev = method.encode(points_prev, timer)
-                bev_curr, curr = method.encode(self.sequence[t], timer)
+                motion, prev, curr = method.pair_motion(self.sequence[t - 1], self.sequence[t], timer)
             except RegistrationFailed:  # a sweep with hardly any voxels in the grid says nothing
                 continue
-            motion = method.predict((points_prev, bev_prev), bev_curr, timer, curr)
             corrections.append(icp_correction(prev.points, curr.points, curr.normals, motion))
         if not corrections:
             return math.inf, f"no pair of {self.name} had enough voxels to score"
