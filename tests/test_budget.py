@@ -18,16 +18,22 @@ def test_the_plan_fills_the_remaining_time_at_the_measured_rate():
         40 + int(0.98 * 1710 / 1.8)
 
 
-def test_plans_come_early_then_at_the_end_of_the_warmup_then_never():
-    assert budget.next_plan(0, 0, 3000, 0.1, plans_done=0) == budget.FIRST_PLAN
-    assert budget.next_plan(40, 0, 2000, 0.1, plans_done=1) == 199
-    assert budget.next_plan(199, 0, 2100, 0.1, plans_done=2) is None
-    # a run resumed within the warm-up times its own steps; one resumed past it keeps its schedule
-    assert budget.next_plan(100, 100, 2000, 0.1, plans_done=0) == 140
-    assert budget.next_plan(500, 500, 2000, 0.1, plans_done=0) is None
-    # a schedule whose warm-up ends before the early plan is planned at its end alone
-    assert budget.next_plan(0, 0, 300, 0.1, plans_done=0) == 29
-    assert budget.next_plan(0, 0, 100, 0.1, plans_done=0) is None  # within the steps left out of the rate
+def test_plans_come_early_then_at_the_end_of_the_warmup_then_through_the_anneal():
+    # schedules of pct_start 0.1 peak at step 0.1 x total - 1
+    assert budget.next_plan(0, 0, 3000, 299.0, plans_done=0) == budget.FIRST_PLAN
+    assert budget.next_plan(40, 0, 2000, 199.0, plans_done=1) == 199
+    # a quarter, half and three quarters of the anneal from step 199 to the last, 2099
+    assert budget.next_plan(199, 0, 2100, 199.0, plans_done=2) == 674
+    assert budget.next_plan(674, 0, 2100, 199.0, plans_done=2) == 1149
+    assert budget.next_plan(1624, 0, 2100, 199.0, plans_done=2) is None
+    # a run resumed within the warm-up times its own steps; one resumed past it, at a sixth of
+    # the anneal, plans at the next quarter
+    assert budget.next_plan(100, 100, 2000, 199.0, plans_done=0) == 140
+    assert budget.next_plan(500, 500, 2000, 199.0, plans_done=0) == 649
+    # a schedule whose warm-up ends before the early plan is planned at its end, one that ends
+    # within the steps left out of the rate in its anneal
+    assert budget.next_plan(0, 0, 300, 29.0, plans_done=0) == 29
+    assert budget.next_plan(0, 0, 100, 9.0, plans_done=0) == 32
 
 
 def rates(total, pct, steps, start=None):
@@ -54,3 +60,16 @@ def test_a_rebuilt_schedule_continues_the_rate():
     assert longer[18] == pytest.approx(1.0, rel=1e-9) and max(longer) <= 1.0 + 1e-9
     assert all(b <= a + 1e-12 for a, b in zip(longer[18:], longer[19:]))
     assert longer[-1] < 1e-4
+
+
+@pytest.mark.parametrize("total", [150, 220])  # the machine sped up, or slowed down
+def test_a_plan_within_the_anneal_keeps_the_rate_and_fits_the_rest_to_the_new_length(total):
+    straight = rates(200, 0.1, 199)
+    share = budget.anneal_share(100, 200, 19.0)
+    replanned = rates(200, 0.1, total - 1, start=(100, total, budget.pct_keeping_rate(100, share, total)))
+    assert replanned[:100] == pytest.approx(straight[:100], rel=1e-9)
+    assert all(b < a for a, b in zip(replanned[99:], replanned[100:]))
+    assert replanned[-1] == pytest.approx(straight[-1], rel=1e-6)  # one-cycle's final rate, at the new end
+    # OneCycleLR needs pct_start >= 0, which bounds how far a late anneal can stretch
+    longest = budget.longest_keeping_rate(100, share)
+    assert budget.pct_keeping_rate(100, share, longest) >= 0 > budget.pct_keeping_rate(100, share, longest + 1)

@@ -158,6 +158,32 @@ def test_a_time_budget_replans_the_schedule_from_the_runs_own_rate(kitti_copy, t
     assert rates[-2] < 1e-3 * config.train.lr
 
 
+def test_a_machine_that_speeds_up_mid_run_gets_the_steps_its_budget_holds(kitti_copy, tmp_path, one_second_steps,
+                                                                         monkeypatch, caplog):
+    # The run of the first budget test, on a clock whose steps take half a second from 9 s on: the
+    # plan at the end of the warm-up (step 7, still 1 s a step) holds 16 steps; the plans within the
+    # anneal see the faster rate and give the run more, without a jump in the rate.
+    class SpeedingClock:
+        now = 0.0
+
+        def perf_counter(self):
+            self.now += 1.0 if self.now < 9 else 0.5
+            return self.now
+
+    monkeypatch.setattr(trainer_module, "time", SpeedingClock())
+    config = config_file(tmp_path)
+    config = config.model_copy(update={"train": config.train.model_copy(update={"pct_start": 0.5})})
+    with caplog.at_level("INFO", logger="selfvoxelo"):
+        summary = Trainer(config, kitti_copy, ["00"], tmp_path / "run", minutes=18 / 60, progress=False).run()
+    assert "step 7: 1.00 s a step, planning 16 steps" in caplog.text
+    assert "0.50 s a step" in caplog.text and summary.steps > 16
+    with open(tmp_path / "run" / "log.csv") as f:
+        rates = [float(row["lr"]) for row in csv.DictReader(f)]
+    # the schedule nearly ran out when the budget did (an epoch's start costs this clock a reading more)
+    assert max(rates) == pytest.approx(config.train.lr, rel=1e-6) and rates[-2] < 0.05 * config.train.lr
+    assert all(b <= a * (1 + 1e-9) for a, b in zip(rates[6:], rates[7:]))  # no jump up after the peak
+
+
 def test_a_time_budget_capped_by_max_steps_says_so(kitti_copy, tmp_path, one_second_steps, caplog):
     config = config_file(tmp_path)
     # The plan of the test above (16 steps at step 4), with a config that allows 12.
@@ -179,7 +205,7 @@ def test_a_time_budget_leaves_room_for_validations(kitti_copy, tmp_path, one_sec
         Trainer(config, root, ["00"], tmp_path / "run", minutes=30 / 60, validation="1", progress=False).run()
     # on this clock a validation takes 1 s (its two readings); the plan's arithmetic is test_budget's
     assert "validation (start)" in caplog.text
-    assert "step 12: 1.18 s a step and 1.0 s a validation, planning 18 steps" in caplog.text
+    assert "step 12: 1.25 s a step and 1.0 s a validation, planning 18 steps" in caplog.text
 
 
 def test_ground_truth_is_never_read(kitti_copy, tmp_path):

@@ -169,6 +169,23 @@ class Trainer:
                         (state["elapsed_s"] + (cap - state["step"]) * (per_step + validation_s / (every or 1))) / 60)
         return int(steps)
 
+    def _replanned(self, state: dict, timed_from: tuple[int, float, float], budget_s: float, optimizer, scheduler):
+        """The schedule re-planned to the budget at this step. Within the warm-up (the early plan) it
+        starts afresh on the new length; from the end of the warm-up on, the rate stays where it is
+        and the rest of the anneal takes the new length, with room left for the validations to come."""
+        step, total, peak = state["step"], self.max_steps, budget.warmup_end(scheduler)
+        if step < math.floor(peak):
+            self.max_steps = state["total_steps"] = self._replan(state, timed_from, budget_s)
+            return self._scheduler(optimizer, self.max_steps, step)
+        share = max(budget.anneal_share(step, total, peak), 0.0)
+        planned = self._replan(state, timed_from, budget_s, self.last_validation_s or 0.0)
+        longest = budget.longest_keeping_rate(step, share)
+        if planned > longest:
+            log.info("step %d: the anneal, %.0f %% done, stretches to %d steps at most without a jump in the rate",
+                     step, 100 * share, longest)
+        self.max_steps = state["total_steps"] = min(planned, longest)
+        return self._scheduler(optimizer, self.max_steps, step, budget.pct_keeping_rate(step, share, self.max_steps))
+
     def _loader(self, sampler: ResumableSampler):
         cfg = self.train_cfg
         dataset = PreprocessedPairs(self.pairs, self.config.preprocess, cfg)
@@ -239,7 +256,7 @@ class Trainer:
         start = time.perf_counter() - state["elapsed_s"]
         first_step = state["step"]  # a resumed run times its own steps
         timed_from, plans_done, nonfinite = None, 0, 0
-        replan_at = budget.next_plan(first_step, first_step, self.max_steps, self.train_cfg.pct_start, 0) \
+        replan_at = budget.next_plan(first_step, first_step, self.max_steps, budget.warmup_end(scheduler), 0) \
             if self.fit_to_budget else None
         if replan_at and self.validator and self.train_cfg.validate_every:
             self._validate(state, model, optimizer, scheduler, why="start")  # timed for the plan
@@ -278,14 +295,10 @@ class Trainer:
                         timed_from = (state["step"], state["elapsed_s"], self.validating_s)
                     if replan_at == state["step"]:
                         plans_done = 1 if state["step"] == first_step + budget.FIRST_PLAN else 2
-                        # the anneal's length is fixed now: leave room for the validations to come
-                        validation_s = (self.last_validation_s or 0.0) if plans_done == 2 else 0.0
-                        self.max_steps = state["total_steps"] = self._replan(state, timed_from, budget_s, validation_s)
-                        # the second plan keeps the warm-up ending here, at the peak rate
-                        pct = (state["step"] + 1) / self.max_steps if plans_done == 2 else None
-                        scheduler = self._scheduler(optimizer, self.max_steps, state["step"], pct)
-                        replan_at = budget.next_plan(state["step"], first_step, self.max_steps, self.train_cfg.pct_start,
-                                                     plans_done)
+                        scheduler = self._replanned(state, timed_from, budget_s, optimizer, scheduler)
+                        timed_from = (state["step"], state["elapsed_s"], self.validating_s)  # the next plan's rate
+                        replan_at = budget.next_plan(state["step"], first_step, self.max_steps,
+                                                     budget.warmup_end(scheduler), plans_done)
                         bar.total = self.max_steps
                     pairs_per_s = self.train_cfg.batch_size * self.dist.world_size / max(now - tick, 1e-9)
                     tick = now
