@@ -1,0 +1,84 @@
+"""Does averaging a net's motion with its reading of the mirrored pair cancel its heading bias?
+
+Each pair of `--sequence` is predicted as it is and mirrored (y -> -y on both sweeps, the grid is
+symmetric about y = 0, so the voxels are mirrored exactly); the mirrored motion is mirrored back
+(S M S, S = diag(1, -1, 1)). A net that turned both ways alike would read the same motion twice;
+a heading bias of the net's own (a yaw it adds whatever the scene) changes sign under the mirror
+and cancels in the average, while a bias the scene causes mirrors with the scene and stays. Prints
+the three trajectories' KITTI errors and yaw fits against the truth. A probe, not a method: the
+scoring reads the truth.
+
+    PYTHONPATH=src python scripts/mirror_probe.py --data ROOT --sequence 03 --checkpoint C [--frames N]
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "scripts"))
+sys.path.insert(0, str(REPO / "src"))
+
+from error_decomposition import frame_motions, yaw_of  # noqa: E402
+from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
+from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
+from selfvoxelo.evaluation.kitti_metric import segment_errors  # noqa: E402
+from selfvoxelo.geometry import accumulate, nearest_rotation  # noqa: E402
+from selfvoxelo.odometry.network import NetworkOdometry  # noqa: E402
+from selfvoxelo.odometry.timing import StageTimer  # noqa: E402
+
+MIRROR = np.diag([1.0, -1.0, 1.0, 1.0])
+
+
+def mirrored(points: np.ndarray) -> np.ndarray:
+    out = np.array(points, copy=True)
+    out[:, 1] *= -1
+    return out
+
+
+def average(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The mean of two motions: translations averaged, rotations by the nearest rotation of their mean."""
+    out = np.eye(4)
+    out[:3, :3] = nearest_rotation((a[:3, :3] + b[:3, :3]) / 2)
+    out[:3, 3] = (a[:3, 3] + b[:3, 3]) / 2
+    return out
+
+
+def main() -> None:
+    parser = probe_parser(__doc__, "03")
+    parser.add_argument("--checkpoint", type=Path, required=True)
+    parser.add_argument("--frames", type=int, default=0, help="first N frames only (0: all)")
+    args = parser.parse_args()
+    try:
+        sequence = sequence_with_poses(args.data, args.sequence)
+        n = len(sequence) if not args.frames else min(args.frames, len(sequence))
+        direct, flipped = NetworkOdometry(checkpoint=args.checkpoint), NetworkOdometry(checkpoint=args.checkpoint)
+        timer = StageTimer()
+        as_is, mirror_back = [], []
+        for t in tqdm(range(n), desc=f"{sequence.name}, as is and mirrored", unit="frame"):
+            sweep = sequence[t]
+            a, b = direct.register(sweep, timer), flipped.register(mirrored(sweep), timer)
+            if t:
+                as_is.append(a)
+                mirror_back.append(MIRROR @ b @ MIRROR)
+    except SelfVoxeLOError as error:
+        sys.exit(f"error: {error}")
+    truth = frame_motions(sequence.poses[:n])
+    estimates = {"as is": np.array(as_is), "mirrored back": np.array(mirror_back),
+                 "average of the two": np.array([average(a, b) for a, b in zip(as_is, mirror_back)])}
+    print(f"| {sequence.name}, {n} frames | t_rel % | r_rel deg/100 m | yaw slope | yaw offset deg a frame | path / true |")
+    print("|---|---|---|---|---|---|")
+    true_path = np.linalg.norm(truth[:, :3, 3], axis=1).sum()
+    for name, motions in estimates.items():
+        scores = segment_errors(accumulate(truth), accumulate(motions)).summary()
+        slope, offset = np.polyfit(np.degrees(yaw_of(truth)), np.degrees(yaw_of(motions)), 1)
+        path = np.linalg.norm(motions[:, :3, 3], axis=1).sum() / true_path
+        print(f"| {name} | {scores['t_rel']:.2f} | {scores['r_rel']:.2f} | {slope:.3f} | {offset:+.4f} | {path:.3f} |")
+
+
+if __name__ == "__main__":
+    main()
