@@ -3,7 +3,7 @@
 Each probe moves a copy of the sweep by a shift along x or y or a yaw about the sensor's z axis
 and prints the motion the net reads (as its config's `model.motion_readout` says). A net that sees
 sideways motion finds the y shifts as well as the x shifts; one trained on forward drives alone
-does not (README, training benchmark).
+does not (docs/training_experiments.md).
 
     PYTHONPATH=src python scripts/displacement_probe.py CHECKPOINT --data ROOT --sequence 03 --frames 100 400 700
 """

@@ -7,7 +7,7 @@
 # regression head (model/flow_fit.py: with the same weights, t_rel 46 % -> 18 % on a held-out
 # simulated town), restricted to a yaw and a translation for odometry, and the losses score that
 # fit; training shifts the current sweep sideways and mirrors half the pairs, so that the net sees
-# sideways flow, which forward drives never show it (README, training benchmark). Keys left out
+# sideways flow, which forward drives never show it (docs/training_experiments.md). Keys left out
 # take the paper's values.
 name: small
 preprocess:

@@ -5,7 +5,7 @@ A flow head predicts, at each BEV cell of sweep t, where its points were in swee
 same motion the regression head outputs. Why read it this way: a yaw moves every cell by a
 different vector, which one conv sees locally as a small translation, while the pooled regression
 head has to learn a position-weighted sum to find it. Measured on a held-out simulated town with
-the same trained weights (README, training benchmark): t_rel 46 % from the regression head, 18 %
+the same trained weights (docs/training_experiments.md): t_rel 46 % from the regression head, 18 %
 from this fit.
 
 `flow_fit_planar` fits a yaw and a translation only, pitch and roll held at zero: a ground

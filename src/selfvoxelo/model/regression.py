@@ -18,8 +18,8 @@ units were negative for every input.
   times BEV(t) shifted by (dy, dx), |dy|, |dx| <= r, so the comparison of the two sweeps is given
   rather than left to be discovered.
 Together (6 x 11 cells, 0.1, r = 2) they made a 30-minute small net learn yaw (slope 0.57 against
--0.01) but left a yaw offset of about 0.2 deg a frame and a worse t_rel (README, training
-benchmark), so they stay off until a longer run says otherwise.
+-0.01) but left a yaw offset of about 0.2 deg a frame and a worse t_rel
+(docs/training_experiments.md), so they stay off until a longer run says otherwise.
 `bev_coordinates` adds each cell's x and y in [-1, 1] as two channels.
 """
 

@@ -8,7 +8,7 @@ no yaw. Turning the current sweep about the sensor's z axis is exact (it is the 
 would see had it yawed that much more), and the pair's motion becomes Rz(d) R, Rz(d) t, which the
 self-supervised losses find unaided. Measured, it did not raise the flow fit's yaw (0.41 of the
 truth, as without): what the net lacked was sideways flow, which a wide common rotation
-(`max_yaw_deg`) teaches, with a yaw bias of its own (README, training benchmark).
+(`max_yaw_deg`) teaches, with a yaw bias of its own (docs/training_experiments.md).
 
 Why the shift (off by default): the same lack, taught where it is missing. A car never moves
 sideways, so the flow heads never learn to see a sideways displacement, and a yaw is then seen only

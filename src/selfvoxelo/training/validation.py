@@ -7,7 +7,7 @@
   corrections of the net's motions would make over a 450 m segment (evaluation/icp_agreement.py).
   A net's drift is mostly a heading bias, which ICP sees and the losses hardly do; measured, this
   ranked finished nets by their t_rel on another town where the loss did not, though the best.pt
-  it chose within a run did not beat the last checkpoint in two runs (README, training benchmark).
+  it chose within a run did not beat the last checkpoint in any of three runs (docs/training_experiments.md).
 - loss (no ground truth read): the self-supervised loss with every uncertainty weight at its initial
   s = 0. The learnt s would not do: u(l) = exp(-s) l + s is mostly s itself (s ~ -1 against
   l ~ 1e-4), and s falls as training goes on, so the trained objective falls whatever the net does.

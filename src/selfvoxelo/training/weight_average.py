@@ -2,7 +2,7 @@
 
 Not in the paper. Our 30-minute runs of one recipe score 12-31 % on the benchmark town from seed
 alone, and an average over the last hundreds of steps is the usual guard against ending on a noisy
-step; measured, it did not help there (README, training benchmark), so `small` leaves it off. The
+step; measured, it did not help there (docs/training_experiments.md), so `small` leaves it off. The
 average covers the float buffers too (batch-norm statistics), so that the averaged net
 is consistent with itself; integer buffers (batch counts) are copied. Early on, when the average
 would mostly remember the initial weights, the decay is (1 + n) / (10 + n) after n updates
