@@ -50,6 +50,21 @@ def with_yaw(estimate: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     return out
 
 
+def yaw_fit(truth: np.ndarray, motions: np.ndarray) -> tuple[float, float]:
+    """(slope, offset in deg a frame) of least squares of the motions' yaw against the truth's."""
+    slope, offset = np.polyfit(np.degrees(yaw_of(truth)), np.degrees(yaw_of(motions)), 1)
+    return float(slope), float(offset)
+
+
+def path_ratio(truth: np.ndarray, motions: np.ndarray) -> float:
+    return float(np.linalg.norm(motions[:, :3, 3], axis=1).sum() / np.linalg.norm(truth[:, :3, 3], axis=1).sum())
+
+
+def kitti_scores(truth: np.ndarray, motions: np.ndarray) -> dict:
+    """The KITTI metric's summary (t_rel, r_rel) of the trajectory the motions chain into."""
+    return segment_errors(accumulate(truth), accumulate(motions)).summary()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, required=True, help="dataset root with the sequence's ground truth")
@@ -67,16 +82,16 @@ def main() -> None:
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")
 
-    slope, offset = np.polyfit(np.degrees(yaw_of(truth)), np.degrees(yaw_of(estimate)), 1)
-    path = np.linalg.norm(estimate[:, :3, 3], axis=1).sum() / np.linalg.norm(truth[:, :3, 3], axis=1).sum()
-    print(f"{args.estimate}: yaw = {slope:.2f} x true {offset:+.3f} deg a frame; path {path:.3f} x the true one")
+    slope, offset = yaw_fit(truth, estimate)
+    print(f"{args.estimate}: yaw = {slope:.2f} x true {offset:+.3f} deg a frame; "
+          f"path {path_ratio(truth, estimate):.3f} x the true one")
     true_rotation, true_translation = estimate.copy(), estimate.copy()
     true_rotation[:, :3, :3] = truth[:, :3, :3]
     true_translation[:, :3, 3] = truth[:, :3, 3]
     print("| motions | t_rel % | r_rel deg/100 m |\n|---|---|---|")
     for name, motions in [("as estimated", estimate), ("true rotation", true_rotation),
                           ("true yaw", with_yaw(estimate, yaw_of(truth))), ("true translation", true_translation)]:
-        scores = segment_errors(accumulate(truth), accumulate(motions)).summary()
+        scores = kitti_scores(truth, motions)
         print(f"| {name} | {scores['t_rel']:.2f} | {scores['r_rel']:.2f} |")
 
 

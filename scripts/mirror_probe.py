@@ -23,21 +23,15 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "scripts"))
 sys.path.insert(0, str(REPO / "src"))
 
-from error_decomposition import frame_motions, yaw_of  # noqa: E402
+from error_decomposition import frame_motions, kitti_scores, path_ratio, yaw_fit  # noqa: E402
 from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
-from selfvoxelo.evaluation.kitti_metric import segment_errors  # noqa: E402
-from selfvoxelo.geometry import accumulate, nearest_rotation  # noqa: E402
+from selfvoxelo.geometry import nearest_rotation  # noqa: E402
 from selfvoxelo.odometry.network import NetworkOdometry  # noqa: E402
 from selfvoxelo.odometry.timing import StageTimer  # noqa: E402
+from selfvoxelo.training.augment import mirror_y  # noqa: E402
 
 MIRROR = np.diag([1.0, -1.0, 1.0, 1.0])
-
-
-def mirrored(points: np.ndarray) -> np.ndarray:
-    out = np.array(points, copy=True)
-    out[:, 1] *= -1
-    return out
 
 
 def average(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -61,7 +55,7 @@ def main() -> None:
         as_is, mirror_back = [], []
         for t in tqdm(range(n), desc=f"{sequence.name}, as is and mirrored", unit="frame"):
             sweep = sequence[t]
-            a, b = direct.register(sweep, timer), flipped.register(mirrored(sweep), timer)
+            a, b = direct.register(sweep, timer), flipped.register(mirror_y(sweep), timer)
             if t:
                 as_is.append(a)
                 mirror_back.append(MIRROR @ b @ MIRROR)
@@ -72,12 +66,10 @@ def main() -> None:
                  "average of the two": np.array([average(a, b) for a, b in zip(as_is, mirror_back)])}
     print(f"| {sequence.name}, {n} frames | t_rel % | r_rel deg/100 m | yaw slope | yaw offset deg a frame | path / true |")
     print("|---|---|---|---|---|---|")
-    true_path = np.linalg.norm(truth[:, :3, 3], axis=1).sum()
     for name, motions in estimates.items():
-        scores = segment_errors(accumulate(truth), accumulate(motions)).summary()
-        slope, offset = np.polyfit(np.degrees(yaw_of(truth)), np.degrees(yaw_of(motions)), 1)
-        path = np.linalg.norm(motions[:, :3, 3], axis=1).sum() / true_path
-        print(f"| {name} | {scores['t_rel']:.2f} | {scores['r_rel']:.2f} | {slope:.3f} | {offset:+.4f} | {path:.3f} |")
+        scores, (slope, offset) = kitti_scores(truth, motions), yaw_fit(truth, motions)
+        print(f"| {name} | {scores['t_rel']:.2f} | {scores['r_rel']:.2f} | {slope:.3f} | {offset:+.4f} | "
+              f"{path_ratio(truth, motions):.3f} |")
 
 
 if __name__ == "__main__":

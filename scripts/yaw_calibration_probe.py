@@ -24,13 +24,12 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "scripts"))
 sys.path.insert(0, str(REPO / "src"))
 
-from error_decomposition import frame_motions, with_yaw, yaw_of  # noqa: E402
+from error_decomposition import frame_motions, kitti_scores, with_yaw, yaw_fit, yaw_of  # noqa: E402
 from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
 from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.evaluation.icp_agreement import icp_correction  # noqa: E402
-from selfvoxelo.evaluation.kitti_metric import segment_errors  # noqa: E402
-from selfvoxelo.geometry import accumulate, camera_to_lidar  # noqa: E402
+from selfvoxelo.geometry import camera_to_lidar  # noqa: E402
 from selfvoxelo.geometry.pose_files import read_kitti_poses  # noqa: E402
 from selfvoxelo.odometry.network import NetworkOdometry  # noqa: E402
 from selfvoxelo.odometry.timing import StageTimer  # noqa: E402
@@ -69,7 +68,7 @@ def main() -> None:
         sys.exit(f"error: {error}")
     k, b = np.polyfit(net, corrected, 1)
     offset = float(np.mean(corrected - net))
-    slope, true_offset = np.polyfit(np.degrees(yaw_of(truth)), np.degrees(yaw_of(estimate)), 1)
+    slope, true_offset = yaw_fit(truth, estimate)
     print(f"calibration on {calibration.name} ({len(net)} pairs, no ground truth): corrected yaw = {k:.3f} x net "
           f"{np.degrees(b):+.4f} deg; mean correction {np.degrees(offset):+.4f} deg a frame")
     print(f"on {sequence.name} against the truth: net yaw = {slope:.3f} x true {true_offset:+.4f} deg a frame "
@@ -80,7 +79,7 @@ def main() -> None:
                           ("the slope alone, k x yaw", with_yaw(estimate, k * yaw)),
                           ("yaw + the mean correction", with_yaw(estimate, yaw + offset)),
                           ("true yaw", with_yaw(estimate, yaw_of(truth)))]:
-        scores = segment_errors(accumulate(truth), accumulate(motions)).summary()
+        scores = kitti_scores(truth, motions)
         print(f"| {name} | {scores['t_rel']:.2f} | {scores['r_rel']:.2f} |")
 
 

@@ -43,6 +43,11 @@ def rotate_about_z(points: np.ndarray, angle: float) -> np.ndarray:
     return out
 
 
+def mirror_y(points: np.ndarray) -> np.ndarray:
+    """An [N, 4] sweep mirrored about the x-z plane (y -> -y): a drive on the other side of the road."""
+    return points * np.array([1, -1, 1, 1], dtype=points.dtype)
+
+
 def augment_pair(prev: np.ndarray, curr: np.ndarray, rng: np.random.Generator, cfg) -> tuple[np.ndarray, np.ndarray]:
     """The augmented pair; `cfg` is the train section (TrainConfig). An augmentation that is off
     draws nothing, so adding one leaves the random stream of configs without it unchanged."""
@@ -58,8 +63,7 @@ def augment_pair(prev: np.ndarray, curr: np.ndarray, rng: np.random.Generator, c
         curr = curr.copy()
         curr[:, :2] += np.asarray(shift, dtype=curr.dtype)
     if mirrored:
-        flip_y = np.array([1, -1, 1, 1], dtype=prev.dtype)
-        prev, curr = prev * flip_y, curr * flip_y
+        prev, curr = mirror_y(prev), mirror_y(curr)
     if cfg.point_dropout > 0:
         prev = prev[rng.random(len(prev)) >= cfg.point_dropout]
         curr = curr[rng.random(len(curr)) >= cfg.point_dropout]
