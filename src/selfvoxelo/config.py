@@ -96,6 +96,10 @@ class ModelConfig(Section):
         "average", description="the weights odometry reads from a checkpoint: the moving average that training "
         "keeps when train.ema_decay is set ('average'; the last step's weights where a checkpoint has none), or "
         "the last step's")
+    own_yaw_bias_deg: float = Field(0.0, description="a yaw (deg, x_t = R x_{t-1} + t) the network reads whatever "
+                                    "the scene, subtracted from each reading at inference (not in the paper). "
+                                    "Training measures it at its end by mirror symmetry on the training pairs "
+                                    "(train.own_bias_pairs; training/own_bias.py), without ground truth")
 
     @model_validator(mode="after")
     def _flow_stages_exist(self):
@@ -187,6 +191,9 @@ class TrainConfig(Section):
         "sequence has poses, else icp_drift")
     validation_pairs: int = Field(48, ge=1, description="pairs scored by icp_drift and loss, evenly "
                                   "spaced over validation_frames")
+    own_bias_pairs: int = Field(120, ge=0, description="consecutive training pairs, evenly spaced, read as they "
+                                "are and mirrored at the end of training to measure the net's own yaw "
+                                "(model.own_yaw_bias_deg, written into last.pt and best.pt); 0: not measured")
 
 
 class Config(Section):

@@ -81,14 +81,16 @@ def inference_weights(state: dict, config: Config) -> dict:
 
 
 # Read at inference only: a checkpoint's weights serve any of their values.
-INFERENCE_ONLY = {"model": {"motion_readout", "refine_passes", "encoder_dtype", "inference_weights"}}
+INFERENCE_ONLY = {"model": {"motion_readout", "refine_passes", "encoder_dtype", "inference_weights",
+                            "own_yaw_bias_deg"}}
 
 
 def set_inference(path: str | Path, **keys) -> None:
     """Rewrite (atomically) the inference-only `model` keys a checkpoint's stored config names
-    (`motion_readout`, `refine_passes`, `encoder_dtype`, `inference_weights`): its weights serve any
-    of their values, so a model trained before the flow-fit readout can use it, and a shipped one can
-    take more passes, encode in bfloat16 or read its last step's weights instead of their average."""
+    (`motion_readout`, `refine_passes`, `encoder_dtype`, `inference_weights`, `own_yaw_bias_deg`): its
+    weights serve any of their values, so a model trained before the flow-fit readout can use it, a
+    shipped one can take more passes, encode in bfloat16 or read its last step's weights instead of
+    their average, and training writes the own yaw it measured at its end."""
     unknown = set(keys) - INFERENCE_ONLY["model"]
     if unknown:
         raise ConfigError(f"{path}: {', '.join(sorted(unknown))} is not read at inference only; retrain instead")

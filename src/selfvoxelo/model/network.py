@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from ..config import Config
-from ..geometry import nearest_rotation
+from ..geometry import nearest_rotation, so3_exp
 from ..geometry.torch_ops import transform_points
 from ..preprocess import VoxelBatch, as_tensor, voxelize_sweeps
 from .confidence import ConfidenceDecoder
@@ -106,13 +106,17 @@ class SelfVoxeLONet(nn.Module):
 
     @torch.no_grad()
     def motion_from_bev(self, bev_prev: torch.Tensor, bev_curr: torch.Tensor,
-                        curr: VoxelBatch | None = None) -> tuple[np.ndarray, np.ndarray]:
+                        curr: VoxelBatch | None = None, own_bias: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(R [3, 3], t [3]) float64 with x_curr = R x_prev + t; `curr`, the current sweep's voxels,
         is needed by the flow-fit readout only. R is made orthonormal in float64: a chain of
         float32 rotations drifts (net+mapping seeded by the flow fit was 0.53 % in town, 0.06 %
-        from the same seeds orthonormalised, as small_gicp keeps its initial guess's error)."""
+        from the same seeds orthonormalised, as small_gicp keeps its initial guess's error). With
+        `own_bias`, the net's own yaw (`model.own_yaw_bias_deg`) is taken off the reading."""
         R, t = self.read_motion(self.regress(bev_prev, bev_curr), curr)
-        return nearest_rotation(R[0].cpu().numpy()), t[0].double().cpu().numpy()
+        R = nearest_rotation(R[0].cpu().numpy())
+        if own_bias and self.config.model.own_yaw_bias_deg:
+            R = so3_exp(np.array([0.0, 0.0, -np.radians(self.config.model.own_yaw_bias_deg)])) @ R
+        return R, t[0].double().cpu().numpy()
 
     @torch.no_grad()
     def refined_motion(self, points_prev, bev_prev: torch.Tensor, bev_curr: torch.Tensor, curr: VoxelBatch,

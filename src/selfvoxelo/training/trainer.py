@@ -29,11 +29,13 @@ from ..config import Config, config_from_dict
 from ..devices import torch_device
 from ..errors import ConfigError, SelfVoxeLOError, log
 from ..losses import SelfSupervisedLoss
-from ..model.checkpoint import config_differences, load_checkpoint, save_checkpoint, summarise
+from ..model.checkpoint import (config_differences, load_checkpoint, load_model, save_checkpoint, set_inference,
+                                summarise)
 from ..model.network import SelfVoxeLONet
 from . import budget
 from .batches import CollatePairs, PreprocessedPairs, raise_worker_errors, worker_init
 from .objective_module import SelfSupervisedModel
+from .own_bias import own_yaw_deg
 from .pairs import SweepPairs, open_training_sequences
 from .sampler import ResumableSampler
 from .validation import Validator
@@ -219,7 +221,9 @@ class Trainer:
         state = self.resume_state
         stored = config_from_dict(state["config"], f"{self.last_path} (stored config)")
         # a resumed run keeps validating as it began, so the readout must match too
-        differing = config_differences(stored, self.config, weights_only=False)
+        # (the own yaw is measured at the end of a run, not configured)
+        differing = [key for key in config_differences(stored, self.config, weights_only=False)
+                     if key != "model.own_yaw_bias_deg"]
         if differing:
             raise ConfigError(f"{self.last_path}: checkpoint was trained with config {stored.name!r}, which differs "
                               f"from config {self.config.name!r} in {summarise(differing)}")
@@ -337,8 +341,22 @@ class Trainer:
             self._save(self.last_path, model, optimizer, scheduler, state)
         if not interrupted:
             self._validate(state, model, optimizer, scheduler, why="end of training")
+            if self.dist.is_main and self.train_cfg.own_bias_pairs:
+                self._measure_own_yaw()
         self.dist.barrier()
         return TrainSummary(state["step"], interrupted, state["elapsed_s"], state["best_score"], self.last_path, self.best_path)
+
+    def _measure_own_yaw(self) -> None:
+        """Write into last.pt and best.pt the yaw each one's net reads whatever the scene (own_bias.py)."""
+        measured = {}  # training step -> own yaw: best.pt is often last.pt's weights
+        for path in (self.last_path, self.best_path):
+            step = load_checkpoint(path)["training"]["step"]
+            if step not in measured:
+                net = load_model(path, device=self.device).eval()
+                measured[step], error = own_yaw_deg(net, self.pairs, self.train_cfg.own_bias_pairs, self.progress)
+                log.info("%s (step %d): the net's own yaw is %+.4f deg a frame (+-%.4f), taken off at inference",
+                         path.name, step, measured[step], error)
+            set_inference(path, own_yaw_bias_deg=round(measured[step], 5))
 
     def _maybe_checkpoint(self, state, model, optimizer, scheduler, batches_per_epoch) -> None:
         cfg = self.train_cfg

@@ -1,0 +1,54 @@
+"""The network's own yaw: the part of its reading that does not mirror with the scene, measured on
+the training pairs at the end of training and taken off every reading at inference
+(`model.own_yaw_bias_deg`; not in the paper). No ground truth is read.
+
+Why: mirroring a pair (y -> -y on both sweeps; the grid is symmetric about y = 0, so the voxels
+mirror exactly) mirrors its motion, so the yaw of a net that reads only the scene changes sign
+with it, and half the sum of the two readings is zero. What is left is a yaw the net adds whatever
+it sees. Training mirrors half its pairs, but that does not remove such a yaw: it is as wrong on a
+mirrored pair as on any other, and the losses weigh a tenth of a degree at almost nothing (in L_tr's
+|R* - R|_F^2 it is 3e-6). Measured on the training benchmark (docs/training_experiments.md): one
+30-minute net added -0.08 to -0.14 deg a frame on all five towns, trained on or not, and taking
+the mean over its training towns off its readings took its t_rel on the test town from 25.4 to
+18.8 %; three other nets added under 0.03.
+
+Only the yaw: the sideways translation's own part, measured the same way, did not carry over from
+the training towns to the test town in the nets we measured, so it is left alone.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from ..model.network import SelfVoxeLONet
+from .augment import mirror_y
+from .pairs import SweepPairs
+
+
+def yaw_deg(R: np.ndarray) -> float:
+    return float(np.degrees(np.arctan2(R[1, 0], R[0, 0])))
+
+
+@torch.no_grad()
+def own_yaw_deg(net: SelfVoxeLONet, pairs: SweepPairs, count: int, progress: bool = False) -> tuple[float, float]:
+    """(mean, standard error) in degrees of half the sum of the yaw read on a pair and on its mirror
+    image, over `count` consecutive pairs evenly spaced over `pairs` (one reading each, without the
+    stored own yaw taken off). Call eval() on `net` first."""
+    consecutive = np.flatnonzero(pairs.index[:, 2] - pairs.index[:, 1] == 1)
+    if len(consecutive) == 0:
+        raise ValueError("no consecutive pairs to measure the own yaw on")
+    chosen = consecutive[np.linspace(0, len(consecutive) - 1, min(count, len(consecutive))).round().astype(int)]
+    halves = []
+    for k in tqdm(chosen, desc="own yaw, pairs as they are and mirrored", unit="pair", disable=not progress):
+        prev, curr = pairs[int(k)]
+        readings = []
+        for a, b in ((prev, curr), (mirror_y(prev), mirror_y(curr))):
+            bev_a, _ = net.encode_points(a)
+            bev_b, voxels_b = net.encode_points(b)
+            R, _ = net.motion_from_bev(bev_a, bev_b, voxels_b, own_bias=False)
+            readings.append(yaw_deg(R))
+        halves.append(sum(readings) / 2)
+    halves = np.array(halves)
+    return float(halves.mean()), float(halves.std() / np.sqrt(len(halves)))
