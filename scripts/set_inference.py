@@ -2,10 +2,11 @@
 reads (`model.motion_readout`: the regression head's, or the rigid fit, 6-DoF or planar, to the
 flow heads), how many passes it makes over each pair (`model.refine_passes`), the dtype of
 the encoder's levels 1-3 (`model.encoder_dtype`) and which of its weights it reads
-(`model.inference_weights`: the moving average training kept with `train.ema_decay`, or the last).
+(`model.inference_weights`: the moving average training kept with `train.ema_decay`, or the last)
+and the own yaw taken off each reading (`model.own_yaw_bias_deg`, which training measures; 0: none).
 
     PYTHONPATH=src python scripts/set_inference.py CHECKPOINT [--readout {regression,flow_fit,flow_fit_planar}]
-        [--refine-passes N] [--encoder-dtype {float32,bfloat16}] [--weights {average,last}]
+        [--refine-passes N] [--encoder-dtype {float32,bfloat16}] [--weights {average,last}] [--own-yaw-deg D]
 """
 
 from __future__ import annotations
@@ -27,10 +28,11 @@ if __name__ == "__main__":
     parser.add_argument("--refine-passes", type=int)
     parser.add_argument("--encoder-dtype", choices=["float32", "bfloat16"])
     parser.add_argument("--weights", dest="inference_weights", choices=["average", "last"])
+    parser.add_argument("--own-yaw-deg", dest="own_yaw_bias_deg", type=float)
     args = parser.parse_args()
     keys = {k: v for k, v in vars(args).items() if k != "checkpoint" and v is not None}
     if not keys:
-        parser.error("name --readout, --refine-passes, --encoder-dtype or --weights")
+        parser.error("name --readout, --refine-passes, --encoder-dtype, --weights or --own-yaw-deg")
     try:
         set_inference(args.checkpoint, **keys)
     except SelfVoxeLOError as error:

@@ -9,8 +9,9 @@ it sees. Training mirrors half its pairs, but that does not remove such a yaw: i
 mirrored pair as on any other, and the losses weigh a tenth of a degree at almost nothing (in L_tr's
 |R* - R|_F^2 it is 3e-6). Measured on the training benchmark (docs/training_experiments.md): one
 30-minute net added -0.08 to -0.14 deg a frame on all five towns, trained on or not, and taking
-the mean over its training towns off its readings took its t_rel on the test town from 25.4 to
-18.8 %; three other nets added under 0.03.
+off what this module measured took its t_rel on the test town from 25.4 to 19.8 %, and the next
+run's from 22.8 to 12.5 %. Where a net's own yaw is small beside the part the scene causes
+(which differs by town), taking it off is a coin toss: over nine nets and towns, 5 better.
 
 Only the yaw: the sideways translation's own part, measured the same way, did not carry over from
 the training towns to the test town in the nets we measured, so it is left alone.
