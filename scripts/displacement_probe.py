@@ -21,6 +21,7 @@ sys.path.insert(0, str(REPO / "src"))
 
 from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
+from selfvoxelo.geometry import yaw_deg  # noqa: E402
 from selfvoxelo.model.checkpoint import load_model  # noqa: E402
 from selfvoxelo.training.augment import rotate_about_z  # noqa: E402
 
@@ -28,9 +29,9 @@ PROBES = [("x +0.5 m", (0.5, 0.0), 0.0), ("x -0.5 m", (-0.5, 0.0), 0.0), ("y +0.
           ("y -0.5 m", (0.0, -0.5), 0.0), ("yaw +2 deg", (0.0, 0.0), 2.0), ("yaw -2 deg", (0.0, 0.0), -2.0)]
 
 
-def moved(points: np.ndarray, shift: tuple[float, float], yaw_deg: float) -> np.ndarray:
-    """The sweep as seen after the world moved by the yaw, then the shift (x_t = R x + t)."""
-    out = rotate_about_z(points, np.radians(yaw_deg)) if yaw_deg else points.copy()
+def moved(points: np.ndarray, shift: tuple[float, float], yaw: float) -> np.ndarray:
+    """The sweep as seen after the world moved by the yaw (degrees), then the shift (x_t = R x + t)."""
+    out = rotate_about_z(points, np.radians(yaw)) if yaw else points.copy()
     out[:, :2] += np.asarray(shift, dtype=out.dtype)
     return out
 
@@ -51,7 +52,7 @@ def main() -> None:
             sweep = sequence[frame]
             for name, shift, yaw in PROBES:
                 R, t = net.predict_motion(sweep, moved(sweep, shift, yaw))
-                print(f"| {frame} | {name} | {t[0]:.3f} | {t[1]:.3f} | {np.degrees(np.arctan2(R[1, 0], R[0, 0])):.3f} |")
+                print(f"| {frame} | {name} | {t[0]:.3f} | {t[1]:.3f} | {yaw_deg(R):.3f} |")
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")
 

@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from selfvoxelo.config import load_config
-from selfvoxelo.geometry import so3_exp
+from selfvoxelo.geometry import so3_exp, yaw_deg
 from selfvoxelo.model.checkpoint import build_model
-from selfvoxelo.training.own_bias import own_yaw_deg, yaw_deg
+from selfvoxelo.training.own_bias import own_yaw_deg
 from selfvoxelo.training.pairs import SweepPairs
 
 

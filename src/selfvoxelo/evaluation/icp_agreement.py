@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ..geometry import yaw_deg
 from ..geometry.torch_ops import transform_points
 from ..losses.transformation_residual import icp_residual
 
@@ -52,7 +53,7 @@ def icp_correction(prev_points: torch.Tensor, curr_points: torch.Tensor, curr_no
     correction[:3, :3] = residual.rotation.cpu().numpy()  # one 4 x 4 to the host a pair
     correction[:3, 3] = residual.translation.cpu().numpy()
     corrected_motion = motion @ np.linalg.inv(correction)
-    return IcpCorrection(float(displacement), math.degrees(math.atan2(correction[1, 0], correction[0, 0])),
+    return IcpCorrection(float(displacement), yaw_deg(correction),
                          tuple(float(v) for v in correction[:3, 3]), float(np.linalg.norm(corrected_motion[:3, 3])))
 
 

@@ -23,6 +23,7 @@ from .rotations import (
     skew,
     so3_exp,
     so3_log,
+    yaw_deg,
 )
 
 __all__ = [
@@ -30,4 +31,5 @@ __all__ = [
     "make_pose", "matrix_to_quat", "nearest_rotation", "quat_multiply", "quat_to_matrix", "read_kitti_poses",
     "read_trajectory", "read_tum_poses", "relative_poses", "rotation_angle", "se3_exp", "se3_log", "skew",
     "so3_exp", "so3_log", "transform_points", "translation_norm", "write_kitti_poses", "write_tum_poses",
+    "yaw_deg",
 ]

@@ -120,6 +120,11 @@ def nearest_rotation(R: np.ndarray) -> np.ndarray:
     return (U * D[..., None, :]) @ Vh
 
 
+def yaw_deg(R: np.ndarray) -> float:
+    """Heading of a rotation in degrees: the angle about z of its x axis, atan2(R[1, 0], R[0, 0])."""
+    return float(np.degrees(np.arctan2(R[1, 0], R[0, 0])))
+
+
 def rotation_angle(R: np.ndarray) -> np.ndarray:
     """Angle of each rotation in radians, in [0, pi]."""
     return np.linalg.norm(so3_log(R), axis=-1)

@@ -23,13 +23,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from ..geometry import yaw_deg
 from ..model.network import SelfVoxeLONet
 from .augment import mirror_y
 from .pairs import SweepPairs
-
-
-def yaw_deg(R: np.ndarray) -> float:
-    return float(np.degrees(np.arctan2(R[1, 0], R[0, 0])))
 
 
 @torch.no_grad()
