@@ -142,6 +142,13 @@ def test_set_inference_changes_the_stored_config_and_keeps_the_weights(tmp_path)
         set_inference(path, encoder_channels=[4, 8, 16, 16])
     with pytest.raises(ConfigError):
         set_inference(path, refine_passes=0)
+    # an own yaw is measured with a number of passes: changing them alone would keep a stale one
+    set_inference(path, own_yaw_bias_deg=-0.08)
+    with pytest.raises(ConfigError, match="measured with 3 pass"):
+        set_inference(path, refine_passes=1)
+    set_inference(path, refine_passes=3)  # the same passes: nothing goes stale
+    set_inference(path, refine_passes=1, own_yaw_bias_deg=0.0)
+    assert load_model(path).config.model.refine_passes == 1
 
 
 @pytest.mark.parametrize("scored", ["regression", "flow_fit"])

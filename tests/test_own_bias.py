@@ -23,7 +23,7 @@ class KabschNet:
     def encode_points(self, points):
         return points[:, :3].astype(np.float64), None
 
-    def motion_from_bev(self, a, b, _voxels, own_bias=True):
+    def refined_motion(self, _points_prev, a, b, _voxels, own_bias=True):
         ca, cb = a - a.mean(0), b - b.mean(0)
         U, _, Vt = np.linalg.svd(ca.T @ cb)
         R = Vt.T @ np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
@@ -45,28 +45,41 @@ def drive(frames: int, seed: int) -> list[np.ndarray]:
     return sweeps
 
 
-@pytest.mark.parametrize("own_deg", [0.0, 0.12, -0.4])
-def test_the_measured_own_yaw_is_the_yaw_a_net_adds_whatever_the_scene(own_deg):
+@pytest.mark.parametrize("own_deg, plane_y", [(0.0, 0.0), (0.12, 0.0), (-0.4, 0.0), (0.12, 0.1), (-0.4, -3.0)])
+def test_the_measured_own_yaw_is_the_yaw_a_net_adds_whatever_the_scene(own_deg, plane_y):
     pairs = SweepPairs([drive(12, 1), drive(9, 2)])
-    mean, error = own_yaw_deg(KabschNet(own_deg), pairs, count=10)
+    mean, error = own_yaw_deg(KabschNet(own_deg), pairs, count=10, plane_y=plane_y)
     # the scenes turn by up to 3 deg a frame and are not their own mirror image, yet only the added yaw is left
     assert mean == pytest.approx(own_deg, abs=1e-6) and error < 1e-6
-    turns = [yaw_deg(KabschNet(0.0).motion_from_bev(a[:, :3], b[:, :3], None)[0]) for a, b in (pairs[k] for k in range(5))]
+    turns = [yaw_deg(KabschNet(0.0).refined_motion(None, a[:, :3], b[:, :3], None)[0]) for a, b in (pairs[k] for k in range(5))]
     assert max(abs(x) for x in turns) > 0.5
 
 
-def test_the_stored_own_yaw_is_taken_off_each_reading(sim_root):
+@pytest.mark.parametrize("passes", [1, 2])
+def test_the_stored_own_yaw_is_taken_off_the_whole_reading_once(sim_root, passes):
     from selfvoxelo.datasets import open_dataset
 
     config = load_config("small")
+    config = config.model_copy(update={"model": config.model.model_copy(update={"refine_passes": passes})})
     torch.manual_seed(0)
     net = build_model(config).eval()
     sweeps = open_dataset(sim_root, "00")
     R0, t0 = net.predict_motion(sweeps[0], sweeps[1])
     net.config = config.model_copy(update={"model": config.model.model_copy(update={"own_yaw_bias_deg": 0.25})})
     R1, t1 = net.predict_motion(sweeps[0], sweeps[1])
+    # once, after the passes: a second pass neither sees the correction nor adds its own
     assert yaw_deg(R1) == pytest.approx(yaw_deg(R0) - 0.25, abs=1e-9)
     np.testing.assert_allclose(t1, t0)
     bev0, _ = net.encode_points(sweeps[0])
     bev1, voxels1 = net.encode_points(sweeps[1])
-    np.testing.assert_allclose(net.motion_from_bev(bev0, bev1, voxels1, own_bias=False)[0], R0, atol=1e-12)
+    np.testing.assert_allclose(net.refined_motion(sweeps[0], bev0, bev1, voxels1, own_bias=False)[0], R0, atol=1e-12)
+
+
+def test_the_mirror_about_a_plane_keeps_the_plane_and_swaps_its_sides():
+    from selfvoxelo.training.augment import mirror_y
+
+    points = np.array([[1.0, 0.1, 2.0, 0.5], [3.0, 0.6, -1.0, 0.2], [0.0, -0.4, 0.0, 0.9]], dtype=np.float32)
+    mirrored = mirror_y(points, plane_y=0.1)
+    np.testing.assert_allclose(mirrored[:, 1], [0.1, -0.4, 0.6], atol=1e-6)
+    np.testing.assert_array_equal(mirrored[:, [0, 2, 3]], points[:, [0, 2, 3]])
+    np.testing.assert_allclose(mirror_y(mirrored, plane_y=0.1), points, atol=1e-6)

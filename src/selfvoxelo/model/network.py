@@ -106,28 +106,31 @@ class SelfVoxeLONet(nn.Module):
 
     @torch.no_grad()
     def motion_from_bev(self, bev_prev: torch.Tensor, bev_curr: torch.Tensor,
-                        curr: VoxelBatch | None = None, own_bias: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """(R [3, 3], t [3]) float64 with x_curr = R x_prev + t; `curr`, the current sweep's voxels,
-        is needed by the flow-fit readout only. R is made orthonormal in float64: a chain of
-        float32 rotations drifts (net+mapping seeded by the flow fit was 0.53 % in town, 0.06 %
-        from the same seeds orthonormalised, as small_gicp keeps its initial guess's error). With
-        `own_bias`, the net's own yaw (`model.own_yaw_bias_deg`) is taken off the reading."""
+                        curr: VoxelBatch | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(R [3, 3], t [3]) float64 with x_curr = R x_prev + t, one pass as the net reads it (the own
+        yaw is `refined_motion`'s to take off); `curr`, the current sweep's voxels, is needed by the
+        flow-fit readout only. R is made orthonormal in float64: a chain of float32 rotations
+        drifts (net+mapping seeded by the flow fit was 0.53 % in town, 0.06 % from the same seeds
+        orthonormalised, as small_gicp keeps its initial guess's error)."""
         R, t = self.read_motion(self.regress(bev_prev, bev_curr), curr)
-        R = nearest_rotation(R[0].cpu().numpy())
-        if own_bias and self.config.model.own_yaw_bias_deg:
-            R = so3_exp(np.array([0.0, 0.0, -np.radians(self.config.model.own_yaw_bias_deg)])) @ R
-        return R, t[0].double().cpu().numpy()
+        return nearest_rotation(R[0].cpu().numpy()), t[0].double().cpu().numpy()
 
     @torch.no_grad()
     def refined_motion(self, points_prev, bev_prev: torch.Tensor, bev_curr: torch.Tensor, curr: VoxelBatch,
-                       encode=None, read=None) -> tuple[np.ndarray, np.ndarray]:
+                       encode=None, read=None, own_bias: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """`motion_from_bev`, then `model.refine_passes - 1` more passes: the previous raw sweep
         moved by the motion so far (into the current sweep's frame, as training's shifted sweeps
         are made) is encoded again and the motion the net finds between it and the current sweep is
         added on. Why: a net that under-reads a motion by a share under-reads what is left by the
         same share, so passes shrink the shortfall geometrically (measured on a held-out town: yaw
         slope 0.81 -> 0.98 -> 1.01 over 1, 2, 3 passes); they converge to offset / slope, so a
-        net's own offset grows (README: better for some nets and towns, worse for others).
+        net's own offset grows where it is not taken off (README: then better for some nets and
+        towns, worse for others).
+        With `own_bias`, the net's own yaw (`model.own_yaw_bias_deg`) is taken off the result, once:
+        it is measured on the whole reading, passes and all (training/own_bias.py), because a later
+        pass reads a nearly aligned pair, to which a net adds another own yaw than to a pair a frame
+        apart (measured through two passes: -0.062 and -0.059 deg a frame, against -0.075 and -0.081
+        with one; taking the one-pass figure off each pass left one net -0.040 on a test town).
         `encode` and `read` stand in for `encode_points` and `motion_from_bev` (a caller that
         times them)."""
         encode, read = encode or self.encode_points, read or self.motion_from_bev
@@ -138,6 +141,8 @@ class SelfVoxeLONet(nn.Module):
             bev_moved, _ = encode(moved_sweep(points_prev, R, t))
             dR, dt = read(bev_moved, bev_curr, curr)
             R, t = nearest_rotation(dR @ R), dR @ t + dt
+        if own_bias and self.config.model.own_yaw_bias_deg:
+            R = so3_exp(np.array([0.0, 0.0, -np.radians(self.config.model.own_yaw_bias_deg)])) @ R
         return R, t
 
     @torch.no_grad()

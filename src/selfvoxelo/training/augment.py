@@ -43,9 +43,13 @@ def rotate_about_z(points: np.ndarray, angle: float) -> np.ndarray:
     return out
 
 
-def mirror_y(points: np.ndarray) -> np.ndarray:
-    """An [N, 4] sweep mirrored about the x-z plane (y -> -y): a drive on the other side of the road."""
-    return points * np.array([1, -1, 1, 1], dtype=points.dtype)
+def mirror_y(points: np.ndarray, plane_y: float = 0.0) -> np.ndarray:
+    """An [N, 4] sweep mirrored about the plane y = `plane_y` (y -> 2 plane_y - y; at 0, the x-z
+    plane): a drive on the other side of the road."""
+    out = points * np.array([1, -1, 1, 1], dtype=points.dtype)
+    if plane_y:
+        out[:, 1] += 2 * plane_y
+    return out
 
 
 def augment_pair(prev: np.ndarray, curr: np.ndarray, rng: np.random.Generator, cfg) -> tuple[np.ndarray, np.ndarray]:

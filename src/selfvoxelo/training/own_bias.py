@@ -13,6 +13,13 @@ off what this module measured took its t_rel on the test town from 25.4 to 19.8 
 run's from 22.8 to 12.5 %. Where a net's own yaw is small beside the part the scene causes
 (which differs by town), taking it off is a coin toss: over nine nets and towns, 5 better.
 
+Not the grid's doing: y = 0 is a cell boundary, so the mirror about it takes even rows to odd ones,
+and the stride-2 convolutions, which centre their cells on even rows, see a mirrored scene on
+another sub-grid. A mirror about y = half a cell takes every such sub-grid onto itself, yet
+measured the same own yaw (the 12.5 % net: -0.088 against -0.081 deg a frame on a training town,
+-0.091 against -0.089 on the test town; `scripts/measure_own_yaw.py --plane-y 0.1 --print-only`).
+The yaw is in the weights.
+
 Only the yaw: the sideways translation's own part, measured the same way, did not carry over from
 the training towns to the test town in the nets we measured, so it is left alone.
 """
@@ -30,10 +37,12 @@ from .pairs import SweepPairs
 
 
 @torch.no_grad()
-def own_yaw_deg(net: SelfVoxeLONet, pairs: SweepPairs, count: int, progress: bool = False) -> tuple[float, float]:
+def own_yaw_deg(net: SelfVoxeLONet, pairs: SweepPairs, count: int, progress: bool = False,
+                plane_y: float = 0.0) -> tuple[float, float]:
     """(mean, standard error) in degrees of half the sum of the yaw read on a pair and on its mirror
-    image, over `count` consecutive pairs evenly spaced over `pairs` (one reading each, without the
-    stored own yaw taken off). Call eval() on `net` first."""
+    image about the plane y = `plane_y` (a mirror about any such plane turns the other way by the
+    same yaw), over `count` consecutive pairs evenly spaced over `pairs` (one reading each, without
+    the stored own yaw taken off). Call eval() on `net` first."""
     consecutive = np.flatnonzero(pairs.index[:, 2] - pairs.index[:, 1] == 1)
     if len(consecutive) == 0:
         raise ValueError("no consecutive pairs to measure the own yaw on")
@@ -42,10 +51,10 @@ def own_yaw_deg(net: SelfVoxeLONet, pairs: SweepPairs, count: int, progress: boo
     for k in tqdm(chosen, desc="own yaw, pairs as they are and mirrored", unit="pair", disable=not progress):
         prev, curr = pairs[int(k)]
         readings = []
-        for a, b in ((prev, curr), (mirror_y(prev), mirror_y(curr))):
+        for a, b in ((prev, curr), (mirror_y(prev, plane_y), mirror_y(curr, plane_y))):
             bev_a, _ = net.encode_points(a)
             bev_b, voxels_b = net.encode_points(b)
-            R, _ = net.motion_from_bev(bev_a, bev_b, voxels_b, own_bias=False)
+            R, _ = net.refined_motion(a, bev_a, bev_b, voxels_b, own_bias=False)
             readings.append(yaw_deg(R))
         halves.append(sum(readings) / 2)
     halves = np.array(halves)
