@@ -8,3 +8,5 @@ train:
   # 19.17 -> 31.85 %; docs/training_experiments.md), so the shipped checkpoint keeps 0 and its
   # recipe does not measure it.
   own_bias_pairs: 0
+model:
+  refine_passes: 1  # as it was trained and scored (small's default is now 2)

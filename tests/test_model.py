@@ -119,6 +119,7 @@ def test_shuffling_the_points_does_not_change_the_output(sweeps, name, rng):
 
 def test_cached_encoding_gives_the_pair_result(sweeps):
     config = load_config("small")
+    config = config.model_copy(update={"model": config.model.model_copy(update={"refine_passes": 1})})  # one reading
     net = build_model(config).eval()
     prev, curr = pair(sweeps, config)
     with torch.no_grad():

@@ -83,9 +83,10 @@ class ModelConfig(Section):
     refine_passes: int = Field(1, ge=1, le=10, description="passes of the network over each pair at inference "
                                "(not in the paper): each pass after the first moves the previous sweep by the motion "
                                "found so far and adds what the network finds left. A net that sees 0.8 of a yaw "
-                               "then finds 0.8 of the rest, but passes also multiply a net's own offset (measured: "
-                               "better on 6 of 9 town-and-net pairs, worse on 3, README); each pass costs one more "
-                               "encoding of a sweep")
+                               "then finds 0.8 of the rest, but passes also multiply an offset left in (measured "
+                               "so: better on 6 of 9 town-and-net pairs, worse on 3; with own_yaw_bias_deg measured "
+                               "through the passes, better on every pair scored, README); each pass costs one more "
+                               "encoding of a sweep. `small` makes 2, the paper's config 1")
 
     encoder_dtype: Literal["float32", "bfloat16"] = Field(
         "float32", description="the encoder's levels 1-3 at inference (eval mode): bfloat16 runs their matmuls "
@@ -97,9 +98,10 @@ class ModelConfig(Section):
         "keeps when train.ema_decay is set ('average'; the last step's weights where a checkpoint has none), or "
         "the last step's")
     own_yaw_bias_deg: float = Field(0.0, description="a yaw (deg, x_t = R x_{t-1} + t) the network reads whatever "
-                                    "the scene, subtracted from each reading at inference (not in the paper). "
-                                    "Training measures it at its end by mirror symmetry on the training pairs "
-                                    "(train.own_bias_pairs; training/own_bias.py), without ground truth")
+                                    "the scene, subtracted from its motion at inference, after the refine_passes "
+                                    "it was measured with (not in the paper). Training measures it at its end by "
+                                    "mirror symmetry on the training pairs (train.own_bias_pairs; "
+                                    "training/own_bias.py), without ground truth")
 
     @model_validator(mode="after")
     def _flow_stages_exist(self):

@@ -25,6 +25,12 @@ model:
   flow_head_channels: 16
   fc_channels: 128
   motion_readout: flow_fit_planar
+  # Two passes over each pair at inference, the second from the previous sweep moved by the first's
+  # motion: a net that reads 0.75-0.8 of a yaw reads most of the rest. With the own yaw measured
+  # through both passes and taken off after them, every checkpoint-and-town pair of two seeds we
+  # scored did better than with one pass (docs/training_experiments.md); a pass costs one more
+  # encoding of a sweep.
+  refine_passes: 2
 loss:
   motion: flow_fit
 train:
