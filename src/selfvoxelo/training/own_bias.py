@@ -16,9 +16,9 @@ run's from 22.8 to 12.5 %. Where a net's own yaw is small beside the part the sc
 Not the grid's doing: y = 0 is a cell boundary, so the mirror about it takes even rows to odd ones,
 and the stride-2 convolutions, which centre their cells on even rows, see a mirrored scene on
 another sub-grid. A mirror about y = half a cell takes every such sub-grid onto itself, yet
-measured the same own yaw (the 12.5 % net: -0.088 against -0.081 deg a frame on a training town,
--0.091 against -0.089 on the test town; `scripts/measure_own_yaw.py --plane-y 0.1 --print-only`).
-The yaw is in the weights.
+measured the same own yaw (the 12.5 % net, one pass, on its training towns: -0.081 +- 0.009 deg a
+frame against -0.075 +- 0.010; `scripts/measure_own_yaw.py --plane-y 0.1 --print-only`). The yaw
+is in the weights.
 
 Only the yaw: the sideways translation's own part, measured the same way, did not carry over from
 the training towns to the test town in the nets we measured, so it is left alone.
