@@ -2,9 +2,9 @@
 it into the checkpoint (`model.own_yaw_bias_deg`, taken off its motion at inference): for
 checkpoints trained before training measured it, to measure it on other data, or after
 `set_inference.py --refine-passes N --own-yaw-deg 0` (it is measured through the checkpoint's
-passes). Reads no ground truth. `--pairs 0` writes 0 (no correction). `--plane-y M` mirrors about the plane y = M m
-instead of y = 0 (at half a cell, every stride-2 sub-grid of the net maps onto itself); with
-`--print-only` the checkpoint is left as it is.
+passes). Reads no ground truth. `--pairs 0` writes 0 (no correction). `--plane-y M` mirrors
+about the plane y = M m instead of y = 0 (at half a cell, every stride-2 sub-grid of the net maps
+onto itself); with `--print-only` the checkpoint is left as it is.
 
     PYTHONPATH=src python scripts/measure_own_yaw.py CHECKPOINT --data ROOT --sequences 00 01 02 [--pairs 120]
         [--plane-y M] [--print-only]

@@ -3,7 +3,8 @@ reads (`model.motion_readout`: the regression head's, or the rigid fit, 6-DoF or
 flow heads), how many passes it makes over each pair (`model.refine_passes`), the dtype of
 the encoder's levels 1-3 (`model.encoder_dtype`) and which of its weights it reads
 (`model.inference_weights`: the moving average training kept with `train.ema_decay`, or the last)
-and the own yaw taken off each reading (`model.own_yaw_bias_deg`, which training measures; 0: none).
+and the own yaw taken off its motion (`model.own_yaw_bias_deg`, which training measures through the
+passes; 0: none).
 
     PYTHONPATH=src python scripts/set_inference.py CHECKPOINT [--readout {regression,flow_fit,flow_fit_planar}]
         [--refine-passes N] [--encoder-dtype {float32,bfloat16}] [--weights {average,last}] [--own-yaw-deg D]

@@ -96,11 +96,12 @@ def set_inference(path: str | Path, **keys) -> None:
         raise ConfigError(f"{path}: {', '.join(sorted(unknown))} is not read at inference only; retrain instead")
     state = load_checkpoint(path)
     stored = state["config"]["model"]
-    if ("refine_passes" in keys and keys["refine_passes"] != stored.get("refine_passes", 1)
-            and stored.get("own_yaw_bias_deg") and "own_yaw_bias_deg" not in keys):
+    passes = stored.get("refine_passes", 1)
+    if (keys.get("refine_passes", passes) != passes and stored.get("own_yaw_bias_deg")
+            and "own_yaw_bias_deg" not in keys):
         # the own yaw is measured on the whole reading, so it belongs to a number of passes
         raise ConfigError(f"{path}: its own yaw ({stored['own_yaw_bias_deg']:+g} deg) was measured with "
-                          f"{stored.get('refine_passes', 1)} pass(es); name own_yaw_bias_deg too (0, then "
+                          f"{passes} pass(es); name own_yaw_bias_deg too (0, then "
                           "scripts/measure_own_yaw.py measures it for the new passes)")
     config = dict(state["config"], model=dict(stored, **keys))
     state["config"] = config_from_dict(config, f"{path} (stored config)").to_dict()  # validates the values

@@ -1,6 +1,6 @@
 """The network's own yaw: the part of its reading that does not mirror with the scene, measured on
-the training pairs at the end of training and taken off every reading at inference
-(`model.own_yaw_bias_deg`; not in the paper). No ground truth is read.
+the training pairs at the end of training, through the passes odometry makes, and taken off its
+motion at inference (`model.own_yaw_bias_deg`; not in the paper). No ground truth is read.
 
 Why: mirroring a pair (y -> -y on both sweeps; the grid is symmetric about y = 0, so the voxels
 mirror exactly) mirrors its motion, so the yaw of a net that reads only the scene changes sign
