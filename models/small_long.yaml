@@ -6,7 +6,8 @@ train:
   # Trained before training measured a net's own yaw: measured since (+0.049 deg a frame on its
   # training towns), taking it off made town 03 and held-out town 00 worse (11.53 -> 13.04 and
   # 19.17 -> 31.85 %; docs/training_experiments.md), so the shipped checkpoint keeps 0 and its
-  # recipe does not measure it.
+  # recipe does not measure it. Through two passes it measures +0.025, and taking that off is
+  # worse again (town 03 6.92 -> 13.27 %, held-out 00 11.59 -> 16.12 %).
   own_bias_pairs: 0
-model:
-  refine_passes: 1  # as it was trained and scored (small's default is now 2)
+# model.refine_passes is small's 2 (read at inference only): the shipped checkpoint, scored with one
+# pass until the twentieth session, reads town 03 at 6.92 % with two against 11.54 with one.
