@@ -564,3 +564,32 @@ def test_the_weight_average_follows_a_step_change_geometrically():
     with average.swapped_into(net):
         assert float(net.weight.detach()) == pytest.approx(0.125)
     assert float(net.weight.detach()) == 0.0
+
+
+def test_a_fine_tune_starts_from_another_runs_weights(kitti_copy, tmp_path):
+    config = config_file(tmp_path)
+    Trainer(config, kitti_copy, ["00"], tmp_path / "first", max_steps=2, progress=False).run()
+    start = tmp_path / "first" / "checkpoints" / "last.pt"
+    stored = load_checkpoint(start)
+
+    # more voxels kept is allowed: the cap is not part of what a voxel means
+    wider = config.model_copy(update={"preprocess": config.preprocess.model_copy(update={"max_voxels": 24000})})
+    tune = Trainer(wider, kitti_copy, ["00"], tmp_path / "tune", max_steps=1, progress=False, init_from=start)
+    model, _, _, _ = tune._build()
+    tune._start_from(model)
+    for name, value in model.net.state_dict().items():
+        assert torch.equal(value, stored["model"][name]), name
+    for name, value in model.loss.state_dict().items():
+        assert torch.equal(value, stored["loss"][name]), name
+    tune.run()
+    tuned = load_checkpoint(tmp_path / "tune" / "checkpoints" / "last.pt")
+    assert tuned["training"]["step"] == 1 and tuned["training"]["total_steps"] == 1  # its own schedule
+    assert tuned["config"]["preprocess"]["max_voxels"] == 24000
+
+    with pytest.raises(ConfigError, match="a resumed run already has its weights"):
+        Trainer(config, kitti_copy, ["00"], tmp_path / "first", resume=True, init_from=start, progress=False)
+    other = tmp_path / "paper.pt"
+    torch.save({"config": load_config("paper").to_dict(), "model": {}}, other)
+    with pytest.raises(ConfigError, match="--init-from .*paper.pt: trained with config 'paper', which differs from "
+                                          "config 'test-small' in preprocess.voxel_size"):
+        Trainer(config, kitti_copy, ["00"], tmp_path / "r3", max_steps=1, init_from=other, progress=False).run()

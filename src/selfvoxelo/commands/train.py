@@ -19,6 +19,8 @@ def train(
     max_steps: Optional[int] = typer.Option(None, "--max-steps", help="optimiser steps (default: the config's train.max_steps)"),
     minutes: Optional[float] = typer.Option(None, "--minutes", help="stop after this much training time"),
     resume: bool = typer.Option(False, "--resume", help="continue from RUN/checkpoints/last.pt"),
+    init_from: Optional[Path] = typer.Option(None, "--init-from", help="fine-tune: a new run that starts from this "
+                                             "checkpoint's weights (same architecture and grid; the voxel cap may differ)"),
     validation: Optional[str] = typer.Option(None, "--val-sequence", help="held-out sequence under --data for validation"),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
     threads: int = typer.Option(default_threads(), "--threads", help="CPU threads of the training process"),
@@ -36,7 +38,7 @@ def train(
     held_out = sequence_name(validation) if validation else None
     names = split_values(sequences) or [s for s in list_sequences(data) if s != held_out] or [None]
     summary = Trainer(cfg, data, names, out, max_steps=max_steps, minutes=minutes, resume=resume, device=device,
-                      validation=validation, progress=not quiet).run()
+                      validation=validation, progress=not quiet, init_from=init_from).run()
     state = "interrupted" if summary.interrupted else "done"
     best = f", best validation score {summary.best_score:.4g}" if summary.best_score is not None else ""
     typer.echo(f"{state}: {summary.steps} steps in {summary.elapsed_s / 60:.1f} min{best}; checkpoints in {summary.last.parent}")

@@ -4,7 +4,9 @@ opened with `ground_truth=False`; only validation, on a held-out sequence, may s
 RUN/ holds `config.yaml`, `checkpoints/{last,best}.pt` (atomic: write, then rename), `log.csv` and
 TensorBoard events under `tb/`. `resume=True` continues from last.pt with the model, optimiser,
 scheduler, loss weights, data position and step (and the weights' moving average, with
-`train.ema_decay`), so on the CPU the loss curve is the same as an uninterrupted run. Under
+`train.ema_decay`), so on the CPU the loss curve is the same as an uninterrupted run.
+`init_from=CHECKPOINT` fine-tunes instead: a new run (step 0, its own schedule and optimiser)
+that starts from another run's network and loss weights, e.g. the shipped model on your sweeps. Under
 `torchrun` each rank trains on its own shard of pairs with DistributedDataParallel (NCCL on GPUs,
 gloo on CPUs); rank 0 alone writes.
 """
@@ -91,7 +93,8 @@ class Distributed:
 class Trainer:
     def __init__(self, config: Config, data: str | Path, sequences: list[str | None], out: str | Path,
                  max_steps: int | None = None, minutes: float | None = None, resume: bool = False,
-                 device: str = "cpu", validation: str | None = None, progress: bool = True):
+                 device: str = "cpu", validation: str | None = None, progress: bool = True,
+                 init_from: str | Path | None = None):
         self.config = config
         self.train_cfg = config.train
         self.out = Path(out)
@@ -111,6 +114,10 @@ class Trainer:
         if resume and not self.last_path.exists():
             raise ConfigError(f"{self.last_path}: no checkpoint to resume from")
         self.resume_state = load_checkpoint(self.last_path, self.device) if resume else None
+        if init_from and resume:
+            raise ConfigError(f"--init-from {init_from}: a resumed run already has its weights; leave one out")
+        self.init_from = Path(init_from) if init_from else None
+        self.init_state = load_checkpoint(self.init_from, self.device) if init_from else None
         self.max_steps = max_steps or self.train_cfg.max_steps
         if self.resume_state is not None:
             scheduled = self.resume_state["training"]["total_steps"]
@@ -217,6 +224,21 @@ class Trainer:
             raise SelfVoxeLOError(f"{path}: could not save the checkpoint ({error.strerror or error}); "
                                   f"the previous one is intact") from None
 
+    def _start_from(self, model) -> None:
+        """Load `init_from`'s network and loss weights. Its architecture and voxel grid must be this
+        config's; the voxel cap may differ (it decides how many voxels a sweep keeps, not what
+        one means), so a fine-tune may keep more of a sweep than its start did."""
+        state, path = self.init_state, self.init_from
+        stored = config_from_dict(state["config"], f"{path} (stored config)")
+        differing = config_differences(stored, self.config)
+        if differing and differing != ["preprocess.max_voxels"]:
+            raise ConfigError(f"--init-from {path}: trained with config {stored.name!r}, which differs from config "
+                              f"{self.config.name!r} in {summarise([k for k in differing if k != 'preprocess.max_voxels'])}")
+        model.net.load_state_dict(state["model"])
+        if "loss" in state:
+            model.loss.load_state_dict(state["loss"])
+        log.info("starting from %s (step %s of its run)", path, state.get("training", {}).get("step", "?"))
+
     def _restore(self, model, optimizer, scheduler) -> dict:
         state = self.resume_state
         stored = config_from_dict(state["config"], f"{self.last_path} (stored config)")
@@ -247,6 +269,8 @@ class Trainer:
             state = self._restore(model, optimizer, scheduler)
             if state["step"] >= self.max_steps:
                 log.info("training already reached %d steps", state["step"])
+        elif self.init_state is not None:
+            self._start_from(model)
         self.average = self._weight_average(model.net)
         if self.dist.is_main:
             self.out.mkdir(parents=True, exist_ok=True)
