@@ -57,6 +57,27 @@ def test_planar_fit_recovers_a_yaw_and_translation_and_drops_pitch_and_roll(rng)
     assert torch.allclose(t[0], t_full, atol=1e-6)
 
 
+@pytest.mark.parametrize("planar", [True, False])
+def test_a_robust_fit_sees_past_cells_that_move_with_a_car(rng, planar):
+    """A fifth of the cells moved 2.06 m with a car in two pairs: the plain fit is pulled a fifth of
+    that off the ego-motion; after three Cauchy refits at 0.4 m those cells weigh 1/27 of another,
+    which leaves under a tenth of the pull."""
+    motions = [motion([0.9, -0.1, 0.0, 0.0, 0.0, 0.05]), motion([-0.4, 0.3, 0.0, 0.0, 0.0, -0.08])]
+    flows = []
+    for cells in (300, 120):  # two heads, a fine and a coarse one
+        centres = torch.tensor(rng.uniform(-35, 35, (2 * cells, 3))) * torch.tensor([1.0, 1.0, 0.05])
+        batch = torch.arange(2).repeat_interleave(cells)
+        previous = torch.stack([motions[b][0].T @ (c - motions[b][1]) for c, b in zip(centres, batch.tolist())])
+        previous += torch.tensor(rng.normal(0, 0.03, previous.shape))
+        previous[::5, :2] -= torch.tensor([2.0, 0.5], dtype=previous.dtype)  # a car's cells
+        flows.append(Flow(centres, batch, centres - previous))
+    plain_R, plain_t = motion_from_flows(flows, 2, planar=planar)
+    R, t = motion_from_flows(flows, 2, planar=planar, robust_m=0.4)
+    for b, (R_true, t_true) in enumerate(motions):
+        assert (plain_t[b] - t_true).norm() > 0.3
+        assert (t[b] - t_true).norm() < 0.03 and (R[b] - R_true).abs().max() < 5e-4
+
+
 def test_rigid_fit_returns_a_rotation_for_noisy_flat_points(rng):
     """Points on a plane plus noise: the fit must not return a reflection."""
     points = torch.tensor(np.c_[rng.uniform(-20, 20, (300, 2)), np.zeros(300)])
@@ -146,6 +167,8 @@ def test_set_inference_changes_the_stored_config_and_keeps_the_weights(tmp_path)
     set_inference(path, own_yaw_bias_deg=-0.08)
     with pytest.raises(ConfigError, match="measured with 3 pass"):
         set_inference(path, refine_passes=1)
+    with pytest.raises(ConfigError, match="changing flow_fit_robust_m, name own_yaw_bias_deg too"):
+        set_inference(path, flow_fit_robust_m=0.4)
     set_inference(path, refine_passes=3)  # the same passes: nothing goes stale
     set_inference(path, refine_passes=1, own_yaw_bias_deg=0.0)
     assert load_model(path).config.model.refine_passes == 1

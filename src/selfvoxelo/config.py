@@ -80,6 +80,10 @@ class ModelConfig(Section):
         "regression", description="the motion used for odometry: the regression head's (the paper's), or a rigid "
         "fit to the flow heads' flows (model/flow_fit.py), 6-DoF or planar (a yaw and a translation, pitch and "
         "roll held at zero); training is the same either way")
+    flow_fit_robust_m: float = Field(0.0, ge=0.0, description="at inference, refit the flow-fit readout three "
+                                     "times with each cell weighted by a Cauchy loss of this scale (m) on its "
+                                     "residual (model/flow_fit.py; not in the paper); 0: plain least squares, as "
+                                     "training fits")
     refine_passes: int = Field(1, ge=1, le=10, description="passes of the network over each pair at inference "
                                "(not in the paper): each pass after the first moves the previous sweep by the motion "
                                "found so far and adds what the network finds left. A net that sees 0.8 of a yaw "

@@ -82,12 +82,13 @@ def inference_weights(state: dict, config: Config) -> dict:
 
 # Read at inference only: a checkpoint's weights serve any of their values.
 INFERENCE_ONLY = {"model": {"motion_readout", "refine_passes", "encoder_dtype", "inference_weights",
-                            "own_yaw_bias_deg"}}
+                            "own_yaw_bias_deg", "flow_fit_robust_m"}}
 
 
 def set_inference(path: str | Path, **keys) -> None:
     """Rewrite (atomically) the inference-only `model` keys a checkpoint's stored config names
-    (`motion_readout`, `refine_passes`, `encoder_dtype`, `inference_weights`, `own_yaw_bias_deg`): its
+    (`motion_readout`, `refine_passes`, `encoder_dtype`, `inference_weights`, `own_yaw_bias_deg`,
+    `flow_fit_robust_m`): its
     weights serve any of their values, so a model trained before the flow-fit readout can use it, a
     shipped one can take more passes, encode in bfloat16 or read its last step's weights instead of
     their average, and training writes the own yaw it measured at its end."""
@@ -96,13 +97,14 @@ def set_inference(path: str | Path, **keys) -> None:
         raise ConfigError(f"{path}: {', '.join(sorted(unknown))} is not read at inference only; retrain instead")
     state = load_checkpoint(path)
     stored = state["config"]["model"]
-    passes = stored.get("refine_passes", 1)
-    if (keys.get("refine_passes", passes) != passes and stored.get("own_yaw_bias_deg")
-            and "own_yaw_bias_deg" not in keys):
-        # the own yaw is measured on the whole reading, so it belongs to a number of passes
+    # the own yaw is measured on the whole reading, so it belongs to its passes and its fit
+    reading = {"refine_passes": stored.get("refine_passes", 1), "flow_fit_robust_m": stored.get("flow_fit_robust_m", 0.0)}
+    changed = [key for key, value in reading.items() if keys.get(key, value) != value]
+    if changed and stored.get("own_yaw_bias_deg") and "own_yaw_bias_deg" not in keys:
         raise ConfigError(f"{path}: its own yaw ({stored['own_yaw_bias_deg']:+g} deg) was measured with "
-                          f"{passes} pass(es); name own_yaw_bias_deg too (0, then "
-                          "scripts/measure_own_yaw.py measures it for the new passes)")
+                          f"{reading['refine_passes']} pass(es) and flow_fit_robust_m {reading['flow_fit_robust_m']:g}; "
+                          f"changing {', '.join(changed)}, name own_yaw_bias_deg too (0, then "
+                          "scripts/measure_own_yaw.py measures it for the new reading)")
     config = dict(state["config"], model=dict(stored, **keys))
     state["config"] = config_from_dict(config, f"{path} (stored config)").to_dict()  # validates the values
     write_with(path, lambda tmp: torch.save(state, tmp))

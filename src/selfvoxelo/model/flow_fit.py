@@ -16,6 +16,10 @@ sideways shift: pitch and roll drifting by 0.02-0.03 deg a frame, t_rel 18.8 % -
 
 Every head gets the same total weight (its cells equally within it), so the many fine cells do
 not drown the coarse head; the fit is batched over the pairs of a batch.
+
+With `robust_m` (odometry's `model.flow_fit_robust_m`; training fits plainly) the fit is then
+reweighted a few times, each cell by 1 / (1 + (r / robust_m)^2) of its residual r from the motion
+found so far (a Cauchy loss): a cell on a moving car, or one a head guessed badly, counts less.
 """
 
 from __future__ import annotations
@@ -66,14 +70,24 @@ def planar_fit(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor,
     return R, t
 
 
-def motion_from_flows(flows: list[Flow], batch_size: int, planar: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+def motion_from_flows(flows: list[Flow], batch_size: int, planar: bool = False, robust_m: float = 0.0,
+                      reweightings: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
     """(R [B, 3, 3], t [B, 3]), x_t = R x_{t-1} + t, fitted to the cells of all flow heads (with
-    `planar`, a yaw and a translation only)."""
+    `planar`, a yaw and a translation only; with `robust_m` > 0, `reweightings` Cauchy refits)."""
     weights = []
     for flow in flows:
         cells = torch.bincount(flow.batch_index, minlength=batch_size).to(flow.flow.dtype)
         weights.append(1.0 / (len(flows) * cells[flow.batch_index]))
+    weight, batch_index = torch.cat(weights), torch.cat([f.batch_index for f in flows])
     centres = torch.cat([f.centres for f in flows])
     moved_back = centres - torch.cat([f.flow for f in flows])
     fit = planar_fit if planar else rigid_fit
-    return fit(moved_back, centres, torch.cat(weights), torch.cat([f.batch_index for f in flows]), batch_size)
+    R, t = fit(moved_back, centres, weight, batch_index, batch_size)
+    for _ in range(reweightings if robust_m > 0 else 0):
+        residual = torch.einsum("nij,nj->ni", R[batch_index], moved_back) + t[batch_index] - centres
+        # a planar fit leaves out the heights, which a BEV head measures poorly
+        r = residual[:, :2].norm(dim=1) if planar else residual.norm(dim=1)
+        robust = weight / (1.0 + (r / robust_m) ** 2)
+        total = robust.new_zeros(batch_size).index_add_(0, batch_index, robust)
+        R, t = fit(moved_back, centres, robust / total[batch_index], batch_index, batch_size)
+    return R, t

@@ -95,7 +95,8 @@ class SelfVoxeLONet(nn.Module):
             return motion.rotation, motion.translation
         if curr is None:
             raise ValueError(f"motion_readout {readout} reads the flows at the current sweep's voxels: pass them")
-        return motion_from_flows(self.flows(motion, curr), curr.batch_size, planar=readout == "flow_fit_planar")
+        return motion_from_flows(self.flows(motion, curr), curr.batch_size, planar=readout == "flow_fit_planar",
+                                 robust_m=self.config.model.flow_fit_robust_m)
 
     @torch.no_grad()
     def encode_points(self, points) -> tuple[torch.Tensor, VoxelBatch]:
