@@ -29,7 +29,7 @@ from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import nearest_rotation  # noqa: E402
 from selfvoxelo.odometry.network import NetworkOdometry  # noqa: E402
 from selfvoxelo.odometry.timing import StageTimer  # noqa: E402
-from selfvoxelo.training.augment import mirror_y  # noqa: E402
+from selfvoxelo.geometry import mirror_y  # noqa: E402
 
 MIRROR = np.diag([1.0, -1.0, 1.0, 1.0])
 

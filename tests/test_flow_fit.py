@@ -124,7 +124,7 @@ def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
     with torch.no_grad():
         out = net(prev, curr)
         motion = net.regress(net.encode(prev).bev, net.encode(curr).bev)
-        R_fit, t_fit = motion_from_flows(out.flows, 1)
+        R_fit, t_fit = motion_from_flows(out.flows, 1, robust_m=config.model.flow_fit_robust_m)
         R, t = net.predict_motion(sweeps[0], sweeps[1])
     assert np.allclose(R, R_fit[0].numpy(), atol=1e-5) and np.allclose(t, t_fit[0].numpy(), atol=1e-5)
     assert np.allclose(R @ R.T, np.eye(3), atol=1e-5) and np.linalg.det(R) == pytest.approx(1.0, abs=1e-5)

@@ -209,6 +209,29 @@ def test_net_makes_the_configured_refinement_passes(kitti_sweeps):
     assert not np.allclose(motions[1], motions[2], atol=1e-4)
 
 
+def test_mirror_average_reads_a_mirrored_pair_as_the_mirror_of_its_motion(kitti_sweeps):
+    """Read mirrored too, the net's motion for the mirror image of a pair is the mirror of its
+    motion for the pair (the two readings swap), which the plain reading is not: its own yaw does
+    not turn with the scene."""
+    from selfvoxelo.model import load_model
+    from selfvoxelo.odometry.network import MIRROR, SHIPPED_MODEL, NetworkOdometry
+    from selfvoxelo.odometry.timing import StageTimer
+    from selfvoxelo.geometry import mirror_y
+
+    seq = open_dataset(kitti_sweeps, "07")
+    prev, curr = seq[0], seq[1]
+    asymmetry = {}
+    for mirrored in (False, True):
+        model = load_model(SHIPPED_MODEL).eval()
+        model.config = model.config.model_copy(update={"model": model.config.model.model_copy(
+            update={"mirror_average": mirrored, "own_yaw_bias_deg": 0.0})})
+        net = NetworkOdometry(model=model)
+        motion, _, _ = net.pair_motion(prev, curr, StageTimer())
+        of_mirror, _, _ = net.pair_motion(mirror_y(prev), mirror_y(curr), StageTimer())
+        asymmetry[mirrored] = np.abs(MIRROR @ of_mirror @ MIRROR - motion).max()
+    assert asymmetry[True] < 1e-5 < 1e-4 < asymmetry[False], asymmetry
+
+
 def test_net_without_checkpoint_or_shipped_model(monkeypatch, tmp_path):
     from selfvoxelo.odometry import network
 

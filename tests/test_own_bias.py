@@ -76,7 +76,7 @@ def test_the_stored_own_yaw_is_taken_off_the_whole_reading_once(sim_root, passes
 
 
 def test_the_mirror_about_a_plane_keeps_the_plane_and_swaps_its_sides():
-    from selfvoxelo.training.augment import mirror_y
+    from selfvoxelo.geometry import mirror_y
 
     points = np.array([[1.0, 0.1, 2.0, 0.5], [3.0, 0.6, -1.0, 0.2], [0.0, -0.4, 0.0, 0.9]], dtype=np.float32)
     mirrored = mirror_y(points, plane_y=0.1)

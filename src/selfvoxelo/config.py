@@ -84,6 +84,11 @@ class ModelConfig(Section):
                                      "times with each cell weighted by a Cauchy loss of this scale (m) on its "
                                      "residual (model/flow_fit.py; not in the paper); 0: plain least squares, as "
                                      "training fits")
+    mirror_average: bool = Field(False, description="at inference, read each pair also mirrored (y -> -y; the grid "
+                                 "is symmetric about y = 0) and average the two motions, the mirrored one mirrored "
+                                 "back (not in the paper): whatever the net reads that does not turn with the scene "
+                                 "cancels, so own_yaw_bias_deg is not taken off, and the readings' noise partly "
+                                 "does; twice the cost")
     refine_passes: int = Field(1, ge=1, le=10, description="passes of the network over each pair at inference "
                                "(not in the paper): each pass after the first moves the previous sweep by the motion "
                                "found so far and adds what the network finds left. A net that sees 0.8 of a yaw "

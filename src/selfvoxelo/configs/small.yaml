@@ -31,6 +31,10 @@ model:
   # scored did better than with one pass (docs/training_experiments.md); a pass costs one more
   # encoding of a sweep.
   refine_passes: 2
+  # The flow fit reweighted by a Cauchy loss at 0.4 m (inference only): the shipped model's cells on
+  # moving cars or badly guessed count less; town 03 6.92 -> 6.82 %, held-out urban 11.59 -> 10.55,
+  # held-out highway 76.13 -> 73.97 (docs/training_experiments.md), for ~3 ms a frame.
+  flow_fit_robust_m: 0.4
 loss:
   motion: flow_fit
 train:

@@ -7,6 +7,7 @@ from .poses import (
     compose,
     inverse_pose,
     make_pose,
+    mirror_y,
     relative_poses,
     se3_exp,
     se3_log,

@@ -45,6 +45,15 @@ def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     return out
 
 
+def mirror_y(points: np.ndarray, plane_y: float = 0.0) -> np.ndarray:
+    """An [N, 4] sweep mirrored about the plane y = `plane_y` (y -> 2 plane_y - y; at 0, the x-z
+    plane): a drive on the other side of the road."""
+    out = points * np.array([1, -1, 1, 1], dtype=points.dtype)
+    if plane_y:
+        out[:, 1] += 2 * plane_y
+    return out
+
+
 def relative_poses(poses: np.ndarray) -> np.ndarray:
     """[N, 4, 4] absolute poses -> [N-1, 4, 4] motions inv(T_{i-1}) T_i."""
     poses = np.asarray(poses, dtype=np.float64)

@@ -3,7 +3,8 @@
 Each sweep is preprocessed and encoded once; its bird's-eye-view encoding is kept for the next
 pair, so a frame costs one encoder pass and the regression head (with the flow-fit readout, also
 the flow heads and a 3 x 3 SVD: `model.motion_readout`), and each refinement pass
-(`model.refine_passes`) one more of both. The network predicts
+(`model.refine_passes`) one more of both; with `model.mirror_average`, each sweep is also
+encoded mirrored (y -> -y) and the pair read both ways, at twice the cost. The network predicts
 x_t = R x_{t-1} + t; the pipeline's motion inv(T_{t-1}) T_t is its inverse.
 """
 
@@ -19,13 +20,14 @@ import torch
 
 from ..devices import torch_device
 from ..errors import ConfigError
-from ..geometry import inverse_pose, make_pose
+from ..geometry import inverse_pose, make_pose, mirror_y, nearest_rotation
 from .method import OdometryMethod, RegistrationFailed, register_method
 from .timing import StageTimer
 
 if TYPE_CHECKING:
     from ..preprocess import VoxelBatch
 
+MIRROR = np.diag([1.0, -1.0, 1.0, 1.0])  # y -> -y, its own inverse
 SHIPPED_MODEL = Path(__file__).resolve().parents[3] / "models" / "selfvoxelo-small-sim.pt"
 # A checkout (the editable install of `make venv`) reads the model from the repository; a wheel
 # carries it as a data file (pyproject's data-files), which pip puts under the install scheme's
@@ -85,37 +87,55 @@ class NetworkOdometry(OdometryMethod):
         return bev, batch
 
     @torch.no_grad()
-    def predict(self, previous: tuple, bev_curr: torch.Tensor, timer: StageTimer, curr=None) -> np.ndarray:
-        """Pose-graph motion inv(T_{t-1}) T_t from the previous sweep's (raw points, encoding) and the
-        current encoding (`curr`: the current sweep's voxels, which the flow-fit readout needs). A
-        refinement pass's encoding is timed as the stages of a sweep's."""
-        points_prev, bev_prev = previous
+    def encode_views(self, points: np.ndarray, timer: StageTimer) -> list[tuple[torch.Tensor, VoxelBatch]]:
+        """The sweep's encoding and voxels, and with `model.mirror_average` its mirror image's too."""
+        views = [self.encode(points, timer)]
+        if self.model.config.model.mirror_average:
+            views.append(self.encode(mirror_y(points), timer))
+        return views
+
+    @torch.no_grad()
+    def predict(self, previous: tuple, curr_views: list, timer: StageTimer) -> np.ndarray:
+        """Pose-graph motion inv(T_{t-1}) T_t from the previous sweep's (raw points, views) and the
+        current sweep's views (`encode_views`). A refinement pass's encoding is timed as the stages
+        of a sweep's. Read mirrored too, the motion is the chordal mean of the reading and the
+        mirrored reading mirrored back: what the net reads that does not turn with the scene (its
+        own yaw, whatever it is on this pair) cancels, so none is taken off."""
+        points_prev, prev_views = previous
+        mirrored = len(curr_views) > 1
 
         def read(bev_a, bev_b, voxels):
             with timer.stage("regression"):
                 return self.model.motion_from_bev(bev_a, bev_b, voxels)
 
-        R, t = self.model.refined_motion(points_prev, bev_prev, bev_curr, curr,
-                                         encode=lambda points: self.encode(points, timer), read=read)
-        return inverse_pose(make_pose(R, t))
+        motions = []
+        for view, ((bev_prev, _), (bev_curr, curr)) in enumerate(zip(prev_views, curr_views)):
+            R, t = self.model.refined_motion(mirror_y(points_prev) if view else points_prev, bev_prev, bev_curr,
+                                             curr, encode=lambda points: self.encode(points, timer), read=read,
+                                             own_bias=not mirrored)
+            motion = make_pose(R, t)
+            motions.append(MIRROR @ motion @ MIRROR if view else motion)
+        if mirrored:
+            motions = [make_pose(nearest_rotation(sum(m[:3, :3] for m in motions)), sum(m[:3, 3] for m in motions) / 2)]
+        return inverse_pose(motions[0])
 
     def pair_motion(self, points_prev: np.ndarray, points_curr: np.ndarray, timer: StageTimer):
         """(pose-graph motion, previous voxels, current voxels) of a standalone pair of sweeps, outside
         the sequence this method registers; RegistrationFailed where a sweep has hardly any voxels."""
-        bev_prev, prev = self.encode(points_prev, timer)
-        bev_curr, curr = self.encode(points_curr, timer)
-        return self.predict((points_prev, bev_prev), bev_curr, timer, curr), prev, curr
+        prev_views = self.encode_views(points_prev, timer)
+        curr_views = self.encode_views(points_curr, timer)
+        return self.predict((points_prev, prev_views), curr_views, timer), prev_views[0][1], curr_views[0][1]
 
     def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
         try:
-            bev, batch = self.encode(points, timer)
+            views = self.encode_views(points, timer)
         except RegistrationFailed:
             self._previous = None
             raise
-        previous, self._previous = self._previous, (points, bev)
+        previous, self._previous = self._previous, (points, views)
         if previous is None:
             return None
-        return self.predict(previous, bev, timer, batch)
+        return self.predict(previous, views, timer)
 
 
 register_method("net")(NetworkOdometry)

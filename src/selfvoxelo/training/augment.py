@@ -34,21 +34,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import mirror_y
+
 
 def rotate_about_z(points: np.ndarray, angle: float) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     out = points.copy()
     out[:, 0] = c * points[:, 0] - s * points[:, 1]
     out[:, 1] = s * points[:, 0] + c * points[:, 1]
-    return out
-
-
-def mirror_y(points: np.ndarray, plane_y: float = 0.0) -> np.ndarray:
-    """An [N, 4] sweep mirrored about the plane y = `plane_y` (y -> 2 plane_y - y; at 0, the x-z
-    plane): a drive on the other side of the road."""
-    out = points * np.array([1, -1, 1, 1], dtype=points.dtype)
-    if plane_y:
-        out[:, 1] += 2 * plane_y
     return out
 
 

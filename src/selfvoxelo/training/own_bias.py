@@ -30,9 +30,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from ..geometry import yaw_deg
+from ..geometry import mirror_y, yaw_deg
 from ..model.network import SelfVoxeLONet
-from .augment import mirror_y
 from .pairs import SweepPairs
 
 
