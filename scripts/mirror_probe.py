@@ -26,20 +26,9 @@ sys.path.insert(0, str(REPO / "src"))
 from error_decomposition import frame_motions, kitti_scores, path_ratio, yaw_fit  # noqa: E402
 from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
-from selfvoxelo.geometry import nearest_rotation  # noqa: E402
+from selfvoxelo.geometry import MIRROR_Y, mean_motion, mirror_y  # noqa: E402
 from selfvoxelo.odometry.network import NetworkOdometry  # noqa: E402
 from selfvoxelo.odometry.timing import StageTimer  # noqa: E402
-from selfvoxelo.geometry import mirror_y  # noqa: E402
-
-MIRROR = np.diag([1.0, -1.0, 1.0, 1.0])
-
-
-def average(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The mean of two motions: translations averaged, rotations by the nearest rotation of their mean."""
-    out = np.eye(4)
-    out[:3, :3] = nearest_rotation((a[:3, :3] + b[:3, :3]) / 2)
-    out[:3, 3] = (a[:3, 3] + b[:3, 3]) / 2
-    return out
 
 
 def main() -> None:
@@ -58,12 +47,12 @@ def main() -> None:
             a, b = direct.register(sweep, timer), flipped.register(mirror_y(sweep), timer)
             if t:
                 as_is.append(a)
-                mirror_back.append(MIRROR @ b @ MIRROR)
+                mirror_back.append(MIRROR_Y @ b @ MIRROR_Y)
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")
     truth = frame_motions(sequence.poses[:n])
     estimates = {"as is": np.array(as_is), "mirrored back": np.array(mirror_back),
-                 "average of the two": np.array([average(a, b) for a, b in zip(as_is, mirror_back)])}
+                 "average of the two": np.array([mean_motion(a, b) for a, b in zip(as_is, mirror_back)])}
     print(f"| {sequence.name}, {n} frames | t_rel % | r_rel deg/100 m | yaw slope | yaw offset deg a frame | path / true |")
     print("|---|---|---|---|---|---|")
     for name, motions in estimates.items():

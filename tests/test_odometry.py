@@ -214,9 +214,9 @@ def test_mirror_average_reads_a_mirrored_pair_as_the_mirror_of_its_motion(kitti_
     motion for the pair (the two readings swap), which the plain reading is not: its own yaw does
     not turn with the scene."""
     from selfvoxelo.model import load_model
-    from selfvoxelo.odometry.network import MIRROR, SHIPPED_MODEL, NetworkOdometry
+    from selfvoxelo.geometry import MIRROR_Y, mirror_y
+    from selfvoxelo.odometry.network import SHIPPED_MODEL, NetworkOdometry
     from selfvoxelo.odometry.timing import StageTimer
-    from selfvoxelo.geometry import mirror_y
 
     seq = open_dataset(kitti_sweeps, "07")
     prev, curr = seq[0], seq[1]
@@ -228,7 +228,7 @@ def test_mirror_average_reads_a_mirrored_pair_as_the_mirror_of_its_motion(kitti_
         net = NetworkOdometry(model=model)
         motion, _, _ = net.pair_motion(prev, curr, StageTimer())
         of_mirror, _, _ = net.pair_motion(mirror_y(prev), mirror_y(curr), StageTimer())
-        asymmetry[mirrored] = np.abs(MIRROR @ of_mirror @ MIRROR - motion).max()
+        asymmetry[mirrored] = np.abs(MIRROR_Y @ of_mirror @ MIRROR_Y - motion).max()
     assert asymmetry[True] < 1e-5 < 1e-4 < asymmetry[False], asymmetry
 
 

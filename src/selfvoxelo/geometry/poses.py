@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rotations import skew, so3_exp, so3_log
+from .rotations import nearest_rotation, skew, so3_exp, so3_log
 
 _SMALL = 1e-8
 
@@ -52,6 +52,15 @@ def mirror_y(points: np.ndarray, plane_y: float = 0.0) -> np.ndarray:
     if plane_y:
         out[:, 1] += 2 * plane_y
     return out
+
+
+# The mirror y -> -y as a 4x4 matrix, its own inverse: a motion M of a pair is S M S for its mirror image.
+MIRROR_Y = np.diag([1.0, -1.0, 1.0, 1.0])
+
+
+def mean_motion(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The mean of two 4x4 motions: translations averaged, the rotation nearest to the mean of theirs."""
+    return make_pose(nearest_rotation(a[:3, :3] + b[:3, :3]), (a[:3, 3] + b[:3, 3]) / 2)
 
 
 def relative_poses(poses: np.ndarray) -> np.ndarray:

@@ -20,14 +20,13 @@ import torch
 
 from ..devices import torch_device
 from ..errors import ConfigError
-from ..geometry import inverse_pose, make_pose, mirror_y, nearest_rotation
+from ..geometry import MIRROR_Y, inverse_pose, make_pose, mean_motion, mirror_y
 from .method import OdometryMethod, RegistrationFailed, register_method
 from .timing import StageTimer
 
 if TYPE_CHECKING:
     from ..preprocess import VoxelBatch
 
-MIRROR = np.diag([1.0, -1.0, 1.0, 1.0])  # y -> -y, its own inverse
 SHIPPED_MODEL = Path(__file__).resolve().parents[3] / "models" / "selfvoxelo-small-sim.pt"
 # A checkout (the editable install of `make venv`) reads the model from the repository; a wheel
 # carries it as a data file (pyproject's data-files), which pip puts under the install scheme's
@@ -114,10 +113,8 @@ class NetworkOdometry(OdometryMethod):
                                              curr, encode=lambda points: self.encode(points, timer), read=read,
                                              own_bias=not mirrored)
             motion = make_pose(R, t)
-            motions.append(MIRROR @ motion @ MIRROR if view else motion)
-        if mirrored:
-            motions = [make_pose(nearest_rotation(sum(m[:3, :3] for m in motions)), sum(m[:3, 3] for m in motions) / 2)]
-        return inverse_pose(motions[0])
+            motions.append(MIRROR_Y @ motion @ MIRROR_Y if view else motion)
+        return inverse_pose(mean_motion(*motions) if mirrored else motions[0])
 
     def pair_motion(self, points_prev: np.ndarray, points_curr: np.ndarray, timer: StageTimer):
         """(pose-graph motion, previous voxels, current voxels) of a standalone pair of sweeps, outside

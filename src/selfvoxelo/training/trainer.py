@@ -113,9 +113,9 @@ class Trainer:
             raise ConfigError(f"{self.out}: already holds a training run; pass --resume to continue it or choose another --out")
         if resume and not self.last_path.exists():
             raise ConfigError(f"{self.last_path}: no checkpoint to resume from")
-        self.resume_state = load_checkpoint(self.last_path, self.device) if resume else None
         if init_from and resume:
             raise ConfigError(f"--init-from {init_from}: a resumed run already has its weights; leave one out")
+        self.resume_state = load_checkpoint(self.last_path, self.device) if resume else None
         self.init_from = Path(init_from) if init_from else None
         self.init_state = load_checkpoint(self.init_from, self.device) if init_from else None
         self.max_steps = max_steps or self.train_cfg.max_steps
@@ -230,10 +230,10 @@ class Trainer:
         one means), so a fine-tune may keep more of a sweep than its start did."""
         state, path = self.init_state, self.init_from
         stored = config_from_dict(state["config"], f"{path} (stored config)")
-        differing = config_differences(stored, self.config)
-        if differing and differing != ["preprocess.max_voxels"]:
+        differing = [key for key in config_differences(stored, self.config) if key != "preprocess.max_voxels"]
+        if differing:
             raise ConfigError(f"--init-from {path}: trained with config {stored.name!r}, which differs from config "
-                              f"{self.config.name!r} in {summarise([k for k in differing if k != 'preprocess.max_voxels'])}")
+                              f"{self.config.name!r} in {summarise(differing)}")
         model.net.load_state_dict(state["model"])
         if "loss" in state:
             model.loss.load_state_dict(state["loss"])
