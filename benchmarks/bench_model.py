@@ -2,7 +2,8 @@
 voxelisation, voxel feature extraction, odometry regression, total per frame, and one training
 step (forward + backward of a pair). Targets, paper config, 2 CPU cores: inference <= 250 ms per
 pair (a new frame against the cached previous one), training step <= 1.5 s. The per-frame and pair
-totals make the config's refinement passes (`model.refine_passes`; the paper config makes one).
+totals make the config's refinement passes (`model.refine_passes`; the paper config makes one)
+and, where it says so, read each pair mirrored too (`model.mirror_average`).
 The encoder and per-frame rows are timed again with `model.encoder_dtype: bfloat16` (levels 1-3 of
 the encoder in bfloat16 at inference; training is float32 either way).
 
@@ -65,8 +66,9 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
     with torch.no_grad(), PeakMemory(cuda) as inference_memory:
         voxelise = timed(lambda: voxelize_sweeps([curr_raw], config.preprocess, device))
         encode = timed(lambda: net.encode(curr))
-        bev_prev, bev_curr = net.encode(prev).bev, net.encode(curr).bev
-        regress = timed(lambda: net.read_motion(net.regress(bev_prev, bev_curr), curr))
+        prev_views, curr_views = net.views(prev), net.views(curr)  # with model.mirror_average, 2 each
+        bev_prev, bev_curr = net.encode(prev_views).bev, net.encode(curr_views).bev
+        regress = timed(lambda: net.read_motion(net.regress(bev_prev, bev_curr), curr_views))
         frame = timed(lambda: net.refined_motion(prev_raw, bev_prev, *net.encode_points(curr_raw)))
         pair = timed(lambda: net.predict_motion(prev_raw, curr_raw))
         low = config.model_copy(update={"model": config.model.model_copy(update={"encoder_dtype": "bfloat16"})})
@@ -91,7 +93,8 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
     peak = (lambda m: m.cuda_peak_mb if cuda else m.peak_mb)
     voxels = f"{prev.features.shape[0]}+{curr.features.shape[0]}"
     n = config.model.refine_passes
-    passes = f"{n} pass{'es' if n > 1 else ''}"  # each pass after the first encodes the moved sweep again
+    # each pass after the first encodes the moved sweep again; read mirrored, each encoding is of 2
+    passes = f"{n} pass{'es' if n > 1 else ''}" + (", mirrored too" if config.model.mirror_average else "")
 
     def row(label, ms, paper_key=None, memory=""):
         return [name, label, ms, PAPER_MS.get(paper_key, ""), memory, voxels]
@@ -99,7 +102,7 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
     return [
         row("voxelisation (normals + voxel means)", voxelise, "voxelisation"),
         row("voxel feature extraction (encoder, 1 sweep)", encode, "voxel feature extraction"),
-        row("odometry regression", regress, "odometry regression"),
+        row(f"odometry regression ({curr_views.batch_size} view(s))", regress, "odometry regression"),
         row(f"total per frame (previous BEV cached, {passes})", frame, "total per frame", peak(inference_memory)),
         row("encoder, 1 sweep, bfloat16 levels 1-3", encode16, "voxel feature extraction"),
         row(f"total per frame, encoder bfloat16 ({passes})", frame16, "total per frame"),

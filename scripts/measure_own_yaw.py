@@ -23,6 +23,7 @@ sys.path.insert(0, str(REPO / "src"))
 
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.model.checkpoint import load_model, set_inference  # noqa: E402
+from selfvoxelo.model.network import read_plainly  # noqa: E402
 from selfvoxelo.training.own_bias import own_yaw_deg  # noqa: E402
 from selfvoxelo.training.pairs import SweepPairs, open_training_sequences  # noqa: E402
 
@@ -40,7 +41,7 @@ if __name__ == "__main__":
         own, error = 0.0, 0.0
         if args.pairs:
             pairs = SweepPairs(open_training_sequences(args.data, args.sequences))
-            own, error = own_yaw_deg(load_model(args.checkpoint).eval(), pairs, args.pairs, progress=True,
+            own, error = own_yaw_deg(read_plainly(load_model(args.checkpoint).eval()), pairs, args.pairs, progress=True,
                                      plane_y=args.plane_y)
         if not args.print_only:
             set_inference(args.checkpoint, own_yaw_bias_deg=round(own, 5))

@@ -27,6 +27,8 @@ from error_decomposition import frame_motions, kitti_scores, path_ratio, yaw_fit
 from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import MIRROR_Y, mean_motion, mirror_y  # noqa: E402
+from selfvoxelo.model import load_model  # noqa: E402
+from selfvoxelo.model.network import read_plainly  # noqa: E402
 from selfvoxelo.odometry.network import NetworkOdometry  # noqa: E402
 from selfvoxelo.odometry.timing import StageTimer  # noqa: E402
 
@@ -39,7 +41,8 @@ def main() -> None:
     try:
         sequence = sequence_with_poses(args.data, args.sequence)
         n = len(sequence) if not args.frames else min(args.frames, len(sequence))
-        direct, flipped = NetworkOdometry(checkpoint=args.checkpoint), NetworkOdometry(checkpoint=args.checkpoint)
+        # each reads its pairs once: the probe averages them itself (model.mirror_average does so inside)
+        direct, flipped = (NetworkOdometry(model=read_plainly(load_model(args.checkpoint))) for _ in range(2))
         timer = StageTimer()
         as_is, mirror_back = [], []
         for t in tqdm(range(n), desc=f"{sequence.name}, as is and mirrored", unit="frame"):

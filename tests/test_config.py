@@ -48,6 +48,8 @@ def test_a_file_without_name_is_named_after_it(tmp_path):
     ({"loss": {"spherical": False, "range_alignment": False, "transformation_residual": False,
                "flow_supervision": False}}, "every loss term is off"),
     ({"model": {"flow_stages": [0, 1, 2]}}, "loss.flow_head_weights has 2 weight(s) for 3 flow heads"),
+    ({"model": {"mirror_average": True}, "preprocess": {"extent_min": [-70.4, -30.4, -3.0]}},
+     "y extent (-30.4..38.4 m) is not symmetric"),
 ])
 def test_bad_keys_give_one_line_naming_file_and_key(tmp_path, content, key):
     path = tmp_path / "bad.yaml"

@@ -5,6 +5,7 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 
 from selfvoxelo import geometry as g
 from selfvoxelo.datasets import open_dataset
@@ -210,26 +211,38 @@ def test_net_makes_the_configured_refinement_passes(kitti_sweeps):
 
 
 def test_mirror_average_reads_a_mirrored_pair_as_the_mirror_of_its_motion(kitti_sweeps):
-    """Read mirrored too, the net's motion for the mirror image of a pair is the mirror of its
-    motion for the pair (the two readings swap), which the plain reading is not: its own yaw does
-    not turn with the scene."""
+    """Read mirrored too, the net's motion for the mirror image of a pair's voxels is the mirror of
+    its motion for the pair (the two readings swap), which the plain reading is not: its own yaw
+    does not turn with the scene. Through the pipeline, with two passes (the previous sweep's
+    points moved and voxelised again, which mirrors only nearly), the asymmetry is a small share of
+    the plain reading's."""
     from selfvoxelo.model import load_model
     from selfvoxelo.geometry import MIRROR_Y, mirror_y
     from selfvoxelo.odometry.network import SHIPPED_MODEL, NetworkOdometry
     from selfvoxelo.odometry.timing import StageTimer
+    from selfvoxelo.preprocess import voxelize_sweeps
 
     seq = open_dataset(kitti_sweeps, "07")
     prev, curr = seq[0], seq[1]
-    asymmetry = {}
+    exact, through_pipeline = {}, {}
     for mirrored in (False, True):
         model = load_model(SHIPPED_MODEL).eval()
         model.config = model.config.model_copy(update={"model": model.config.model.model_copy(
             update={"mirror_average": mirrored, "own_yaw_bias_deg": 0.0})})
+        a, b = (voxelize_sweeps([s], model.config.preprocess) for s in (prev, curr))
+
+        def read(a, b):
+            views_a, views_b = model.views(a), model.views(b)
+            with torch.no_grad():
+                return g.make_pose(*model.motion_from_bev(model.encode(views_a).bev, model.encode(views_b).bev, views_b))
+
+        exact[mirrored] = np.abs(MIRROR_Y @ read(a.mirrored_y(), b.mirrored_y()) @ MIRROR_Y - read(a, b)).max()
         net = NetworkOdometry(model=model)
         motion, _, _ = net.pair_motion(prev, curr, StageTimer())
         of_mirror, _, _ = net.pair_motion(mirror_y(prev), mirror_y(curr), StageTimer())
-        asymmetry[mirrored] = np.abs(MIRROR_Y @ of_mirror @ MIRROR_Y - motion).max()
-    assert asymmetry[True] < 1e-5 < 1e-4 < asymmetry[False], asymmetry
+        through_pipeline[mirrored] = np.abs(MIRROR_Y @ of_mirror @ MIRROR_Y - motion).max()
+    assert exact[True] < 1e-5 < 1e-3 < exact[False], exact
+    assert through_pipeline[True] < 0.05 * through_pipeline[False], through_pipeline
 
 
 def test_net_without_checkpoint_or_shipped_model(monkeypatch, tmp_path):

@@ -129,6 +129,38 @@ def test_voxel_cap_keeps_the_nearest_voxels(kitti_sweeps):
     assert torch.equal(capped.point_voxel >= 0, kept[full.point_voxel.clamp_min(0)] & (full.point_voxel >= 0))
 
 
+def test_mirrored_voxels_are_the_voxels_of_the_mirrored_sweep(kitti_sweeps):
+    """VoxelBatch.mirrored_y against voxelising the mirrored points with their mirrored normals:
+    the same cells and means; mirrored twice, the batch itself; each sweep sorted by cell; and the
+    one sweep `sweep` takes out of a batch is that sweep's voxels. Points within 1 mm of a cell
+    border across y are left out: these sweeps' coordinates are rounded, so hundreds lie on one,
+    where a point and its mirror image both go to the cell above."""
+    from selfvoxelo.preprocess import VoxelBatch
+
+    cfg, sequence = PreprocessConfig(max_voxels=10**6), open_dataset(kitti_sweeps, "07")
+    sweeps = []
+    for i in (0, 1):
+        points = torch.from_numpy(sequence[i].copy())
+        across = (points[:, 1] - cfg.extent_min[1]) / cfg.voxel_size[1]
+        sweeps.append(points[(across - across.round()).abs() * cfg.voxel_size[1] > 1e-3])
+    voxels = [voxelize(p, point_normals(p[:, :3], cfg), grid_of(cfg), cfg.max_voxels) for p in sweeps]
+    batch = VoxelBatch.collate(voxels, grid_of(cfg))
+    mirrored = batch.mirrored_y()
+    twice = mirrored.mirrored_y()
+    assert torch.equal(twice.coords, batch.coords) and torch.equal(twice.features, batch.features)
+    for index, (points, own) in enumerate(zip(sweeps, voxels)):
+        one = mirrored.sweep(index)
+        keys = _keys(one.coords[:, 1:])
+        assert one.batch_size == 1 and torch.all(keys[1:] > keys[:-1])
+        assert torch.equal(batch.sweep(index).features, own.features)
+        flip = torch.tensor([1.0, -1.0, 1.0])
+        reference = voxelize(points * torch.tensor([1.0, -1.0, 1.0, 1.0]), point_normals(points[:, :3], cfg) * flip,
+                             grid_of(cfg), cfg.max_voxels)
+        ref_keys = _keys(reference.coords)
+        assert torch.equal(keys, ref_keys) and torch.equal(one.counts, reference.counts) and len(keys) > 40000
+        assert torch.allclose(one.features, reference.features, atol=1e-5)
+
+
 def _keys(coords: torch.Tensor) -> torch.Tensor:
     c = coords.long()
     return (c[:, 0] * 10_000 + c[:, 1]) * 10_000 + c[:, 2]

@@ -19,6 +19,7 @@ from conftest import REPO, shared_path
 from selfvoxelo.config import load_config
 from selfvoxelo.errors import ConfigError, DataError, SelfVoxeLOError
 from selfvoxelo.model.checkpoint import load_checkpoint, load_model, set_inference
+from selfvoxelo.model.network import read_plainly
 from selfvoxelo.training import Trainer
 from selfvoxelo.training import trainer as trainer_module
 from selfvoxelo.training.own_bias import own_yaw_deg
@@ -332,11 +333,11 @@ def test_trained_net_runs_as_odometry_method(kitti_copy, tmp_path):
     for stage in ("voxelize", "features", "regression"):
         assert timing["ms_per_frame"][stage] > 0
     assert (tmp_path / "odo" / "00.txt").is_file() and (tmp_path / "odo" / "metrics.json").is_file()
-    # the end of training wrote each checkpoint's own yaw, measured on the training pairs
+    # the end of training wrote each checkpoint's own yaw, measured on the training pairs read once
     for name in ("last.pt", "best.pt"):
         path = run / "checkpoints" / name
         stored = load_checkpoint(path)["config"]["model"]["own_yaw_bias_deg"]
-        measured, _ = own_yaw_deg(load_model(path).eval(), SweepPairs(open_training_sequences(root, ["00"])), 3)
+        measured, _ = own_yaw_deg(read_plainly(load_model(path).eval()), SweepPairs(open_training_sequences(root, ["00"])), 3)
         assert stored != 0.0 and stored == pytest.approx(measured, abs=1e-5)
 
 

@@ -84,11 +84,12 @@ class ModelConfig(Section):
                                      "times with each cell weighted by a Cauchy loss of this scale (m) on its "
                                      "residual (model/flow_fit.py; not in the paper); 0: plain least squares, as "
                                      "training fits")
-    mirror_average: bool = Field(False, description="at inference, read each pair also mirrored (y -> -y; the grid "
-                                 "is symmetric about y = 0) and average the two motions, the mirrored one mirrored "
-                                 "back (not in the paper): whatever the net reads that does not turn with the scene "
-                                 "cancels, so own_yaw_bias_deg is not taken off, and the readings' noise partly "
-                                 "does; twice the cost")
+    mirror_average: bool = Field(False, description="at inference, read each pair also mirrored (each sweep's voxels "
+                                 "y -> -y, encoded in the same batch; the grid must be symmetric about y = 0) and "
+                                 "average the two motions, the mirrored one mirrored back, at every pass (not in the "
+                                 "paper): whatever the net reads that does not turn with the scene cancels, so "
+                                 "own_yaw_bias_deg is not taken off, and the readings' noise partly does; about 1.7 "
+                                 "times the encoder's time")
     refine_passes: int = Field(1, ge=1, le=10, description="passes of the network over each pair at inference "
                                "(not in the paper): each pass after the first moves the previous sweep by the motion "
                                "found so far and adds what the network finds left. A net that sees 0.8 of a yaw "
@@ -224,6 +225,10 @@ class Config(Section):
                 or loss.flow_supervision):
             raise ValueError("every loss term is off (loss.spherical, euclidean, range_alignment, "
                              "transformation_residual, flow_supervision): nothing would train")
+        y_low, y_high = self.preprocess.extent_min[1], self.preprocess.extent_max[1]
+        if self.model.mirror_average and abs(y_low + y_high) > 1e-9:
+            raise ValueError(f"model.mirror_average mirrors the voxels about y = 0, but the grid's y extent "
+                             f"({y_low:g}..{y_high:g} m) is not symmetric about it")
         if loss.flow_supervision and len(loss.flow_head_weights) < len(self.model.flow_stages):
             raise ValueError(f"loss.flow_head_weights has {len(loss.flow_head_weights)} weight(s) for "
                              f"{len(self.model.flow_stages)} flow heads (model.flow_stages)")

@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from ..config import Config
-from ..geometry import nearest_rotation, so3_exp
+from ..geometry import MIRROR_Y, make_pose, mean_motion, nearest_rotation, so3_exp
 from ..geometry.torch_ops import transform_points
 from ..preprocess import VoxelBatch, as_tensor, voxelize_sweeps
 from .confidence import ConfidenceDecoder
@@ -98,23 +98,36 @@ class SelfVoxeLONet(nn.Module):
         return motion_from_flows(self.flows(motion, curr), curr.batch_size, planar=readout == "flow_fit_planar",
                                  robust_m=self.config.model.flow_fit_robust_m)
 
+    def views(self, sweep: VoxelBatch) -> VoxelBatch:
+        """What inference encodes of one sweep's voxels: the sweep, and with `model.mirror_average`
+        its mirror image after it (a batch of 2)."""
+        return stack_pair(sweep, sweep.mirrored_y()) if self.config.model.mirror_average else sweep
+
     @torch.no_grad()
     def encode_points(self, points) -> tuple[torch.Tensor, VoxelBatch]:
-        """BEV [1, C, H, W] and voxels of one raw [N, 4] sweep (NumPy or tensor); keep both for the
-        next pair."""
-        batch = voxelize_sweeps([points], self.config.preprocess, self.device)
-        return self.encode(batch).bev, batch
+        """BEV [V, C, H, W] and voxels of the views (`views`) of one raw [N, 4] sweep (NumPy or
+        tensor); keep both for the next pair."""
+        views = self.views(voxelize_sweeps([points], self.config.preprocess, self.device))
+        return self.encode(views).bev, views
 
     @torch.no_grad()
     def motion_from_bev(self, bev_prev: torch.Tensor, bev_curr: torch.Tensor,
                         curr: VoxelBatch | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(R [3, 3], t [3]) float64 with x_curr = R x_prev + t, one pass as the net reads it (the own
-        yaw is `refined_motion`'s to take off); `curr`, the current sweep's voxels, is needed by the
-        flow-fit readout only. R is made orthonormal in float64: a chain of float32 rotations
-        drifts (net+mapping seeded by the flow fit was 0.53 % in town, 0.06 % from the same seeds
-        orthonormalised, as small_gicp keeps its initial guess's error)."""
+        yaw is `refined_motion`'s to take off) from the BEVs of the sweeps' views (`encode_points`);
+        `curr`, the current sweep's views' voxels, is needed by the flow-fit readout only. R is made
+        orthonormal in float64: a chain of float32 rotations drifts (net+mapping seeded by the flow
+        fit was 0.53 % in town, 0.06 % from the same seeds orthonormalised, as small_gicp keeps its
+        initial guess's error). Read mirrored too, the motion is the chordal mean of the reading and
+        the mirrored reading mirrored back: what the net reads that does not turn with the scene
+        (its own yaw, whatever it is on this pair) cancels."""
         R, t = self.read_motion(self.regress(bev_prev, bev_curr), curr)
-        return nearest_rotation(R[0].cpu().numpy()), t[0].double().cpu().numpy()
+        R, t = R.double().cpu().numpy(), t.double().cpu().numpy()
+        if not self.config.model.mirror_average:
+            return nearest_rotation(R[0]), t[0]
+        mirrored_back = MIRROR_Y @ make_pose(R[1], t[1]) @ MIRROR_Y
+        motion = mean_motion(make_pose(R[0], t[0]), mirrored_back)
+        return motion[:3, :3], motion[:3, 3]
 
     @torch.no_grad()
     def refined_motion(self, points_prev, bev_prev: torch.Tensor, bev_curr: torch.Tensor, curr: VoxelBatch,
@@ -127,7 +140,8 @@ class SelfVoxeLONet(nn.Module):
         slope 0.81 -> 0.98 -> 1.01 over 1, 2, 3 passes); they converge to offset / slope, so a
         net's own offset grows where it is not taken off (README: then better for some nets and
         towns, worse for others).
-        With `own_bias`, the net's own yaw (`model.own_yaw_bias_deg`) is taken off the result, once:
+        With `own_bias`, unless read mirrored (`model.mirror_average`: there the own yaw cancels), the
+        net's own yaw (`model.own_yaw_bias_deg`) is taken off the result, once:
         it is measured on the whole reading, passes and all (training/own_bias.py), because a later
         pass reads a nearly aligned pair, to which a net adds another own yaw than to a pair a frame
         apart (measured through two passes: -0.062 and -0.059 deg a frame, against -0.075 and -0.081
@@ -142,7 +156,7 @@ class SelfVoxeLONet(nn.Module):
             bev_moved, _ = encode(moved_sweep(points_prev, R, t))
             dR, dt = read(bev_moved, bev_curr, curr)
             R, t = nearest_rotation(dR @ R), dR @ t + dt
-        if own_bias and self.config.model.own_yaw_bias_deg:
+        if own_bias and self.config.model.own_yaw_bias_deg and not self.config.model.mirror_average:
             R = so3_exp(np.array([0.0, 0.0, -np.radians(self.config.model.own_yaw_bias_deg)])) @ R
         return R, t
 
@@ -153,6 +167,13 @@ class SelfVoxeLONet(nn.Module):
         bev_prev, _ = self.encode_points(points_prev)
         bev_curr, curr = self.encode_points(points_curr)
         return self.refined_motion(points_prev, bev_prev, bev_curr, curr)
+
+
+def read_plainly(net: SelfVoxeLONet) -> SelfVoxeLONet:
+    """`net`, changed to read each pair once (`model.mirror_average` off): its own yaw is measured on
+    that reading (read mirrored too, it cancels), and probes compare the two readings."""
+    net.config = net.config.model_copy(update={"model": net.config.model.model_copy(update={"mirror_average": False})})
+    return net
 
 
 def moved_sweep(points: torch.Tensor, R: np.ndarray, t: np.ndarray) -> torch.Tensor:

@@ -3,9 +3,9 @@
 Each sweep is preprocessed and encoded once; its bird's-eye-view encoding is kept for the next
 pair, so a frame costs one encoder pass and the regression head (with the flow-fit readout, also
 the flow heads and a 3 x 3 SVD: `model.motion_readout`), and each refinement pass
-(`model.refine_passes`) one more of both; with `model.mirror_average`, each sweep is also
-encoded mirrored (y -> -y) and the pair read both ways, at twice the cost. The network predicts
-x_t = R x_{t-1} + t; the pipeline's motion inv(T_{t-1}) T_t is its inverse.
+(`model.refine_passes`) one more of both; with `model.mirror_average`, each sweep's voxels are
+also mirrored (y -> -y) and encoded in the same batch, and the pair read both ways. The network
+predicts x_t = R x_{t-1} + t; the pipeline's motion inv(T_{t-1}) T_t is its inverse.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import torch
 
 from ..devices import torch_device
 from ..errors import ConfigError
-from ..geometry import MIRROR_Y, inverse_pose, make_pose, mean_motion, mirror_y
+from ..geometry import inverse_pose, make_pose
 from .method import OdometryMethod, RegistrationFailed, register_method
 from .timing import StageTimer
 
@@ -73,66 +73,54 @@ class NetworkOdometry(OdometryMethod):
 
     @torch.no_grad()
     def encode(self, points: np.ndarray, timer: StageTimer) -> tuple[torch.Tensor, VoxelBatch]:
+        """BEV and voxels of the sweep's views (`SelfVoxeLONet.views`: with `model.mirror_average`,
+        the sweep and its mirror image, encoded as one batch)."""
         from ..preprocess import voxelize_sweeps
 
         with timer.stage("voxelize"):
             batch = voxelize_sweeps([points], self.model.config.preprocess, self.device)
+            views = self.model.views(batch)
             synchronize(self.device)
         if batch.features.shape[0] < 10:
             raise RegistrationFailed(f"only {batch.features.shape[0]} voxels inside the network's grid")
         with timer.stage("features"):
-            bev = self.model.encode(batch).bev
+            bev = self.model.encode(views).bev
             synchronize(self.device)
-        return bev, batch
+        return bev, views
 
     @torch.no_grad()
-    def encode_views(self, points: np.ndarray, timer: StageTimer) -> list[tuple[torch.Tensor, VoxelBatch]]:
-        """The sweep's encoding and voxels, and with `model.mirror_average` its mirror image's too."""
-        views = [self.encode(points, timer)]
-        if self.model.config.model.mirror_average:
-            views.append(self.encode(mirror_y(points), timer))
-        return views
-
-    @torch.no_grad()
-    def predict(self, previous: tuple, curr_views: list, timer: StageTimer) -> np.ndarray:
-        """Pose-graph motion inv(T_{t-1}) T_t from the previous sweep's (raw points, views) and the
-        current sweep's views (`encode_views`). A refinement pass's encoding is timed as the stages
-        of a sweep's. Read mirrored too, the motion is the chordal mean of the reading and the
-        mirrored reading mirrored back: what the net reads that does not turn with the scene (its
-        own yaw, whatever it is on this pair) cancels, so none is taken off."""
-        points_prev, prev_views = previous
-        mirrored = len(curr_views) > 1
+    def predict(self, previous: tuple, current: tuple, timer: StageTimer) -> np.ndarray:
+        """Pose-graph motion inv(T_{t-1}) T_t from the previous sweep's (raw points, BEV, voxels) and
+        the current sweep's (BEV, voxels) (`encode`). A refinement pass's encoding is timed as the
+        stages of a sweep's."""
+        points_prev, bev_prev, _ = previous
+        bev_curr, curr = current
 
         def read(bev_a, bev_b, voxels):
             with timer.stage("regression"):
                 return self.model.motion_from_bev(bev_a, bev_b, voxels)
 
-        motions = []
-        for view, ((bev_prev, _), (bev_curr, curr)) in enumerate(zip(prev_views, curr_views)):
-            R, t = self.model.refined_motion(mirror_y(points_prev) if view else points_prev, bev_prev, bev_curr,
-                                             curr, encode=lambda points: self.encode(points, timer), read=read,
-                                             own_bias=not mirrored)
-            motion = make_pose(R, t)
-            motions.append(MIRROR_Y @ motion @ MIRROR_Y if view else motion)
-        return inverse_pose(mean_motion(*motions) if mirrored else motions[0])
+        R, t = self.model.refined_motion(points_prev, bev_prev, bev_curr, curr,
+                                         encode=lambda points: self.encode(points, timer), read=read)
+        return inverse_pose(make_pose(R, t))
 
     def pair_motion(self, points_prev: np.ndarray, points_curr: np.ndarray, timer: StageTimer):
         """(pose-graph motion, previous voxels, current voxels) of a standalone pair of sweeps, outside
         the sequence this method registers; RegistrationFailed where a sweep has hardly any voxels."""
-        prev_views = self.encode_views(points_prev, timer)
-        curr_views = self.encode_views(points_curr, timer)
-        return self.predict((points_prev, prev_views), curr_views, timer), prev_views[0][1], curr_views[0][1]
+        bev_prev, prev = self.encode(points_prev, timer)
+        current = self.encode(points_curr, timer)
+        return self.predict((points_prev, bev_prev, prev), current, timer), prev.sweep(0), current[1].sweep(0)
 
     def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
         try:
-            views = self.encode_views(points, timer)
+            current = self.encode(points, timer)
         except RegistrationFailed:
             self._previous = None
             raise
-        previous, self._previous = self._previous, (points, views)
+        previous, self._previous = self._previous, (points, *current)
         if previous is None:
             return None
-        return self.predict(previous, views, timer)
+        return self.predict(previous, current, timer)
 
 
 register_method("net")(NetworkOdometry)

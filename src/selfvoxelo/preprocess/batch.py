@@ -48,6 +48,30 @@ class VoxelBatch:
         ends = torch.bincount(self.batch_index, minlength=self.batch_size).cumsum(0).tolist()
         return [slice(a, b) for a, b in zip([0] + ends[:-1], ends)]
 
+    def sweep(self, index: int) -> "VoxelBatch":
+        """A batch of the one sweep `index`."""
+        rows = self.sweep_slices()[index]
+        coords = self.coords[rows].clone()
+        coords[:, 0] = 0
+        return VoxelBatch(self.features[rows], coords, self.counts[rows], 1, self.grid)
+
+    def mirrored_y(self) -> "VoxelBatch":
+        """The voxels of the sweeps' mirror images (y -> -y), each voxel the mirror of one of these,
+        re-sorted by cell. Mirroring the voxels rather than the points costs no second voxelisation
+        and mirrors exactly: the voxels of mirrored points differ where a point lies on a cell
+        border or the range image's columns do not mirror. The grid must be symmetric about y = 0."""
+        size, low, cells = self.grid.voxel_size[1], self.grid.extent_min[1], self.grid.shape[1]
+        if abs(2 * low + cells * size) > 1e-6 * size:
+            raise ValueError(f"the grid's y extent ({low:g}..{low + cells * size:g} m) is not symmetric "
+                             "about y = 0, so its voxels have no mirror image in it")
+        coords = self.coords.clone()
+        coords[:, 2] = cells - 1 - coords[:, 2]
+        nz, ny, nx = self.grid.shape
+        key = ((coords[:, 0].long() * nz + coords[:, 1]) * ny + coords[:, 2]) * nx + coords[:, 3]
+        order = torch.argsort(key)
+        features = self.features[order] * self.features.new_tensor([1, -1, 1, 1, -1, 1, 1])
+        return VoxelBatch(features, coords[order], self.counts[order], self.batch_size, self.grid)
+
     def to(self, device: torch.device | str) -> "VoxelBatch":
         return VoxelBatch(self.features.to(device), self.coords.to(device), self.counts.to(device),
                           self.batch_size, self.grid)

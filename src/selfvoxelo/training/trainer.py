@@ -33,7 +33,7 @@ from ..errors import ConfigError, SelfVoxeLOError, log
 from ..losses import SelfSupervisedLoss
 from ..model.checkpoint import (config_differences, load_checkpoint, load_model, save_checkpoint, set_inference,
                                 summarise)
-from ..model.network import SelfVoxeLONet
+from ..model.network import SelfVoxeLONet, read_plainly
 from . import budget
 from .batches import CollatePairs, PreprocessedPairs, raise_worker_errors, worker_init
 from .objective_module import SelfSupervisedModel
@@ -376,7 +376,7 @@ class Trainer:
         for path in (self.last_path, self.best_path):
             step = load_checkpoint(path)["training"]["step"]
             if step not in measured:
-                net = load_model(path, device=self.device).eval()
+                net = read_plainly(load_model(path, device=self.device).eval())
                 measured[step], error = own_yaw_deg(net, self.pairs, self.train_cfg.own_bias_pairs, self.progress)
                 log.info("%s (step %d): the net's own yaw is %+.4f deg a frame (+-%.4f), taken off at inference",
                          path.name, step, measured[step], error)
