@@ -116,7 +116,8 @@ def sweeps():
 def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
     config = load_config("small")
     assert config.model.motion_readout == "flow_fit_planar" and config.loss.motion == "flow_fit"
-    config = config.model_copy(update={"model": config.model.model_copy(update={"motion_readout": "flow_fit", "refine_passes": 1})})
+    config = config.model_copy(update={"model": config.model.model_copy(update={"motion_readout": "flow_fit", "refine_passes": 1,
+                                                                            "mirror_average": False})})  # one reading
     torch.manual_seed(0)
     net = build_model(config).eval()
     prev = voxelize_sweeps(sweeps[:1], config.preprocess)
@@ -134,7 +135,8 @@ def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
     # the readout is not part of the weights: a checkpoint loads under either readout
     path = tmp_path / "net.pt"
     save_checkpoint(path, net)
-    regression = config.model_copy(update={"model": config.model.model_copy(update={"motion_readout": "regression", "refine_passes": 1})})
+    regression = config.model_copy(update={"model": config.model.model_copy(update={"motion_readout": "regression", "refine_passes": 1,
+                                                                                "mirror_average": False})})
     other = load_model(path, config=regression).eval()
     with torch.no_grad():
         R2, t2 = other.predict_motion(sweeps[0], sweeps[1])

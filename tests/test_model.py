@@ -119,7 +119,7 @@ def test_shuffling_the_points_does_not_change_the_output(sweeps, name, rng):
 
 def test_cached_encoding_gives_the_pair_result(sweeps):
     config = load_config("small")
-    config = config.model_copy(update={"model": config.model.model_copy(update={"refine_passes": 1})})  # one reading
+    config = config.model_copy(update={"model": config.model.model_copy(update={"refine_passes": 1, "mirror_average": False})})  # one reading
     net = build_model(config).eval()
     prev, curr = pair(sweeps, config)
     with torch.no_grad():
@@ -257,7 +257,7 @@ def test_refinement_passes_shrink_a_shortfall_geometrically():
 def test_bfloat16_encoder_reads_nearly_the_float32_motion_and_training_stays_float32(sweeps, tmp_path):
     """bfloat16 keeps 8 mantissa bits (relative rounding 2^-9 a value) with float32 sums: the
     shipped model set to a bfloat16 encoder gives a BEV within 2 % of its float32 one and, read
-    by the plain flow fit (the robust one's reweighting carries on the rounding, to 1.8 mm), a
+    once by the plain flow fit (the robust one's reweighting carries on the rounding, to 1.8 mm), a
     motion within a millimetre on real sweeps; in training mode the key is not read."""
     import shutil
     from conftest import REPO
@@ -265,7 +265,7 @@ def test_bfloat16_encoder_reads_nearly_the_float32_motion_and_training_stays_flo
     paths = {dtype: tmp_path / f"{dtype}.pt" for dtype in ("float32", "bfloat16")}
     for dtype, path in paths.items():
         shutil.copy(REPO / "models" / "selfvoxelo-small-sim.pt", path)
-        set_inference(path, encoder_dtype=dtype, flow_fit_robust_m=0.0)
+        set_inference(path, encoder_dtype=dtype, flow_fit_robust_m=0.0, mirror_average=False)
     net32, net16 = load_model(paths["float32"]).eval(), load_model(paths["bfloat16"]).eval()
     assert net16.encoder.inference_dtype == torch.bfloat16
     _, curr = pair(sweeps, net32.config)

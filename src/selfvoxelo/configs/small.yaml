@@ -35,6 +35,10 @@ model:
   # moving cars or badly guessed count less; town 03 6.92 -> 6.82 %, held-out urban 11.59 -> 10.55,
   # held-out highway 76.13 -> 73.97 (docs/training_experiments.md), for ~3 ms a frame.
   flow_fit_robust_m: 0.4
+  # Each pair read as it is and mirrored (its voxels y -> -y, one batch), the two motions averaged,
+  # the mirrored one mirrored back, at every pass (inference only): the net's own yaw cancels and
+  # its readings' noise partly does; town 03 6.82 -> 5.51 %, at 1.7 times the encoder's time.
+  mirror_average: true
 loss:
   motion: flow_fit
 train:
