@@ -257,6 +257,7 @@ def test_the_rotation_lever_weighs_a_yaw_error_by_the_displacement_it_makes():
     eye, t = torch.eye(3, dtype=torch.float64), torch.zeros(3, dtype=torch.float64)
     paper = transformation_residual_loss(R_pred, t, eye, t, UncertaintyWeight(), UncertaintyWeight())
     levered = transformation_residual_loss(R_pred, t, eye, t, UncertaintyWeight(), UncertaintyWeight(), lever)
+    paper, levered = paper.detach(), levered.detach()  # the weights' parameters need no gradient here
     chord = 2 * lever * math.sin(theta / 2)
     assert float(levered) == pytest.approx(2 * chord**2, rel=1e-9)
     assert float(levered) == pytest.approx(lever**2 * float(paper), rel=1e-9)
