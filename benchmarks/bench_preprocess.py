@@ -1,5 +1,6 @@
 """Preprocessing of a real 120k-point KITTI sweep: range image, normals, voxel means (target:
-normals + voxelisation <= 20 ms on 2 CPU cores), against NumPy/scipy peers.
+normals + voxelisation <= 20 ms on 2 CPU cores), against NumPy/scipy peers; and the mirror image
+of the voxels that `model.mirror_average` encodes, against preprocessing the mirrored points again.
 
     python benchmarks/bench_preprocess.py [--threads 2] [--device cpu]
 """
@@ -13,7 +14,8 @@ from scipy.spatial import cKDTree
 from harness import PeakMemory, kitti_sweeps, machine_line, median_ms, parse_args, print_table
 from selfvoxelo.config import PreprocessConfig
 from selfvoxelo.datasets import open_dataset
-from selfvoxelo.preprocess import grid_of, point_normals, preprocess_sweep, project, voxelize
+from selfvoxelo.geometry import mirror_y
+from selfvoxelo.preprocess import VoxelBatch, grid_of, point_normals, preprocess_sweep, project, voxelize
 
 
 def pca_normals(xyz: np.ndarray, k: int = 16) -> np.ndarray:
@@ -49,15 +51,19 @@ def main() -> None:
     n = points.shape[0]
 
     normals = point_normals(points[:, :3], cfg)
+    batch = VoxelBatch.collate([preprocess_sweep(points, cfg)], grid_of(cfg))
+    mirrored_points = torch.from_numpy(mirror_y(raw)).to(device)
     steps = {
         "range image": lambda: project(points[:, :3], cfg.range_rows, cfg.range_cols, cfg.fov_up_deg, cfg.fov_down_deg),
         "normals (incl. range image)": lambda: point_normals(points[:, :3], cfg),
         "voxel means": lambda: voxelize(points, normals, grid_of(cfg), cfg.max_voxels),
         "total: normals + voxelisation": lambda: preprocess_sweep(points, cfg),
+        "mirror image of the voxels": batch.mirrored_y,
     }
     peers = {
         "normals (incl. range image)": ("scipy cKDTree PCA, k=16", lambda: pca_normals(raw[:, :3])),
         "voxel means": ("NumPy unique + add.at", lambda: numpy_voxel_means(raw, normals.cpu().numpy(), cfg)),
+        "mirror image of the voxels": ("preprocess the mirrored points", lambda: preprocess_sweep(mirrored_points, cfg)),
     }
     rows = []
     for name, fn in steps.items():
