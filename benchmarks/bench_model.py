@@ -69,13 +69,13 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
         prev_views, curr_views = net.views(prev), net.views(curr)  # with model.mirror_average, 2 each
         bev_prev, bev_curr = net.encode(prev_views).bev, net.encode(curr_views).bev
         regress = timed(lambda: net.read_motion(net.regress(bev_prev, bev_curr), curr_views))
-        frame = timed(lambda: net.refined_motion(prev_raw, bev_prev, *net.encode_points(curr_raw)))
+        frame = timed(lambda: net.refined_motion(prev_raw, bev_prev, *net.encode_points(curr_raw), prev=prev_views))
         pair = timed(lambda: net.predict_motion(prev_raw, curr_raw))
         low = config.model_copy(update={"model": config.model.model_copy(update={"encoder_dtype": "bfloat16"})})
         net16 = build_model(low, device).eval()
         net16.load_state_dict(net.state_dict())
         encode16 = timed(lambda: net16.encode(curr))
-        frame16 = timed(lambda: net16.refined_motion(prev_raw, bev_prev, *net16.encode_points(curr_raw)))
+        frame16 = timed(lambda: net16.refined_motion(prev_raw, bev_prev, *net16.encode_points(curr_raw), prev=prev_views))
         del net16
 
     net.train()
@@ -94,7 +94,8 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
     voxels = f"{prev.features.shape[0]}+{curr.features.shape[0]}"
     n = config.model.refine_passes
     # each pass after the first encodes the moved sweep again; read mirrored, each encoding is of 2
-    passes = f"{n} pass{'es' if n > 1 else ''}" + (", mirrored too" if config.model.mirror_average else "")
+    passes = (f"{n} pass{'es' if n > 1 else ''}" + (", mirrored too" if config.model.mirror_average else "")
+              + (", backwards too" if config.model.reverse_average else ""))
 
     def row(label, ms, paper_key=None, memory=""):
         return [name, label, ms, PAPER_MS.get(paper_key, ""), memory, voxels]

@@ -3,14 +3,14 @@ reads (`model.motion_readout`: the regression head's, or the rigid fit, 6-DoF or
 flow heads), how many passes it makes over each pair (`model.refine_passes`), the dtype of
 the encoder's levels 1-3 (`model.encoder_dtype`), the Cauchy scale of a robust flow fit
 (`model.flow_fit_robust_m`; 0: plain least squares), whether each pair is also read mirrored
-(`model.mirror_average`) and which of its weights it reads
+(`model.mirror_average`) or backwards (`model.reverse_average`) and which of its weights it reads
 (`model.inference_weights`: the moving average training kept with `train.ema_decay`, or the last)
 and the own yaw taken off its motion (`model.own_yaw_bias_deg`, which training measures through the
 passes; 0: none).
 
     PYTHONPATH=src python scripts/set_inference.py CHECKPOINT [--readout {regression,flow_fit,flow_fit_planar}]
         [--refine-passes N] [--encoder-dtype {float32,bfloat16}] [--weights {average,last}] [--own-yaw-deg D]
-        [--robust-m M] [--mirror-average {on,off}]
+        [--robust-m M] [--mirror-average {on,off}] [--reverse-average {on,off}]
 """
 
 from __future__ import annotations
@@ -35,12 +35,14 @@ if __name__ == "__main__":
     parser.add_argument("--own-yaw-deg", dest="own_yaw_bias_deg", type=float)
     parser.add_argument("--robust-m", dest="flow_fit_robust_m", type=float)
     parser.add_argument("--mirror-average", choices=["on", "off"])
+    parser.add_argument("--reverse-average", choices=["on", "off"])
     args = parser.parse_args()
     keys = {k: v for k, v in vars(args).items() if k != "checkpoint" and v is not None}
-    if "mirror_average" in keys:
-        keys["mirror_average"] = keys["mirror_average"] == "on"
+    for switch in ("mirror_average", "reverse_average"):
+        if switch in keys:
+            keys[switch] = keys[switch] == "on"
     if not keys:
-        parser.error("name --readout, --refine-passes, --encoder-dtype, --weights, --own-yaw-deg, --robust-m or --mirror-average")
+        parser.error("name --readout, --refine-passes, --encoder-dtype, --weights, --own-yaw-deg, --robust-m, --mirror-average or --reverse-average")
     try:
         set_inference(args.checkpoint, **keys)
     except SelfVoxeLOError as error:

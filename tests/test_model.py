@@ -234,7 +234,7 @@ def test_refinement_passes_shrink_a_shortfall_geometrically():
 
     share = 0.7
 
-    def read(a, b, _voxels):  # b = R a + t on known correspondences, then a share of it
+    def read(a, b, _voxels_b, _voxels_a):  # b = R a + t on known correspondences, then a share of it
         n = a.shape[0]
         R, t = rigid_fit(a[:, :3].double(), b[:, :3].double(), torch.full((n,), 1.0 / n, dtype=torch.float64),
                          torch.zeros(n, dtype=torch.long), 1)

@@ -245,6 +245,28 @@ def test_mirror_average_reads_a_mirrored_pair_as_the_mirror_of_its_motion(kitti_
     assert through_pipeline[True] < 0.05 * through_pipeline[False], through_pipeline
 
 
+def test_reverse_average_reads_a_reversed_pair_as_the_inverse_rotation(kitti_sweeps):
+    """Read backwards too, the net's rotation for a pair taken in the other order is exactly the
+    inverse of its rotation for the pair (the chordal mean of R_ab and R_ba^T, transposed, is that
+    of R_ba and R_ab^T), which the forward reading alone is not, and a step there and back nearly
+    cancels; one pass, so that no pass moves a sweep the two orders move differently."""
+    from selfvoxelo.model import load_model
+    from selfvoxelo.odometry.network import SHIPPED_MODEL
+
+    seq = open_dataset(kitti_sweeps, "07")
+    a, b = seq[0], seq[1]
+    mismatch, undone = {}, {}
+    for backwards in (False, True):
+        model = load_model(SHIPPED_MODEL).eval()
+        model.config = model.config.model_copy(update={"model": model.config.model.model_copy(
+            update={"reverse_average": backwards, "refine_passes": 1})})
+        (R_ab, t_ab), (R_ba, t_ba) = model.predict_motion(a, b), model.predict_motion(b, a)
+        mismatch[backwards] = np.abs(R_ba @ R_ab - np.eye(3)).max()
+        undone[backwards] = np.abs(R_ba @ t_ab + t_ba).max()  # what is left of a step there and back
+    assert mismatch[True] < 1e-9 < 1e-5 < mismatch[False], mismatch
+    assert undone[True] < 1e-3 < 0.01 < undone[False], undone
+
+
 def test_net_without_checkpoint_or_shipped_model(monkeypatch, tmp_path):
     from selfvoxelo.odometry import network
 

@@ -74,14 +74,15 @@ def test_the_stored_own_yaw_is_taken_off_the_whole_reading_once(sim_root, passes
     bev0, _ = net.encode_points(sweeps[0])
     bev1, voxels1 = net.encode_points(sweeps[1])
     np.testing.assert_allclose(net.refined_motion(sweeps[0], bev0, bev1, voxels1, own_bias=False)[0], R0, atol=1e-12)
-    # read mirrored too, the own yaw cancels in the reading, so none is taken off
-    mirrored = {yaw: config.model.model_copy(update={"mirror_average": True, "own_yaw_bias_deg": yaw}) for yaw in (0.0, 0.25)}
-    readings = []
-    for yaw, model_config in mirrored.items():
-        net.config = config.model_copy(update={"model": model_config})
-        readings.append(net.predict_motion(sweeps[0], sweeps[1])[0])
-    np.testing.assert_allclose(readings[1], readings[0], atol=1e-12)
-    assert abs(yaw_deg(readings[0]) - yaw_deg(R0)) > 1e-6  # and it is another reading
+    # read mirrored or backwards too, the own yaw cancels in the reading, so none is taken off
+    for switch in ("mirror_average", "reverse_average"):
+        readings = []
+        for yaw in (0.0, 0.25):
+            net.config = config.model_copy(update={"model": config.model.model_copy(
+                update={switch: True, "own_yaw_bias_deg": yaw})})
+            readings.append(net.predict_motion(sweeps[0], sweeps[1])[0])
+        np.testing.assert_allclose(readings[1], readings[0], atol=1e-12)
+        assert abs(yaw_deg(readings[0]) - yaw_deg(R0)) > 1e-6  # and it is another reading
 
 
 def test_the_mirror_about_a_plane_keeps_the_plane_and_swaps_its_sides():

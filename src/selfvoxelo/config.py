@@ -90,6 +90,10 @@ class ModelConfig(Section):
                                  "paper): whatever the net reads that does not turn with the scene cancels, so "
                                  "own_yaw_bias_deg is not taken off, and the readings' noise partly does; about 1.7 "
                                  "times the encoder's time")
+    reverse_average: bool = Field(False, description="at inference, read each pair also backwards (the current "
+                                  "sweep first) and average the inverse of that motion in, at every pass (not in "
+                                  "the paper; training reverses half its pairs, so the net knows such pairs): the "
+                                  "encodings are the same, so it costs one more regression and flow fit a pass")
     refine_passes: int = Field(1, ge=1, le=10, description="passes of the network over each pair at inference "
                                "(not in the paper): each pass after the first moves the previous sweep by the motion "
                                "found so far and adds what the network finds left. A net that sees 0.8 of a yaw "

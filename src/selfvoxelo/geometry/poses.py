@@ -58,9 +58,10 @@ def mirror_y(points: np.ndarray, plane_y: float = 0.0) -> np.ndarray:
 MIRROR_Y = np.diag([1.0, -1.0, 1.0, 1.0])
 
 
-def mean_motion(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The mean of two 4x4 motions: translations averaged, the rotation nearest to the mean of theirs."""
-    return make_pose(nearest_rotation(a[:3, :3] + b[:3, :3]), (a[:3, 3] + b[:3, 3]) / 2)
+def mean_motion(*motions: np.ndarray) -> np.ndarray:
+    """The mean of 4x4 motions: translations averaged, the rotation nearest to the mean of theirs."""
+    stacked = np.stack(motions)
+    return make_pose(nearest_rotation(stacked[:, :3, :3].sum(0)), stacked[:, :3, 3].mean(0))
 
 
 def relative_poses(poses: np.ndarray) -> np.ndarray:

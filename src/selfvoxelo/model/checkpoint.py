@@ -82,13 +82,14 @@ def inference_weights(state: dict, config: Config) -> dict:
 
 # Read at inference only: a checkpoint's weights serve any of their values.
 INFERENCE_ONLY = {"model": {"motion_readout", "refine_passes", "encoder_dtype", "inference_weights",
-                            "own_yaw_bias_deg", "flow_fit_robust_m", "mirror_average"}}
+                            "own_yaw_bias_deg", "flow_fit_robust_m", "mirror_average",
+                            "reverse_average"}}
 
 
 def set_inference(path: str | Path, **keys) -> None:
     """Rewrite (atomically) the inference-only `model` keys a checkpoint's stored config names
     (`motion_readout`, `refine_passes`, `encoder_dtype`, `inference_weights`, `own_yaw_bias_deg`,
-    `flow_fit_robust_m`, `mirror_average`): its
+    `flow_fit_robust_m`, `mirror_average`, `reverse_average`): its
     weights serve any of their values, so a model trained before the flow-fit readout can use it, a
     shipped one can take more passes, encode in bfloat16 or read its last step's weights instead of
     their average, and training writes the own yaw it measured at its end."""

@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from ..config import Config
-from ..geometry import MIRROR_Y, make_pose, mean_motion, nearest_rotation, so3_exp
+from ..geometry import MIRROR_Y, inverse_pose, make_pose, mean_motion, nearest_rotation, so3_exp
 from ..geometry.torch_ops import transform_points
 from ..preprocess import VoxelBatch, as_tensor, voxelize_sweeps
 from .confidence import ConfidenceDecoder
@@ -112,7 +112,7 @@ class SelfVoxeLONet(nn.Module):
 
     @torch.no_grad()
     def motion_from_bev(self, bev_prev: torch.Tensor, bev_curr: torch.Tensor,
-                        curr: VoxelBatch | None = None) -> tuple[np.ndarray, np.ndarray]:
+                        curr: VoxelBatch | None = None, prev: VoxelBatch | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(R [3, 3], t [3]) float64 with x_curr = R x_prev + t, one pass as the net reads it (the own
         yaw is `refined_motion`'s to take off) from the BEVs of the sweeps' views (`encode_points`);
         `curr`, the current sweep's views' voxels, is needed by the flow-fit readout only. R is made
@@ -120,18 +120,28 @@ class SelfVoxeLONet(nn.Module):
         fit was 0.53 % in town, 0.06 % from the same seeds orthonormalised, as small_gicp keeps its
         initial guess's error). Read mirrored too, the motion is the chordal mean of the reading and
         the mirrored reading mirrored back: what the net reads that does not turn with the scene
-        (its own yaw, whatever it is on this pair) cancels."""
-        R, t = self.read_motion(self.regress(bev_prev, bev_curr), curr)
-        R, t = R.double().cpu().numpy(), t.double().cpu().numpy()
-        if not self.config.model.mirror_average:
-            return nearest_rotation(R[0]), t[0]
-        mirrored_back = MIRROR_Y @ make_pose(R[1], t[1]) @ MIRROR_Y
-        motion = mean_motion(make_pose(R[0], t[0]), mirrored_back)
+        (its own yaw, whatever it is on this pair) cancels. Read backwards too (`prev`, the previous
+        sweep's views' voxels, then needed), the inverse of the motion from the current sweep to
+        the previous one joins the mean: an own yaw cancels there as well, since the inverse turns
+        it the other way."""
+        cfg = self.config.model
+        readings = [self.read_motion(self.regress(bev_prev, bev_curr), curr)]
+        if cfg.reverse_average:
+            readings.append(self.read_motion(self.regress(bev_curr, bev_prev), prev))
+        motions = []
+        for backwards, (R, t) in enumerate(readings):
+            R, t = R.double().cpu().numpy(), t.double().cpu().numpy()
+            for view in range(2 if cfg.mirror_average else 1):
+                motion = make_pose(nearest_rotation(R[view]), t[view])
+                motion = MIRROR_Y @ motion @ MIRROR_Y if view else motion
+                motions.append(inverse_pose(motion) if backwards else motion)
+        motion = mean_motion(*motions) if len(motions) > 1 else motions[0]
         return motion[:3, :3], motion[:3, 3]
 
     @torch.no_grad()
     def refined_motion(self, points_prev, bev_prev: torch.Tensor, bev_curr: torch.Tensor, curr: VoxelBatch,
-                       encode=None, read=None, own_bias: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                       encode=None, read=None, own_bias: bool = True,
+                       prev: VoxelBatch | None = None) -> tuple[np.ndarray, np.ndarray]:
         """`motion_from_bev`, then `model.refine_passes - 1` more passes: the previous raw sweep
         moved by the motion so far (into the current sweep's frame, as training's shifted sweeps
         are made) is encoded again and the motion the net finds between it and the current sweep is
@@ -140,23 +150,24 @@ class SelfVoxeLONet(nn.Module):
         slope 0.81 -> 0.98 -> 1.01 over 1, 2, 3 passes); they converge to offset / slope, so a
         net's own offset grows where it is not taken off (README: then better for some nets and
         towns, worse for others).
-        With `own_bias`, unless read mirrored (`model.mirror_average`: there the own yaw cancels), the
-        net's own yaw (`model.own_yaw_bias_deg`) is taken off the result, once:
+        With `own_bias`, unless read mirrored or backwards too (`model.mirror_average`,
+        `model.reverse_average`: there the own yaw cancels), the net's own yaw (`model.own_yaw_bias_deg`) is taken off the result, once:
         it is measured on the whole reading, passes and all (training/own_bias.py), because a later
         pass reads a nearly aligned pair, to which a net adds another own yaw than to a pair a frame
         apart (measured through two passes: -0.062 and -0.059 deg a frame, against -0.075 and -0.081
         with one; taking the one-pass figure off each pass left one net -0.040 on a test town).
         `encode` and `read` stand in for `encode_points` and `motion_from_bev` (a caller that
-        times them)."""
+        times them); `prev`, the previous sweep's views' voxels, is needed to read backwards."""
         encode, read = encode or self.encode_points, read or self.motion_from_bev
-        R, t = read(bev_prev, bev_curr, curr)
+        R, t = read(bev_prev, bev_curr, curr, prev)
         if self.config.model.refine_passes > 1:
             points_prev = as_tensor(points_prev, self.device)
         for _ in range(self.config.model.refine_passes - 1):
-            bev_moved, _ = encode(moved_sweep(points_prev, R, t))
-            dR, dt = read(bev_moved, bev_curr, curr)
+            bev_moved, moved = encode(moved_sweep(points_prev, R, t))
+            dR, dt = read(bev_moved, bev_curr, curr, moved)
             R, t = nearest_rotation(dR @ R), dR @ t + dt
-        if own_bias and self.config.model.own_yaw_bias_deg and not self.config.model.mirror_average:
+        cfg = self.config.model
+        if own_bias and cfg.own_yaw_bias_deg and not (cfg.mirror_average or cfg.reverse_average):
             R = so3_exp(np.array([0.0, 0.0, -np.radians(self.config.model.own_yaw_bias_deg)])) @ R
         return R, t
 
@@ -164,15 +175,17 @@ class SelfVoxeLONet(nn.Module):
     def predict_motion(self, points_prev, points_curr) -> tuple[np.ndarray, np.ndarray]:
         """(R [3, 3], t [3]) float64 between two raw [N, 4] sweeps, x_curr = R x_prev + t, with the
         config's refinement passes. Call eval() first for inference statistics."""
-        bev_prev, _ = self.encode_points(points_prev)
+        bev_prev, prev = self.encode_points(points_prev)
         bev_curr, curr = self.encode_points(points_curr)
-        return self.refined_motion(points_prev, bev_prev, bev_curr, curr)
+        return self.refined_motion(points_prev, bev_prev, bev_curr, curr, prev=prev)
 
 
 def read_plainly(net: SelfVoxeLONet) -> SelfVoxeLONet:
-    """`net`, changed to read each pair once (`model.mirror_average` off): its own yaw is measured on
-    that reading (read mirrored too, it cancels), and probes compare the two readings."""
-    net.config = net.config.model_copy(update={"model": net.config.model.model_copy(update={"mirror_average": False})})
+    """`net`, changed to read each pair once (`model.mirror_average` and `model.reverse_average`
+    off): its own yaw is measured on that reading (read mirrored or backwards too, it cancels), and
+    probes compare the readings."""
+    once = {"mirror_average": False, "reverse_average": False}
+    net.config = net.config.model_copy(update={"model": net.config.model.model_copy(update=once)})
     return net
 
 

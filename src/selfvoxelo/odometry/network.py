@@ -93,15 +93,15 @@ class NetworkOdometry(OdometryMethod):
         """Pose-graph motion inv(T_{t-1}) T_t from the previous sweep's (raw points, BEV, voxels) and
         the current sweep's (BEV, voxels) (`encode`). A refinement pass's encoding is timed as the
         stages of a sweep's."""
-        points_prev, bev_prev, _ = previous
+        points_prev, bev_prev, prev = previous
         bev_curr, curr = current
 
-        def read(bev_a, bev_b, voxels):
+        def read(bev_a, bev_b, voxels_b, voxels_a):
             with timer.stage("regression"):
-                return self.model.motion_from_bev(bev_a, bev_b, voxels)
+                return self.model.motion_from_bev(bev_a, bev_b, voxels_b, voxels_a)
 
         R, t = self.model.refined_motion(points_prev, bev_prev, bev_curr, curr,
-                                         encode=lambda points: self.encode(points, timer), read=read)
+                                         encode=lambda points: self.encode(points, timer), read=read, prev=prev)
         return inverse_pose(make_pose(R, t))
 
     def pair_motion(self, points_prev: np.ndarray, points_curr: np.ndarray, timer: StageTimer):
