@@ -188,19 +188,26 @@ def test_net_and_mapping_on_real_kitti_07_with_the_shipped_model(kitti_sweeps):
     assert np.all(np.isfinite(net_only.poses))
 
 
+def shipped_model_with(**keys):
+    """The shipped model in eval mode, with these inference keys of its `model` config changed."""
+    from selfvoxelo.model import load_model
+    from selfvoxelo.odometry.network import SHIPPED_MODEL
+
+    model = load_model(SHIPPED_MODEL).eval()
+    model.config = model.config.model_copy(update={"model": model.config.model.model_copy(update=keys)})
+    return model
+
+
 def test_net_makes_the_configured_refinement_passes(kitti_sweeps):
     """With model.refine_passes 2 the pipeline's net gives the motions of predict_motion (which
     makes the passes without the pipeline's timing hooks), and not those of one pass."""
-    from selfvoxelo.model import load_model
-    from selfvoxelo.odometry.network import SHIPPED_MODEL, NetworkOdometry
+    from selfvoxelo.odometry.network import NetworkOdometry
 
     seq = open_dataset(kitti_sweeps, "07")
     sweeps = [seq[i] for i in range(3)]
     motions = {}
     for passes in (1, 2):
-        model = load_model(SHIPPED_MODEL).eval()
-        passes_config = model.config.model.model_copy(update={"refine_passes": passes})
-        model.config = model.config.model_copy(update={"model": passes_config})
+        model = shipped_model_with(refine_passes=passes)
         result = OdometryPipeline(seq, NetworkOdometry(model=model), range(3), progress=False).run()
         motions[passes] = g.relative_poses(result.poses)
         for i in (1, 2):
@@ -216,9 +223,8 @@ def test_mirror_average_reads_a_mirrored_pair_as_the_mirror_of_its_motion(kitti_
     does not turn with the scene. Through the pipeline, with two passes (the previous sweep's
     points moved and voxelised again, which mirrors only nearly), the asymmetry is a small share of
     the plain reading's."""
-    from selfvoxelo.model import load_model
     from selfvoxelo.geometry import MIRROR_Y, mirror_y
-    from selfvoxelo.odometry.network import SHIPPED_MODEL, NetworkOdometry
+    from selfvoxelo.odometry.network import NetworkOdometry
     from selfvoxelo.odometry.timing import StageTimer
     from selfvoxelo.preprocess import voxelize_sweeps
 
@@ -226,9 +232,7 @@ def test_mirror_average_reads_a_mirrored_pair_as_the_mirror_of_its_motion(kitti_
     prev, curr = seq[0], seq[1]
     exact, through_pipeline = {}, {}
     for mirrored in (False, True):
-        model = load_model(SHIPPED_MODEL).eval()
-        model.config = model.config.model_copy(update={"model": model.config.model.model_copy(
-            update={"mirror_average": mirrored, "own_yaw_bias_deg": 0.0})})
+        model = shipped_model_with(mirror_average=mirrored, own_yaw_bias_deg=0.0)
         a, b = (voxelize_sweeps([s], model.config.preprocess) for s in (prev, curr))
 
         def read(a, b):
@@ -250,16 +254,11 @@ def test_reverse_average_reads_a_reversed_pair_as_the_inverse_rotation(kitti_swe
     inverse of its rotation for the pair (the chordal mean of R_ab and R_ba^T, transposed, is that
     of R_ba and R_ab^T), which the forward reading alone is not, and a step there and back nearly
     cancels; one pass, so that no pass moves a sweep the two orders move differently."""
-    from selfvoxelo.model import load_model
-    from selfvoxelo.odometry.network import SHIPPED_MODEL
-
     seq = open_dataset(kitti_sweeps, "07")
     a, b = seq[0], seq[1]
     mismatch, undone = {}, {}
     for backwards in (False, True):
-        model = load_model(SHIPPED_MODEL).eval()
-        model.config = model.config.model_copy(update={"model": model.config.model.model_copy(
-            update={"reverse_average": backwards, "refine_passes": 1})})
+        model = shipped_model_with(reverse_average=backwards, refine_passes=1)
         (R_ab, t_ab), (R_ba, t_ba) = model.predict_motion(a, b), model.predict_motion(b, a)
         mismatch[backwards] = np.abs(R_ba @ R_ab - np.eye(3)).max()
         undone[backwards] = np.abs(R_ba @ t_ab + t_ba).max()  # what is left of a step there and back
