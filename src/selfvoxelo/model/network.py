@@ -151,8 +151,8 @@ class SelfVoxeLONet(nn.Module):
         net's own offset grows where it is not taken off (README: then better for some nets and
         towns, worse for others).
         With `own_bias`, unless read mirrored or backwards too (`model.mirror_average`,
-        `model.reverse_average`: there the own yaw cancels), the net's own yaw (`model.own_yaw_bias_deg`) is taken off the result, once:
-        it is measured on the whole reading, passes and all (training/own_bias.py), because a later
+        `model.reverse_average`: there the own yaw cancels), the net's own yaw
+        (`model.own_yaw_bias_deg`) is taken off the result, once: it is measured on the whole reading, passes and all (training/own_bias.py), because a later
         pass reads a nearly aligned pair, to which a net adds another own yaw than to a pair a frame
         apart (measured through two passes: -0.062 and -0.059 deg a frame, against -0.075 and -0.081
         with one; taking the one-pass figure off each pass left one net -0.040 on a test town).

@@ -108,8 +108,9 @@ class NetworkOdometry(OdometryMethod):
         """(pose-graph motion, previous voxels, current voxels) of a standalone pair of sweeps, outside
         the sequence this method registers; RegistrationFailed where a sweep has hardly any voxels."""
         bev_prev, prev = self.encode(points_prev, timer)
-        current = self.encode(points_curr, timer)
-        return self.predict((points_prev, bev_prev, prev), current, timer), prev.sweep(0), current[1].sweep(0)
+        bev_curr, curr = self.encode(points_curr, timer)
+        motion = self.predict((points_prev, bev_prev, prev), (bev_curr, curr), timer)
+        return motion, prev.sweep(0), curr.sweep(0)
 
     def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
         try:

@@ -60,13 +60,13 @@ class VoxelBatch:
         re-sorted by cell. Mirroring the voxels rather than the points costs no second voxelisation
         and mirrors exactly: the voxels of mirrored points differ where a point lies on a cell
         border or the range image's columns do not mirror. The grid must be symmetric about y = 0."""
-        size, low, cells = self.grid.voxel_size[1], self.grid.extent_min[1], self.grid.shape[1]
-        if abs(2 * low + cells * size) > 1e-6 * size:
-            raise ValueError(f"the grid's y extent ({low:g}..{low + cells * size:g} m) is not symmetric "
+        nz, ny, nx = self.grid.shape
+        size, low = self.grid.voxel_size[1], self.grid.extent_min[1]
+        if abs(2 * low + ny * size) > 1e-6 * size:
+            raise ValueError(f"the grid's y extent ({low:g}..{low + ny * size:g} m) is not symmetric "
                              "about y = 0, so its voxels have no mirror image in it")
         coords = self.coords.clone()
-        coords[:, 2] = cells - 1 - coords[:, 2]
-        nz, ny, nx = self.grid.shape
+        coords[:, 2] = ny - 1 - coords[:, 2]
         key = ((coords[:, 0].long() * nz + coords[:, 1]) * ny + coords[:, 2]) * nx + coords[:, 3]
         order = torch.argsort(key)
         features = self.features[order] * self.features.new_tensor([1, -1, 1, 1, -1, 1, 1])
