@@ -56,15 +56,18 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
     config = load_config(name)
     torch.manual_seed(0)
     net = build_model(config, device)
-    prev = voxelize_sweeps([prev_raw], config.preprocess, device)
-    curr = voxelize_sweeps([curr_raw], config.preprocess, device)
+    reading = config.preprocess.for_inference()  # odometry's voxel cap; training keeps max_voxels
+    prev = voxelize_sweeps([prev_raw], reading, device)
+    curr = voxelize_sweeps([curr_raw], reading, device)
+    train_prev = voxelize_sweeps([prev_raw], config.preprocess, device)
+    train_curr = voxelize_sweeps([curr_raw], config.preprocess, device)
 
     def timed(fn, n=repeats):
         return median_ms(fn, n, sync=sync)[0]
 
     net.eval()
     with torch.no_grad(), PeakMemory(cuda) as inference_memory:
-        voxelise = timed(lambda: voxelize_sweeps([curr_raw], config.preprocess, device))
+        voxelise = timed(lambda: voxelize_sweeps([curr_raw], reading, device))
         encode = timed(lambda: net.encode(curr))
         prev_views, curr_views = net.views(prev), net.views(curr)  # with model.mirror_average, 2 each
         bev_prev, bev_curr = net.encode(prev_views).bev, net.encode(curr_views).bev
@@ -84,20 +87,21 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
 
     def step(loss):
         net.zero_grad(set_to_none=True)
-        loss(net(prev, curr)).backward()
+        loss(net(train_prev, train_curr)).backward()
 
     with PeakMemory(cuda) as train_memory:
         train = timed(lambda: step(stand_in_loss), max(3, repeats // 2))
     with PeakMemory(cuda) as paper_memory:
-        train_paper = timed(lambda: step(lambda out: paper_loss(objective, prev, curr, out)), max(3, repeats // 2))
+        train_paper = timed(lambda: step(lambda out: paper_loss(objective, train_prev, train_curr, out)),
+                            max(3, repeats // 2))
     peak = (lambda m: m.cuda_peak_mb if cuda else m.peak_mb)
-    voxels = f"{prev.features.shape[0]}+{curr.features.shape[0]}"
+    voxels, train_voxels = (f"{a.features.shape[0]}+{b.features.shape[0]}" for a, b in ((prev, curr), (train_prev, train_curr)))
     n = config.model.refine_passes
     # each pass after the first encodes the moved sweep again; read mirrored, each encoding is of 2
     passes = (f"{n} pass{'es' if n > 1 else ''}" + (", mirrored too" if config.model.mirror_average else "")
               + (", backwards too" if config.model.reverse_average else ""))
 
-    def row(label, ms, paper_key=None, memory=""):
+    def row(label, ms, paper_key=None, memory="", voxels=voxels):
         return [name, label, ms, PAPER_MS.get(paper_key, ""), memory, voxels]
 
     return [
@@ -108,8 +112,8 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
         row("encoder, 1 sweep, bfloat16 levels 1-3", encode16, "voxel feature extraction"),
         row(f"total per frame, encoder bfloat16 ({passes})", frame16, "total per frame"),
         row(f"pair from raw sweeps (both encoded, {passes})", pair),
-        row("training step (fwd + bwd of a pair, stand-in loss)", train, None, peak(train_memory)),
-        row("training step (fwd + bwd of a pair, paper losses)", train_paper, None, peak(paper_memory)),
+        row("training step (fwd + bwd of a pair, stand-in loss)", train, None, peak(train_memory), train_voxels),
+        row("training step (fwd + bwd of a pair, paper losses)", train_paper, None, peak(paper_memory), train_voxels),
     ]
 
 

@@ -120,8 +120,8 @@ def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
                                                                             "mirror_average": False})})  # one reading
     torch.manual_seed(0)
     net = build_model(config).eval()
-    prev = voxelize_sweeps(sweeps[:1], config.preprocess)
-    curr = voxelize_sweeps(sweeps[1:], config.preprocess)
+    prev = voxelize_sweeps(sweeps[:1], config.preprocess.for_inference())  # as odometry reads them
+    curr = voxelize_sweeps(sweeps[1:], config.preprocess.for_inference())
     with torch.no_grad():
         out = net(prev, curr)
         motion = net.regress(net.encode(prev).bev, net.encode(curr).bev)
@@ -174,6 +174,13 @@ def test_set_inference_changes_the_stored_config_and_keeps_the_weights(tmp_path)
     set_inference(path, refine_passes=3)  # the same passes: nothing goes stale
     set_inference(path, refine_passes=1, own_yaw_bias_deg=0.0)
     assert load_model(path).config.model.refine_passes == 1
+    # the voxel cap odometry reads with is a preprocess key, and the weights serve any value of it
+    set_inference(path, inference_max_voxels=60000)
+    assert load_model(path).config.preprocess.inference_max_voxels == 60000
+    assert load_model(path, config=config).config == config  # still weights of the paper config
+    assert all(torch.equal(before["model"][k], load_checkpoint(path)["model"][k]) for k in before["model"])
+    with pytest.raises(ConfigError, match="not read at inference only"):
+        set_inference(path, max_voxels=60000)
 
 
 @pytest.mark.parametrize("scored", ["regression", "flow_fit"])

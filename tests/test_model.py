@@ -121,7 +121,8 @@ def test_cached_encoding_gives_the_pair_result(sweeps):
     config = load_config("small")
     config = config.model_copy(update={"model": config.model.model_copy(update={"refine_passes": 1, "mirror_average": False})})  # one reading
     net = build_model(config).eval()
-    prev, curr = pair(sweeps, config)
+    # odometry reads sweeps with the inference voxel cap (preprocess.inference_max_voxels)
+    prev, curr = pair(sweeps, config.model_copy(update={"preprocess": config.preprocess.for_inference()}))
     with torch.no_grad():
         out = net(prev, curr)
         motion = net.regress(net.encode(prev).bev, net.encode(curr).bev)

@@ -198,6 +198,27 @@ def shipped_model_with(**keys):
     return model
 
 
+def test_odometry_keeps_as_many_voxels_of_a_sweep_as_the_inference_cap_says(kitti_sweeps):
+    """`preprocess.inference_max_voxels` is how many voxels (the nearest) the net reads a sweep with,
+    where training keeps `max_voxels`; unset, odometry keeps `max_voxels` too."""
+    from selfvoxelo.config import load_config
+    from selfvoxelo.model import build_model
+    from selfvoxelo.odometry.network import NetworkOdometry
+    from selfvoxelo.odometry.timing import StageTimer
+    from selfvoxelo.preprocess import as_tensor, preprocess_sweep
+
+    points = open_dataset(kitti_sweeps, "07")[0]
+    small = load_config("small")
+    cells = preprocess_sweep(as_tensor(points, "cpu"), small.preprocess.model_copy(update={"max_voxels": 10**6}))
+    assert cells.features.shape[0] > 15000  # the caps below bite
+    for inference_cap, kept in ((12000, 12000), (None, 9000), (10**6, cells.features.shape[0])):
+        config = small.model_copy(update={"preprocess": small.preprocess.model_copy(
+            update={"max_voxels": 9000, "inference_max_voxels": inference_cap})})
+        _, views = NetworkOdometry(model=build_model(config)).encode(points, StageTimer())
+        assert views.sweep(0).features.shape[0] == kept
+        assert preprocess_sweep(as_tensor(points, "cpu"), config.preprocess).features.shape[0] == 9000  # training's
+
+
 def test_net_makes_the_configured_refinement_passes(kitti_sweeps):
     """With model.refine_passes 2 the pipeline's net gives the motions of predict_motion (which
     makes the passes without the pipeline's timing hooks), and not those of one pass."""

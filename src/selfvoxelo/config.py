@@ -39,6 +39,10 @@ class PreprocessConfig(Section):
     extent_min: Vec3 = (-70.4, -38.4, -3.0)
     extent_max: Vec3 = (70.4, 38.4, 5.0)
     max_voxels: int = 40000
+    # Read at inference only: a sweep's voxel means are the same whatever the cap, which decides how
+    # many of them (the nearest) a sweep keeps, so weights trained at one cap read sweeps at another.
+    inference_max_voxels: int | None = Field(None, ge=1, description="the voxel cap odometry reads sweeps with "
+                                             "(None: max_voxels, as training)")
 
     @model_validator(mode="after")
     def _grid_fits(self):
@@ -50,6 +54,12 @@ class PreprocessConfig(Section):
         if self.fov_up_deg <= self.fov_down_deg:
             raise ValueError("fov_up_deg must be above fov_down_deg")
         return self
+
+    def for_inference(self) -> "PreprocessConfig":
+        """This config as odometry reads sweeps: capped at `inference_max_voxels` where it is set."""
+        if self.inference_max_voxels is None:
+            return self
+        return self.model_copy(update={"max_voxels": self.inference_max_voxels})
 
     @property
     def grid_shape(self) -> tuple[int, int, int]:

@@ -83,17 +83,19 @@ def inference_weights(state: dict, config: Config) -> dict:
 # Read at inference only: a checkpoint's weights serve any of their values.
 INFERENCE_ONLY = {"model": {"motion_readout", "refine_passes", "encoder_dtype", "inference_weights",
                             "own_yaw_bias_deg", "flow_fit_robust_m", "mirror_average",
-                            "reverse_average"}}
+                            "reverse_average"},
+                  "preprocess": {"inference_max_voxels"}}
 
 
 def set_inference(path: str | Path, **keys) -> None:
-    """Rewrite (atomically) the inference-only `model` keys a checkpoint's stored config names
-    (`motion_readout`, `refine_passes`, `encoder_dtype`, `inference_weights`, `own_yaw_bias_deg`,
-    `flow_fit_robust_m`, `mirror_average`, `reverse_average`): its
-    weights serve any of their values, so a model trained before the flow-fit readout can use it, a
-    shipped one can take more passes, encode in bfloat16 or read its last step's weights instead of
-    their average, and training writes the own yaw it measured at its end."""
-    unknown = set(keys) - INFERENCE_ONLY["model"]
+    """Rewrite (atomically) the inference-only keys a checkpoint's stored config names (the `model`
+    keys `motion_readout`, `refine_passes`, `encoder_dtype`, `inference_weights`, `own_yaw_bias_deg`,
+    `flow_fit_robust_m`, `mirror_average`, `reverse_average`, and `preprocess.inference_max_voxels`):
+    its weights serve any of their values, so a model trained before the flow-fit readout can use it,
+    a shipped one can take more passes, keep more of a sweep, encode in bfloat16 or read its last
+    step's weights instead of their average, and training writes the own yaw it measured at its end."""
+    section_of = {key: section for section, names in INFERENCE_ONLY.items() for key in names}
+    unknown = set(keys) - set(section_of)
     if unknown:
         raise ConfigError(f"{path}: {', '.join(sorted(unknown))} is not read at inference only; retrain instead")
     state = load_checkpoint(path)
@@ -106,7 +108,9 @@ def set_inference(path: str | Path, **keys) -> None:
                           f"{reading['refine_passes']} pass(es) and flow_fit_robust_m {reading['flow_fit_robust_m']:g}; "
                           f"changing {', '.join(changed)}, name own_yaw_bias_deg too (0, then "
                           "scripts/measure_own_yaw.py measures it for the new reading)")
-    config = dict(state["config"], model=dict(stored, **keys))
+    config = dict(state["config"])
+    for section in INFERENCE_ONLY:
+        config[section] = dict(config.get(section, {}), **{k: v for k, v in keys.items() if section_of[k] == section})
     state["config"] = config_from_dict(config, f"{path} (stored config)").to_dict()  # validates the values
     write_with(path, lambda tmp: torch.save(state, tmp))
 

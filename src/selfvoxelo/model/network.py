@@ -107,7 +107,7 @@ class SelfVoxeLONet(nn.Module):
     def encode_points(self, points) -> tuple[torch.Tensor, VoxelBatch]:
         """BEV [V, C, H, W] and voxels of the views (`views`) of one raw [N, 4] sweep (NumPy or
         tensor); keep both for the next pair."""
-        views = self.views(voxelize_sweeps([points], self.config.preprocess, self.device))
+        views = self.views(voxelize_sweeps([points], self.config.preprocess.for_inference(), self.device))
         return self.encode(views).bev, views
 
     @torch.no_grad()

@@ -78,7 +78,7 @@ class NetworkOdometry(OdometryMethod):
         from ..preprocess import voxelize_sweeps
 
         with timer.stage("voxelize"):
-            batch = voxelize_sweeps([points], self.model.config.preprocess, self.device)
+            batch = voxelize_sweeps([points], self.model.config.preprocess.for_inference(), self.device)
             views = self.model.views(batch)
             synchronize(self.device)
         if batch.features.shape[0] < 10:
