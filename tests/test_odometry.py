@@ -191,11 +191,34 @@ def test_net_and_mapping_on_real_kitti_07_with_the_shipped_model(kitti_sweeps):
 def shipped_model_with(**keys):
     """The shipped model in eval mode, with these inference keys of its `model` config changed."""
     from selfvoxelo.model import load_model
+    from selfvoxelo.model.network import reading_with
     from selfvoxelo.odometry.network import SHIPPED_MODEL
 
-    model = load_model(SHIPPED_MODEL).eval()
-    model.config = model.config.model_copy(update={"model": model.config.model.model_copy(update=keys)})
-    return model
+    return reading_with(load_model(SHIPPED_MODEL).eval(), **keys)
+
+
+def test_mapping_is_seeded_by_one_plain_reading_of_the_same_weights(kitti_sweeps):
+    """net+mapping's network reads each pair once, one pass, not mirrored, with the weights of the
+    model it was given, which still reads as before; its motions are those of that reading."""
+    from selfvoxelo.odometry.mapping import NetworkWithMapping
+    from selfvoxelo.odometry.network import NetworkOdometry
+    from selfvoxelo.odometry.timing import StageTimer
+
+    model = shipped_model_with()
+    assert model.config.model.refine_passes == 2 and model.config.model.mirror_average
+    mapping = NetworkWithMapping(model=model)
+    seed = mapping.network.model
+    assert seed.config.model.refine_passes == 1 and not seed.config.model.mirror_average
+    assert model.config.model.refine_passes == 2 and model.config.model.mirror_average  # untouched
+    assert seed.encoder is model.encoder
+    prev, curr = (open_dataset(kitti_sweeps, "07")[i] for i in (0, 1))
+    plain = NetworkOdometry(model=shipped_model_with(refine_passes=1, mirror_average=False))
+    seeded, _, _ = mapping.network.pair_motion(prev, curr, StageTimer())
+    expected, _, _ = plain.pair_motion(prev, curr, StageTimer())
+    full, _, _ = NetworkOdometry(model=model).pair_motion(prev, curr, StageTimer())
+    assert np.allclose(seeded, expected, atol=1e-9)
+    assert not np.allclose(seeded, full, atol=1e-6)
+    assert NetworkWithMapping(model=model, seed_reading={}).network.model.config == model.config
 
 
 def test_odometry_keeps_as_many_voxels_of_a_sweep_as_the_inference_cap_says(kitti_sweeps):

@@ -11,6 +11,7 @@ whole pair from raw [N, 4] sweeps.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -180,13 +181,19 @@ class SelfVoxeLONet(nn.Module):
         return self.refined_motion(points_prev, bev_prev, bev_curr, curr, prev=prev)
 
 
+def reading_with(net: SelfVoxeLONet, **keys) -> SelfVoxeLONet:
+    """`net`'s weights read with these inference-only `model` keys changed: a shallow copy, whose
+    submodules and weights are `net`'s, so `net` itself reads as before."""
+    view = copy.copy(net)
+    view.config = net.config.model_copy(update={"model": net.config.model.model_copy(update=keys)})
+    return view
+
+
 def read_plainly(net: SelfVoxeLONet) -> SelfVoxeLONet:
-    """`net`, changed to read each pair once (`model.mirror_average` and `model.reverse_average`
-    off): its own yaw is measured on that reading (read mirrored or backwards too, it cancels), and
-    probes compare the readings."""
-    once = {"mirror_average": False, "reverse_average": False}
-    net.config = net.config.model_copy(update={"model": net.config.model.model_copy(update=once)})
-    return net
+    """`net` read once a pair (`model.mirror_average` and `model.reverse_average` off): its own yaw
+    is measured on that reading (read mirrored or backwards too, it cancels), and probes compare
+    the readings."""
+    return reading_with(net, mirror_average=False, reverse_average=False)
 
 
 def moved_sweep(points: torch.Tensor, R: np.ndarray, t: np.ndarray) -> torch.Tensor:

@@ -16,6 +16,11 @@ by the same offset, and be refused each time). The map restarts the same way whe
 refuses a frame's motion (`correct`), and where the network has no motion because it could not
 encode the sweep before, the registration is seeded by the pipeline's prior (the last motion).
 
+The map does the precise work, so the network seeds it with one plain reading (`SEED_READING`:
+one pass, not mirrored, whatever the checkpoint's odometry makes): on held-out simulated towns
+that scored as the full reading did at less than half the time a frame (README, "Odometry on
+held-out simulated towns").
+
 The bounds are wide (1.5 m, 8 deg) on purpose: the network is the weaker of the two, off by a few
 tenths of a metre and up to several degrees on unseen streets, and a converged registration with
 most of the sweep as inliers is then right. Measured on 300 held-out simulated urban frames:
@@ -38,6 +43,10 @@ from .method import OdometryMethod, register_method
 from .network import NetworkOdometry
 from .timing import StageTimer
 
+# The inference keys of the network's reading that seeds the map. The own yaw is left at 0: it is
+# measured on a checkpoint's own reading, and the map takes out what a seed is off by.
+SEED_READING = {"refine_passes": 1, "mirror_average": False, "reverse_average": False, "own_yaw_bias_deg": 0.0}
+
 
 class NetworkWithMapping(OdometryMethod):
     name = "net+mapping"
@@ -46,8 +55,14 @@ class NetworkWithMapping(OdometryMethod):
                  downsampling: float = 0.25, neighbors: int = 20, map_voxel: float = 1.0, window: int = 30,
                  keyframe_m: float = 1.0, keyframe_deg: float = 5.0, max_correspondence_distance: float = 1.0,
                  max_iterations: int = 30, min_inliers: int = 200, min_inlier_ratio: float = 0.3,
-                 max_disagreement_m: float = 1.5, max_disagreement_deg: float = 8.0, **_ignored):
+                 max_disagreement_m: float = 1.5, max_disagreement_deg: float = 8.0,
+                 seed_reading: dict | None = None, **_ignored):
+        from ..model.network import reading_with
+
         self.network = NetworkOdometry(checkpoint=checkpoint, device=device, model=model)
+        # {} seeds with the checkpoint's own reading
+        self.seed_reading = SEED_READING if seed_reading is None else seed_reading
+        self.network.model = reading_with(self.network.model, **self.seed_reading)
         self.threads = threads
         self.downsampling = downsampling
         self.neighbors = neighbors
@@ -68,6 +83,7 @@ class NetworkWithMapping(OdometryMethod):
     def settings(self) -> dict:
         return {
             "network": self.network.settings(),
+            "seed_reading": self.seed_reading,
             "registration": "VGICP scan-to-map (small_gicp GaussianVoxelMap)",
             "downsampling_m": self.downsampling, "neighbors": self.neighbors, "map_voxel_m": self.map_voxel,
             "window_keyframes": self.window, "keyframe_m": self.keyframe_m, "keyframe_deg": self.keyframe_deg,
