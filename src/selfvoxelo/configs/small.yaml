@@ -1,20 +1,20 @@
 # A light model that trains on a 2-core CPU in minutes: 0.2 x 0.2 x 0.4 m voxels over the paper's
 # extent (a 704 x 384 x 20 grid), at most 16k voxels in training and 24k in odometry, an 8-16-32-32
 # encoder with one SubM conv per level, a 32-64-128 regression trunk. Additions not in the paper:
-# voxel features also carry each mean point's offset from its cell centre (a small net sees sub-voxel motion early), and the
-# trunk gets each BEV cell's x, y (rotation is a displacement growing with distance, which global
-# pooling cannot place). The motion is read from a rigid fit to the flow heads rather than from the
-# regression head (model/flow_fit.py: with the same weights, t_rel 46 % -> 18 % on a held-out
-# simulated town), restricted to a yaw and a translation for odometry, and the losses score that
-# fit; training shifts the current sweep sideways and mirrors half the pairs, so that the net sees
-# sideways flow, which forward drives never show it (docs/training_experiments.md). Keys left out
-# take the paper's values.
+# voxel features also carry each mean point's offset from its cell centre (a small net sees
+# sub-voxel motion early), and the trunk gets each BEV cell's x, y (rotation is a displacement
+# growing with distance, which global pooling cannot place). The motion is read from a rigid fit to
+# the flow heads rather than from the regression head (model/flow_fit.py: with the same weights,
+# t_rel 46 % -> 18 % on a held-out simulated town), restricted to a yaw and a translation for
+# odometry, and the losses score that fit; training shifts the current sweep sideways and mirrors
+# half the pairs, so that the net sees sideways flow, which forward drives never show it
+# (docs/training_experiments.md). Keys left out take the paper's values.
 name: small
 preprocess:
   voxel_size: [0.2, 0.2, 0.4]
   max_voxels: 16000
   # Odometry keeps up to 24k voxels of a sweep (inference only; training keeps 16k, for its speed).
-  # A sweep fills 14-26k cells of this grid, and the nearest 16k reach only 22-32 m from the sensor,
+  # A sweep fills 14-26k cells of this grid, and the nearest 16k reach only 21-32 m from the sensor,
   # two thirds of them ground: what lies beyond (walls, poles, guard rails) fixes the motion. The
   # shipped model's town 03 went 5.51 -> 2.63 % with 24k and 2.83 with 32k, at about the same time a
   # frame in town with 24k (docs/training_experiments.md).
