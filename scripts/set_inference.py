@@ -24,7 +24,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
-from selfvoxelo.model.checkpoint import INFERENCE_ONLY, set_inference  # noqa: E402
+from selfvoxelo.model.checkpoint import SECTION_OF, set_inference  # noqa: E402
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -51,5 +51,4 @@ if __name__ == "__main__":
         set_inference(args.checkpoint, **keys)
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")
-    section = {key: name for name, keys_of in INFERENCE_ONLY.items() for key in keys_of}
-    print(f"{args.checkpoint}: " + ", ".join(f"{section[k]}.{k} = {v}" for k, v in keys.items()))
+    print(f"{args.checkpoint}: " + ", ".join(f"{SECTION_OF[k]}.{k} = {v}" for k, v in keys.items()))

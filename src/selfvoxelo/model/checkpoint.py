@@ -85,6 +85,7 @@ INFERENCE_ONLY = {"model": {"motion_readout", "refine_passes", "encoder_dtype", 
                             "own_yaw_bias_deg", "flow_fit_robust_m", "mirror_average",
                             "reverse_average"},
                   "preprocess": {"inference_max_voxels"}}
+SECTION_OF = {key: section for section, keys in INFERENCE_ONLY.items() for key in keys}
 
 
 def set_inference(path: str | Path, **keys) -> None:
@@ -94,8 +95,7 @@ def set_inference(path: str | Path, **keys) -> None:
     its weights serve any of their values, so a model trained before the flow-fit readout can use it,
     a shipped one can take more passes, keep more of a sweep, encode in bfloat16 or read its last
     step's weights instead of their average, and training writes the own yaw it measured at its end."""
-    section_of = {key: section for section, names in INFERENCE_ONLY.items() for key in names}
-    unknown = set(keys) - set(section_of)
+    unknown = set(keys) - set(SECTION_OF)
     if unknown:
         raise ConfigError(f"{path}: {', '.join(sorted(unknown))} is not read at inference only; retrain instead")
     state = load_checkpoint(path)
@@ -110,7 +110,7 @@ def set_inference(path: str | Path, **keys) -> None:
                           "scripts/measure_own_yaw.py measures it for the new reading)")
     config = dict(state["config"])
     for section in INFERENCE_ONLY:
-        config[section] = dict(config.get(section, {}), **{k: v for k, v in keys.items() if section_of[k] == section})
+        config[section] = dict(config.get(section, {}), **{k: v for k, v in keys.items() if SECTION_OF[k] == section})
     state["config"] = config_from_dict(config, f"{path} (stored config)").to_dict()  # validates the values
     write_with(path, lambda tmp: torch.save(state, tmp))
 

@@ -153,23 +153,24 @@ class SelfVoxeLONet(nn.Module):
         towns, worse for others).
         With `own_bias`, unless read mirrored or backwards too (`model.mirror_average`,
         `model.reverse_average`: there the own yaw cancels), the net's own yaw
-        (`model.own_yaw_bias_deg`) is taken off the result, once: it is measured on the whole reading, passes and all (training/own_bias.py), because a later
-        pass reads a nearly aligned pair, to which a net adds another own yaw than to a pair a frame
-        apart (measured through two passes: -0.062 and -0.059 deg a frame, against -0.075 and -0.081
-        with one; taking the one-pass figure off each pass left one net -0.040 on a test town).
+        (`model.own_yaw_bias_deg`) is taken off the result, once: it is measured on the whole
+        reading, passes and all (training/own_bias.py), because a later pass reads a nearly
+        aligned pair, to which a net adds another own yaw than to a pair a frame apart (measured
+        through two passes: -0.062 and -0.059 deg a frame, against -0.075 and -0.081 with one;
+        taking the one-pass figure off each pass left one net -0.040 on a test town).
         `encode` and `read` stand in for `encode_points` and `motion_from_bev` (a caller that
         times them); `prev`, the previous sweep's views' voxels, is needed to read backwards."""
+        cfg = self.config.model
         encode, read = encode or self.encode_points, read or self.motion_from_bev
         R, t = read(bev_prev, bev_curr, curr, prev)
-        if self.config.model.refine_passes > 1:
+        if cfg.refine_passes > 1:
             points_prev = as_tensor(points_prev, self.device)
-        for _ in range(self.config.model.refine_passes - 1):
+        for _ in range(cfg.refine_passes - 1):
             bev_moved, moved = encode(moved_sweep(points_prev, R, t))
             dR, dt = read(bev_moved, bev_curr, curr, moved)
             R, t = nearest_rotation(dR @ R), dR @ t + dt
-        cfg = self.config.model
         if own_bias and cfg.own_yaw_bias_deg and not (cfg.mirror_average or cfg.reverse_average):
-            R = so3_exp(np.array([0.0, 0.0, -np.radians(self.config.model.own_yaw_bias_deg)])) @ R
+            R = so3_exp(np.array([0.0, 0.0, -np.radians(cfg.own_yaw_bias_deg)])) @ R
         return R, t
 
     @torch.no_grad()
