@@ -117,7 +117,8 @@ def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
     config = load_config("small")
     assert config.model.motion_readout == "flow_fit_planar" and config.loss.motion == "flow_fit"
     config = config.model_copy(update={"model": config.model.model_copy(update={"motion_readout": "flow_fit", "refine_passes": 1,
-                                                                            "mirror_average": False})})  # one reading
+                                                                            "mirror_average": False,
+                                                                            "reverse_average": False})})  # one reading
     torch.manual_seed(0)
     net = build_model(config).eval()
     prev = voxelize_sweeps(sweeps[:1], config.preprocess.for_inference())  # as odometry reads them
@@ -136,7 +137,8 @@ def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
     path = tmp_path / "net.pt"
     save_checkpoint(path, net)
     regression = config.model_copy(update={"model": config.model.model_copy(update={"motion_readout": "regression", "refine_passes": 1,
-                                                                                "mirror_average": False})})
+                                                                                "mirror_average": False,
+                                                                                "reverse_average": False})})
     other = load_model(path, config=regression).eval()
     with torch.no_grad():
         R2, t2 = other.predict_motion(sweeps[0], sweeps[1])

@@ -119,7 +119,8 @@ def test_shuffling_the_points_does_not_change_the_output(sweeps, name, rng):
 
 def test_cached_encoding_gives_the_pair_result(sweeps):
     config = load_config("small")
-    config = config.model_copy(update={"model": config.model.model_copy(update={"refine_passes": 1, "mirror_average": False})})  # one reading
+    config = config.model_copy(update={"model": config.model.model_copy(update={"refine_passes": 1, "mirror_average": False,
+                                                                            "reverse_average": False})})  # one reading
     net = build_model(config).eval()
     # odometry reads sweeps with the inference voxel cap (preprocess.inference_max_voxels)
     prev, curr = pair(sweeps, config.model_copy(update={"preprocess": config.preprocess.for_inference()}))

@@ -198,21 +198,24 @@ def shipped_model_with(**keys):
 
 
 def test_mapping_is_seeded_by_one_plain_reading_of_the_same_weights(kitti_sweeps):
-    """net+mapping's network reads each pair once, one pass, not mirrored, with the weights of the
-    model it was given, which still reads as before; its motions are those of that reading."""
+    """net+mapping's network reads each pair once, one pass, not mirrored nor backwards, with the
+    weights of the model it was given, which still reads as before; its motions are those of that
+    reading."""
     from selfvoxelo.odometry.mapping import NetworkWithMapping
     from selfvoxelo.odometry.network import NetworkOdometry
     from selfvoxelo.odometry.timing import StageTimer
 
     model = shipped_model_with()
-    assert model.config.model.refine_passes == 2 and model.config.model.mirror_average
+    shipped = model.config.model
+    assert shipped.refine_passes == 2 and shipped.mirror_average and shipped.reverse_average
     mapping = NetworkWithMapping(model=model)
     seed = mapping.network.model
-    assert seed.config.model.refine_passes == 1 and not seed.config.model.mirror_average
-    assert model.config.model.refine_passes == 2 and model.config.model.mirror_average  # untouched
+    read = seed.config.model
+    assert read.refine_passes == 1 and not read.mirror_average and not read.reverse_average
+    assert model.config.model == shipped  # untouched
     assert seed.encoder is model.encoder
     prev, curr = (open_dataset(kitti_sweeps, "07")[i] for i in (0, 1))
-    plain = NetworkOdometry(model=shipped_model_with(refine_passes=1, mirror_average=False))
+    plain = NetworkOdometry(model=shipped_model_with(refine_passes=1, mirror_average=False, reverse_average=False))
     seeded, _, _ = mapping.network.pair_motion(prev, curr, StageTimer())
     expected, _, _ = plain.pair_motion(prev, curr, StageTimer())
     full, _, _ = NetworkOdometry(model=model).pair_motion(prev, curr, StageTimer())
@@ -276,7 +279,7 @@ def test_mirror_average_reads_a_mirrored_pair_as_the_mirror_of_its_motion(kitti_
     prev, curr = seq[0], seq[1]
     exact, through_pipeline = {}, {}
     for mirrored in (False, True):
-        model = shipped_model_with(mirror_average=mirrored, own_yaw_bias_deg=0.0)
+        model = shipped_model_with(mirror_average=mirrored, reverse_average=False, own_yaw_bias_deg=0.0)
         a, b = (voxelize_sweeps([s], model.config.preprocess) for s in (prev, curr))
 
         def read(a, b):

@@ -61,7 +61,8 @@ def test_the_stored_own_yaw_is_taken_off_the_whole_reading_once(sim_root, passes
 
     config = load_config("small")
     config = config.model_copy(update={"model": config.model.model_copy(update={"refine_passes": passes,
-                                                                                "mirror_average": False})})
+                                                                                "mirror_average": False,
+                                                                                "reverse_average": False})})
     torch.manual_seed(0)
     net = build_model(config).eval()
     sweeps = open_dataset(sim_root, "00")

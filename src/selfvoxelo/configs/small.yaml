@@ -45,6 +45,12 @@ model:
   # the mirrored one mirrored back, at every pass (inference only): the net's own yaw cancels and
   # its readings' noise partly does; town 03 6.82 -> 5.51 %, at 1.7 times the encoder's time.
   mirror_average: true
+  # And each pair read backwards too, the inverse of that motion joining the mean (inference only):
+  # what the net reads whatever it sees (0.2 m forward on a highway's standstill, an own yaw) cancels,
+  # for one more regression a pass (about 25 ms). Town 03 2.63 -> 2.06 %, held-out urban 3.34 ->
+  # 2.69, but the held-out highway 38.58 -> 56.55: there the cancelled bias had made up some of a
+  # forward motion the net reads short (docs/training_experiments.md).
+  reverse_average: true
 loss:
   motion: flow_fit
 train:
