@@ -3,9 +3,13 @@
 Each probe moves a copy of the sweep by a shift along x or y or a yaw about the sensor's z axis
 and prints the motion the net reads (as its config's `model.motion_readout` says). A net that sees
 sideways motion finds the y shifts as well as the x shifts; one trained on forward drives alone
-does not (docs/training_experiments.md).
+does not (docs/training_experiments.md). With `--x-shifts`, it prints instead the mean t_x found
+over the frames for each forward shift: how far a net reads a motion where a sequence's scenery
+shows it (a highway's guard rails and open verges show a forward motion poorly); `--one-pass`
+reads each pair once, not mirrored, whatever the checkpoint's reading.
 
     PYTHONPATH=src python scripts/displacement_probe.py CHECKPOINT --data ROOT --sequence 03 --frames 100 400 700
+    PYTHONPATH=src python scripts/displacement_probe.py CHECKPOINT --data ROOT --sequence 01 --x-shifts -2 -1 0 1 2
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import yaw_deg  # noqa: E402
 from selfvoxelo.model.checkpoint import load_model  # noqa: E402
+from selfvoxelo.model.network import reading_with  # noqa: E402
 from selfvoxelo.training.augment import rotate_about_z  # noqa: E402
 
 PROBES = [("x +0.5 m", (0.5, 0.0), 0.0), ("x -0.5 m", (-0.5, 0.0), 0.0), ("y +0.5 m", (0.0, 0.5), 0.0),
@@ -42,11 +47,22 @@ def main() -> None:
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--sequence", default="03")
     parser.add_argument("--frames", type=int, nargs="+", default=[100, 400, 700])
+    parser.add_argument("--x-shifts", type=float, nargs="+", help="forward shifts (m) to read, averaged over the frames")
+    parser.add_argument("--one-pass", action="store_true", help="one pass, not mirrored")
     args = parser.parse_args()
     try:
         net = load_model(args.checkpoint).eval()
+        if args.one_pass:
+            net = reading_with(net, refine_passes=1, mirror_average=False, reverse_average=False)
         sequence = open_dataset(args.data, args.sequence)
         print(f"{args.checkpoint} ({net.config.model.motion_readout} readout), sequence {args.sequence}")
+        if args.x_shifts:
+            print(f"frames {' '.join(map(str, args.frames))}\n| moved by x m | found t_x m (mean) |\n|---|---|")
+            for shift in args.x_shifts:
+                found = [net.predict_motion(sweep, moved(sweep, (shift, 0.0), 0.0))[1][0]
+                         for sweep in (sequence[frame] for frame in args.frames)]
+                print(f"| {shift:+.2f} | {np.mean(found):+.3f} |")
+            return
         print("| frame | moved by | found t_x m | t_y m | yaw deg |\n|---|---|---|---|---|")
         for frame in args.frames:
             sweep = sequence[frame]
