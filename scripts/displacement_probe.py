@@ -6,7 +6,7 @@ sideways motion finds the y shifts as well as the x shifts; one trained on forwa
 does not (docs/training_experiments.md). With `--x-shifts`, it prints instead the mean t_x found
 over the frames for each forward shift: how far a net reads a motion where a sequence's scenery
 shows it (a highway's guard rails and open verges show a forward motion poorly); `--one-pass`
-reads each pair once, not mirrored, whatever the checkpoint's reading.
+reads each pair once (one pass, not mirrored nor backwards), whatever the checkpoint's reading.
 
     PYTHONPATH=src python scripts/displacement_probe.py CHECKPOINT --data ROOT --sequence 03 --frames 100 400 700
     PYTHONPATH=src python scripts/displacement_probe.py CHECKPOINT --data ROOT --sequence 01 --x-shifts -2 -1 0 1 2
@@ -48,7 +48,7 @@ def main() -> None:
     parser.add_argument("--sequence", default="03")
     parser.add_argument("--frames", type=int, nargs="+", default=[100, 400, 700])
     parser.add_argument("--x-shifts", type=float, nargs="+", help="forward shifts (m) to read, averaged over the frames")
-    parser.add_argument("--one-pass", action="store_true", help="one pass, not mirrored")
+    parser.add_argument("--one-pass", action="store_true", help="one pass, not mirrored nor backwards")
     args = parser.parse_args()
     try:
         net = load_model(args.checkpoint).eval()
