@@ -104,11 +104,16 @@ class SelfVoxeLONet(nn.Module):
         its mirror image after it (a batch of 2)."""
         return stack_pair(sweep, sweep.mirrored_y()) if self.config.model.mirror_average else sweep
 
+    def voxelize(self, points) -> VoxelBatch:
+        """The voxels of one raw [N, 4] sweep (NumPy or tensor) as inference reads it: capped at
+        `preprocess.inference_max_voxels` (training keeps `max_voxels`)."""
+        return voxelize_sweeps([points], self.config.preprocess.for_inference(), self.device)
+
     @torch.no_grad()
     def encode_points(self, points) -> tuple[torch.Tensor, VoxelBatch]:
         """BEV [V, C, H, W] and voxels of the views (`views`) of one raw [N, 4] sweep (NumPy or
         tensor); keep both for the next pair."""
-        views = self.views(voxelize_sweeps([points], self.config.preprocess.for_inference(), self.device))
+        views = self.views(self.voxelize(points))
         return self.encode(views).bev, views
 
     @torch.no_grad()

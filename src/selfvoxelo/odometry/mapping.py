@@ -17,9 +17,9 @@ refuses a frame's motion (`correct`), and where the network has no motion becaus
 encode the sweep before, the registration is seeded by the pipeline's prior (the last motion).
 
 The map does the precise work, so the network seeds it with one plain reading (`SEED_READING`:
-one pass, not mirrored, whatever the checkpoint's odometry makes): on held-out simulated towns
-that scored as the full reading did at less than half the time a frame (README, "Odometry on
-held-out simulated towns").
+one pass, not mirrored nor backwards, whatever the checkpoint's odometry makes): on held-out
+simulated towns that scored as the full reading did at less than half the time a frame (README,
+"Odometry on held-out simulated towns").
 
 The bounds are wide (1.5 m, 8 deg) on purpose: the network is the weaker of the two, off by a few
 tenths of a metre and up to several degrees on unseen streets, and a converged registration with

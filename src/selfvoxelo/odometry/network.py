@@ -75,10 +75,8 @@ class NetworkOdometry(OdometryMethod):
     def encode(self, points: np.ndarray, timer: StageTimer) -> tuple[torch.Tensor, VoxelBatch]:
         """BEV and voxels of the sweep's views (`SelfVoxeLONet.views`: with `model.mirror_average`,
         the sweep and its mirror image, encoded as one batch)."""
-        from ..preprocess import voxelize_sweeps
-
         with timer.stage("voxelize"):
-            batch = voxelize_sweeps([points], self.model.config.preprocess.for_inference(), self.device)
+            batch = self.model.voxelize(points)
             views = self.model.views(batch)
             synchronize(self.device)
         if batch.features.shape[0] < 10:
