@@ -188,6 +188,21 @@ def test_net_and_mapping_on_real_kitti_07_with_the_shipped_model(kitti_sweeps):
     assert np.all(np.isfinite(net_only.poses))
 
 
+def test_the_map_seeded_by_constant_velocity_on_real_kitti_07(kitti_sweeps):
+    """cv+mapping is net+mapping's back end with the last refined motion as its seed (the
+    identity first, 9 cm short of these slow sweeps' first step): it needs no network, and on
+    these five sweeps its map is as close to the truth as the network's."""
+    seq = open_dataset(kitti_sweeps, "07")
+    method = make_method("cv+mapping")
+    result = OdometryPipeline(seq, method, progress=False).run()
+    t_err, r_err = per_frame_errors(result)
+    assert np.all(t_err < 0.01) and np.all(r_err < 0.1), (t_err, r_err)
+    assert method.untrusted == 0
+    timing = result.timer.summary("cpu", 2)["ms_per_frame"]
+    assert timing["mapping"] > 0 and timing["features"] == 0
+    assert method.settings()["seed"] == {"method": "constant-velocity"}
+
+
 def shipped_model_with(**keys):
     """The shipped model in eval mode, with these inference keys of its `model` config changed."""
     from selfvoxelo.model import load_model
@@ -209,19 +224,19 @@ def test_mapping_is_seeded_by_one_plain_reading_of_the_same_weights(kitti_sweeps
     shipped = model.config.model
     assert shipped.refine_passes == 2 and shipped.mirror_average and shipped.reverse_average
     mapping = NetworkWithMapping(model=model)
-    seed = mapping.network.model
+    seed = mapping.seed.model
     read = seed.config.model
     assert read.refine_passes == 1 and not read.mirror_average and not read.reverse_average
     assert model.config.model == shipped  # untouched
     assert seed.encoder is model.encoder
     prev, curr = (open_dataset(kitti_sweeps, "07")[i] for i in (0, 1))
     plain = NetworkOdometry(model=shipped_model_with(refine_passes=1, mirror_average=False, reverse_average=False))
-    seeded, _, _ = mapping.network.pair_motion(prev, curr, StageTimer())
+    seeded, _, _ = mapping.seed.pair_motion(prev, curr, StageTimer())
     expected, _, _ = plain.pair_motion(prev, curr, StageTimer())
     full, _, _ = NetworkOdometry(model=model).pair_motion(prev, curr, StageTimer())
     assert np.allclose(seeded, expected, atol=1e-9)
     assert not np.allclose(seeded, full, atol=1e-6)
-    assert NetworkWithMapping(model=model, seed_reading={}).network.model.config == model.config
+    assert NetworkWithMapping(model=model, seed_reading={}).seed.model.config == model.config
 
 
 def test_odometry_keeps_as_many_voxels_of_a_sweep_as_the_inference_cap_says(kitti_sweeps):
@@ -331,13 +346,13 @@ def test_net_without_checkpoint_or_shipped_model(monkeypatch, tmp_path):
 def test_simulated_sequence_every_method(sim_root, tmp_path):
     """Every method, the network ones included, runs on a short simulated sequence and writes files
     the evaluator reads."""
-    for method in CLASSIC + ["net", "net+mapping"]:
+    for method in CLASSIC + ["net", "net+mapping", "cv+mapping"]:
         seq = open_dataset(sim_root, "00")
         result = OdometryPipeline(seq, make_method(method), progress=False).run()
         write_results(tmp_path / method, result)
         score = score_directories(sim_root / "poses", tmp_path / method, ["00"])[0]
         assert score.to_dict()["frames"] == 60
-        if method in ("icp-po2pl", "gicp", "kiss-icp", "net+mapping"):  # net alone: see the benchmark
+        if method in ("icp-po2pl", "gicp", "kiss-icp", "net+mapping", "cv+mapping"):  # net alone: see the benchmark
             t_err, _ = per_frame_errors(result)
             assert np.median(t_err) < 0.1, (method, np.median(t_err))
 
@@ -345,6 +360,8 @@ def test_simulated_sequence_every_method(sim_root, tmp_path):
 class ScriptedMotions:
     """Stands in for the network inside net+mapping: replays given motions (None for the first
     sweep; an exception in the list is raised, as a network that cannot encode a sweep does)."""
+
+    name = "scripted"
 
     def __init__(self, motions):
         self.motions, self.k = motions, 0
@@ -377,7 +394,7 @@ def test_mapping_keeps_the_prediction_when_registration_is_not_trusted(kitti_swe
         wrong = truth.copy()
         wrong[wrong_frame, 0, 3] += 0.8
         method = NetworkWithMapping(max_disagreement_m=0.5)
-        method.network = ScriptedMotions(list(wrong))
+        method.seed = ScriptedMotions(list(wrong))
         with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
             result = OdometryPipeline(seq, method, progress=False).run()
         motions = g.relative_poses(result.poses)
@@ -389,9 +406,27 @@ def test_mapping_keeps_the_prediction_when_registration_is_not_trusted(kitti_swe
         for k in (1, 2, 3) if wrong_frame == 0 else range(4):  # within the ground truth's own 1-2 cm here
             assert np.linalg.norm(motions[k, :3, 3] - truth[k, :3, 3]) < 0.02, k
     starved = NetworkWithMapping(min_inliers=10**9)
-    starved.network = ScriptedMotions(list(truth))
+    starved.seed = ScriptedMotions(list(truth))
     OdometryPipeline(seq, starved, progress=False).run()
     assert starved.untrusted == 4
+
+
+def test_mapping_starts_from_a_rigid_guess_whatever_its_seed(kitti_sweeps):
+    """small_gicp keeps the non-rigid part of its initial guess, so a seed that is not quite a
+    rotation (a float32 one, or the last motion repeated: cv+mapping) would pass it on to every
+    later pose. The back end makes the guess rigid, and every refined pose stays so."""
+    from selfvoxelo.odometry.mapping import NetworkWithMapping
+
+    seq = open_dataset(kitti_sweeps, "07")
+    skewed = g.relative_poses(seq.poses).copy()
+    skewed[:, :3, :3] *= 1.001  # a rotation scaled by 1.001: no rigid motion
+    method = NetworkWithMapping()
+    method.seed = ScriptedMotions(list(skewed))
+    result = OdometryPipeline(seq, method, progress=False).run()
+    R = result.poses[:, :3, :3]
+    assert np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max() < 1e-9
+    t_err, _ = per_frame_errors(result)
+    assert np.all(t_err < 0.01), t_err
 
 
 def test_mapping_after_a_pipeline_fallback(kitti_sweeps):
@@ -405,7 +440,7 @@ def test_mapping_after_a_pipeline_fallback(kitti_sweeps):
     truth = g.relative_poses(seq.poses)
     # Frame 2: the network fails; frame 3: it has no previous sweep (None), as NetworkOdometry does.
     method = NetworkWithMapping(keyframe_m=0.01)
-    method.network = ScriptedMotions([truth[0], RegistrationFailed("too few voxels"), None, truth[3]])
+    method.seed = ScriptedMotions([truth[0], RegistrationFailed("too few voxels"), None, truth[3]])
     result = OdometryPipeline(seq, method, progress=False).run()
     assert [index for index, _ in result.fallbacks] == [2]  # frame 3 registered, seeded by the prior
     refined = g.inverse_pose(result.poses[1]) @ result.poses[3]  # to the map, whatever frame 2's error
@@ -418,7 +453,7 @@ def test_mapping_after_a_pipeline_fallback(kitti_sweeps):
     untrusted = []
     for frames in (range(3), range(5)):
         method = NetworkWithMapping(keyframe_m=0.01)
-        method.network = ScriptedMotions(list(jump))
+        method.seed = ScriptedMotions(list(jump))
         result = OdometryPipeline(seq, method, frames, progress=False).run()
         untrusted.append(method.untrusted)
     assert [index for index, _ in result.fallbacks] == [2]

@@ -13,7 +13,7 @@ from ..cli import app, default_threads
 @app.command()
 def odometry(
     data: Path = typer.Option(..., "--data", help="KITTI root, Apollo root/sequence, sweep folder or bag"),
-    method: str = typer.Option(..., "--method", help="net, net+mapping, icp-po2po, icp-po2pl, gicp, kiss-icp, constant-velocity"),
+    method: str = typer.Option(..., "--method", help="net, net+mapping, cv+mapping, icp-po2po, icp-po2pl, gicp, kiss-icp, constant-velocity"),
     out: Path = typer.Option(..., "--out", help="results folder"),
     sequence: Optional[str] = typer.Option(None, "--sequence", help="sequence within a KITTI or Apollo root"),
     checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="network checkpoint (net, net+mapping)"),

@@ -1,7 +1,9 @@
-"""Method `net+mapping` (the paper's "w/ mapping"): the network's motion refined by scan-to-map
-registration against a local map of recent sweeps.
+"""Methods `net+mapping` (the paper's "w/ mapping"): the network's motion refined by scan-to-map
+registration against a local map of recent sweeps; and `cv+mapping`, the same back end seeded by
+constant velocity (the last refined motion) instead, which shows what the network adds to it.
 
-Each frame the network predicts the motion from the previous sweep; the current sweep
+Each frame the seed (the network, or constant velocity) predicts the motion from the previous
+sweep; the current sweep
 (downsampled, with covariances) is then registered by VGICP (small_gicp) to a Gaussian voxel
 map of the last keyframes, starting from the previous refined pose times that prediction. The
 refined pose is the next prediction's origin. A sweep becomes a keyframe once the car has moved
@@ -9,12 +11,12 @@ refined pose is the next prediction's origin. A sweep becomes a keyframe once th
 `window` keyframes are dropped (small_gicp's LRU). A registration with too few inliers (a count,
 and a share of the sweep), or one that moved more than `max_disagreement_m` / `_deg` away from both
 the prediction and the last trusted frame's motion (constant velocity), is not trusted: the frame
-keeps the network's motion (logged) so one bad alignment cannot corrupt the trajectory, and the
+keeps the seed's motion (logged) so one bad alignment cannot corrupt the trajectory, and the
 local map restarts from this sweep at that pose, so that the
 map and the trajectory agree again (registering to the old map would pull every later frame back
 by the same offset, and be refused each time). The map restarts the same way when the pipeline
-refuses a frame's motion (`correct`), and where the network has no motion because it could not
-encode the sweep before, the registration is seeded by the pipeline's prior (the last motion).
+refuses a frame's motion (`correct`), and where the seed has no motion (a network that could not
+encode the sweep before), the registration is seeded by the pipeline's prior (the last motion).
 
 The map does the precise work, so the network seeds it with one plain reading (`SEED_READING`:
 one pass, not mirrored nor backwards, whatever the checkpoint's odometry makes): on held-out
@@ -38,7 +40,8 @@ import numpy as np
 import small_gicp
 
 from ..errors import log
-from ..geometry import inverse_pose, rotation_angle, translation_norm
+from ..geometry import inverse_pose, nearest_rotation, rotation_angle, translation_norm
+from .constant_velocity import ConstantVelocity
 from .method import OdometryMethod, register_method
 from .network import NetworkOdometry
 from .timing import StageTimer
@@ -48,21 +51,15 @@ from .timing import StageTimer
 SEED_READING = {"refine_passes": 1, "mirror_average": False, "reverse_average": False, "own_yaw_bias_deg": 0.0}
 
 
-class NetworkWithMapping(OdometryMethod):
-    name = "net+mapping"
+class ScanToMap(OdometryMethod):
+    """The scan-to-map back end around a seed method, whose motion starts each registration."""
 
-    def __init__(self, checkpoint: str | Path | None = None, device: str = "cpu", model=None, threads: int = 2,
+    def __init__(self, seed: OdometryMethod, threads: int = 2,
                  downsampling: float = 0.25, neighbors: int = 20, map_voxel: float = 1.0, window: int = 30,
                  keyframe_m: float = 1.0, keyframe_deg: float = 5.0, max_correspondence_distance: float = 1.0,
                  max_iterations: int = 30, min_inliers: int = 200, min_inlier_ratio: float = 0.3,
-                 max_disagreement_m: float = 1.5, max_disagreement_deg: float = 8.0,
-                 seed_reading: dict | None = None, **_ignored):
-        from ..model.network import reading_with
-
-        self.network = NetworkOdometry(checkpoint=checkpoint, device=device, model=model)
-        # {} seeds with the checkpoint's own reading
-        self.seed_reading = SEED_READING if seed_reading is None else seed_reading
-        self.network.model = reading_with(self.network.model, **self.seed_reading)
+                 max_disagreement_m: float = 1.5, max_disagreement_deg: float = 8.0, **_ignored):
+        self.seed = seed
         self.threads = threads
         self.downsampling = downsampling
         self.neighbors = neighbors
@@ -77,13 +74,12 @@ class NetworkWithMapping(OdometryMethod):
         self.max_disagreement_m = max_disagreement_m
         self.max_disagreement_deg = max_disagreement_deg
         self.untrusted = 0
-        self.vouched = 0  # registrations trusted on the last motion's word, not the network's
+        self.vouched = 0  # registrations trusted on the last motion's word, not the seed's
         self.reset()
 
     def settings(self) -> dict:
         return {
-            "network": self.network.settings(),
-            "seed_reading": self.seed_reading,
+            "seed": {"method": self.seed.name, **self.seed.settings()},
             "registration": "VGICP scan-to-map (small_gicp GaussianVoxelMap)",
             "downsampling_m": self.downsampling, "neighbors": self.neighbors, "map_voxel_m": self.map_voxel,
             "window_keyframes": self.window, "keyframe_m": self.keyframe_m, "keyframe_deg": self.keyframe_deg,
@@ -96,7 +92,7 @@ class NetworkWithMapping(OdometryMethod):
         }
 
     def reset(self) -> None:
-        self.network.reset()
+        self.seed.reset()
         self._new_map()
         self.pose = np.eye(4)          # refined pose of the last sweep in the map frame
         self._origin = np.eye(4)       # refined pose of the sweep before this one
@@ -127,16 +123,20 @@ class NetworkWithMapping(OdometryMethod):
     def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
         self._origin = self.pose
         self._last_cloud = None
-        predicted = self.network.register(points, timer, prior)
+        predicted = self.seed.register(points, timer, prior)
         cloud = self._last_cloud = self._cloud(points, timer)
         if predicted is None and self.keyframe is None:  # the first sweep starts the map
             self.pose = np.eye(4)
             with timer.stage("mapping"):
                 self._maybe_insert(cloud, self.pose)
             return None
-        if predicted is None:  # the network could not encode the sweep before; the map still can seed from the prior
+        if predicted is None:  # the seed had no previous sweep (a network that failed on it): seed from the prior
             predicted = prior if prior is not None else np.eye(4)
+        # small_gicp keeps whatever non-rigid part its initial guess has, and the next guess is built
+        # on this frame's pose, so a seed that repeats the last motion (cv+mapping) grows it threefold
+        # a frame (measured: the rotation's determinant at 0.63 forty frames in); so it starts rigid.
         guess = self.pose @ predicted
+        guess[:3, :3] = nearest_rotation(guess[:3, :3])
         with timer.stage("mapping"):
             result = small_gicp.align(self.local_map, cloud, guess, max_correspondence_distance=self.max_correspondence_distance,
                                       num_threads=self.threads, max_iterations=self.max_iterations)
@@ -150,8 +150,9 @@ class NetworkWithMapping(OdometryMethod):
             agrees = self._within_bounds(*self._disagreement(self.pose @ self._last_trusted, refined))
             self.vouched += int(agrees)
         if not (converged and agrees):
-            log.warning("net+mapping: registration not trusted (%d inliers, %.0f%% of the sweep; %.2f m / %.2f deg from "
-                        "the prediction); keeping the network's motion", result.num_inliers, 100 * inliers, step, turn)
+            log.warning("%s: registration not trusted (%d inliers, %.0f%% of the sweep; %.2f m / %.2f deg from "
+                        "the prediction); keeping the %s's motion", self.name, result.num_inliers, 100 * inliers, step,
+                        turn, self.seed.name)
             self.untrusted += 1
             refined = guess
             self._new_map()
@@ -181,4 +182,30 @@ class NetworkWithMapping(OdometryMethod):
             self._maybe_insert(self._last_cloud, self.pose)
 
 
-register_method("net+mapping")(NetworkWithMapping)
+@register_method("net+mapping")
+class NetworkWithMapping(ScanToMap):
+    name = "net+mapping"
+
+    def __init__(self, checkpoint: str | Path | None = None, device: str = "cpu", model=None,
+                 seed_reading: dict | None = None, **options):
+        from ..model.network import reading_with
+
+        network = NetworkOdometry(checkpoint=checkpoint, device=device, model=model)
+        # {} seeds with the checkpoint's own reading
+        self.seed_reading = SEED_READING if seed_reading is None else seed_reading
+        network.model = reading_with(network.model, **self.seed_reading)
+        super().__init__(network, **options)
+
+    def settings(self) -> dict:
+        return {**super().settings(), "seed_reading": self.seed_reading}
+
+
+@register_method("cv+mapping")
+class ConstantVelocityWithMapping(ScanToMap):
+    """The back end alone: each registration starts from the last refined motion, as KISS-ICP's does."""
+
+    name = "cv+mapping"
+
+    def __init__(self, **options):
+        super().__init__(ConstantVelocity(), **options)
+
