@@ -114,10 +114,23 @@ class FakeSequence:
 def test_jump_above_bound_falls_back_with_a_warning(caplog, rng):
     seq = FakeSequence([rng.normal(size=(500, 4)).astype(np.float32)] * 6)
     with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
-        result = OdometryPipeline(seq, JumpyMethod(), guard=MotionGuard(max_translation_m=4.0), progress=False).run()
+        result = OdometryPipeline(seq, JumpyMethod(), guard=MotionGuard(max_speed_mps=40.0), progress=False).run()
     assert [f for f, _ in result.fallbacks] == [3]
-    assert "jump of 20.00 m exceeds 4.0 m" in caplog.text
+    assert "jump of 20.00 m in 0.10 s exceeds 4.0 m" in caplog.text
     assert np.allclose(result.poses[-1][:3, 3], [5.0, 0, 0])  # the jump became the last motion, 1 m
+
+
+def test_the_guard_bounds_are_rates_over_the_time_between_sweeps(rng):
+    """The 20 m jump is refused 0.1 s after the sweep before and accepted 0.6 s after it (a sweep
+    dropped in between: 40 m/s allows 24 m); a 12 deg turn is refused at 10 Hz, not at 5 Hz."""
+    seq = FakeSequence([rng.normal(size=(500, 4)).astype(np.float32)] * 6)
+    seq.timestamps = np.array([0.0, 0.1, 0.2, 0.8, 0.9, 1.0])
+    result = OdometryPipeline(seq, JumpyMethod(), progress=False).run()
+    assert not result.fallbacks
+    assert np.allclose(result.poses[-1][:3, 3], [24.0, 0, 0])
+    turn = g.make_pose(g.so3_exp(np.radians([0.0, 0.0, 12.0])), [1.0, 0, 0])
+    assert "turn of 12.0 deg in 0.10 s exceeds 10.0 deg" in MotionGuard().check(turn, 0.1)
+    assert MotionGuard().check(turn, 0.2) is None
 
 
 def test_too_few_points_falls_back_and_recovers(kitti_sweeps, caplog):

@@ -69,6 +69,7 @@ class OdometryPipeline:
         last_motion = np.eye(4)
         fallbacks: list[tuple[int, str]] = []
         points = 0
+        times, previous = np.asarray(self.sequence.timestamps, dtype=np.float64), None
         bar = tqdm(self.frames, unit="frame", desc=f"{self.method.name} {self.sequence.name}",
                    disable=not self.progress, dynamic_ncols=True)
         for k, index in enumerate(bar):
@@ -82,7 +83,8 @@ class OdometryPipeline:
                 motion, reason = None, str(exc)
             if k > 0:
                 if reason is None:
-                    reason = "no motion returned" if motion is None else self.guard.check(motion)
+                    interval = float(times[index] - times[previous])
+                    reason = "no motion returned" if motion is None else self.guard.check(motion, interval)
                 if reason is not None:
                     log.warning("%s frame %d: %s; using constant velocity", self.sequence.name, index, reason)
                     fallbacks.append((index, reason))
@@ -90,6 +92,7 @@ class OdometryPipeline:
                     self.method.correct(motion)
                 poses.append(poses[-1] @ motion)
                 last_motion = motion
+            previous = index
             timer.next_frame()
         return OdometryResult(self.sequence, self.method, self.frames, np.stack(poses), timer,
                               points / max(len(self.frames), 1), fallbacks)
