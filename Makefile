@@ -20,12 +20,13 @@ test: venv
 	$(BIN)/python -m pytest -q
 
 # A held-out simulated town (a seed no shipped model saw), the shipped network alone and with
-# mapping, and two classic peers, scored and plotted in results/demo/.
+# mapping, the same map seeded by constant velocity, and two classic peers, scored and plotted in
+# results/demo/.
 DEMO := results/demo
 demo: venv
 	$(BIN)/selfvoxelo simulate $(DEMO)/data --sequences 00 --frames 400 --seed 2026 --profile urban --overwrite
 	$(BIN)/selfvoxelo show $(DEMO)/data --sequence 00 --frame 200 --out $(DEMO)/sweep_200.png
-	$(BIN)/selfvoxelo benchmark --data $(DEMO)/data --sequences 00 --methods net net+mapping gicp kiss-icp --out $(DEMO) --quiet
+	$(BIN)/selfvoxelo benchmark --data $(DEMO)/data --sequences 00 --methods net net+mapping cv+mapping gicp kiss-icp --out $(DEMO) --quiet
 
 bench: venv
 	$(BIN)/python benchmarks/run_all.py

@@ -3,18 +3,17 @@ registration against a local map of recent sweeps; and `cv+mapping`, the same ba
 constant velocity (the last refined motion) instead, which shows what the network adds to it.
 
 Each frame the seed (the network, or constant velocity) predicts the motion from the previous
-sweep; the current sweep
-(downsampled, with covariances) is then registered by VGICP (small_gicp) to a Gaussian voxel
-map of the last keyframes, starting from the previous refined pose times that prediction. The
-refined pose is the next prediction's origin. A sweep becomes a keyframe once the car has moved
-`keyframe_m` or turned `keyframe_deg` since the last one; voxels no keyframe has touched for
-`window` keyframes are dropped (small_gicp's LRU). A registration with too few inliers (a count,
-and a share of the sweep), or one that moved more than `max_disagreement_m` / `_deg` away from both
-the prediction and the last trusted frame's motion (constant velocity), is not trusted: the frame
-keeps the seed's motion (logged) so one bad alignment cannot corrupt the trajectory, and the
-local map restarts from this sweep at that pose, so that the
-map and the trajectory agree again (registering to the old map would pull every later frame back
-by the same offset, and be refused each time). The map restarts the same way when the pipeline
+sweep; the current sweep (downsampled, with covariances) is then registered by VGICP (small_gicp)
+to a Gaussian voxel map of the last keyframes, starting from the previous refined pose times that
+prediction. The refined pose is the next prediction's origin. A sweep becomes a keyframe once the
+car has moved `keyframe_m` or turned `keyframe_deg` since the last one; voxels no keyframe has
+touched for `window` keyframes are dropped (small_gicp's LRU). A registration with too few inliers
+(a count, and a share of the sweep), or one that moved more than `max_disagreement_m` / `_deg`
+away from both the prediction and the last trusted frame's motion (constant velocity), is not
+trusted: the frame keeps the seed's motion (logged) so one bad alignment cannot corrupt the
+trajectory, and the local map restarts from this sweep at that pose, so that the map and the
+trajectory agree again (registering to the old map would pull every later frame back by the same
+offset, and be refused each time). The map restarts the same way when the pipeline
 refuses a frame's motion (`correct`), and where the seed has no motion (a network that could not
 encode the sweep before), the registration is seeded by the pipeline's prior (the last motion).
 
@@ -29,7 +28,8 @@ most of the sweep as inliers is then right. Measured on 300 held-out simulated u
 with bounds of 0.5 m / 3 deg, 52 correct registrations were refused and the end point was 145 m
 off; with these, none were and it was 8 cm off. Where the network is off by more than the bounds
 (a highway at twice the speeds it was trained on), the last motion vouches for a registration that
-agrees with it: two of the three estimates agree.
+agrees with it: two of the three estimates agree. The bounds are per frame, sized for 10 Hz: at
+3.3 Hz they refuse right registrations in turns (README, "Not done yet").
 """
 
 from __future__ import annotations
@@ -151,7 +151,7 @@ class ScanToMap(OdometryMethod):
             self.vouched += int(agrees)
         if not (converged and agrees):
             log.warning("%s: registration not trusted (%d inliers, %.0f%% of the sweep; %.2f m / %.2f deg from "
-                        "the prediction); keeping the %s's motion", self.name, result.num_inliers, 100 * inliers, step,
+                        "the prediction); keeping the seed's motion (%s)", self.name, result.num_inliers, 100 * inliers, step,
                         turn, self.seed.name)
             self.untrusted += 1
             refined = guess
@@ -208,4 +208,3 @@ class ConstantVelocityWithMapping(ScanToMap):
 
     def __init__(self, **options):
         super().__init__(ConstantVelocity(), **options)
-
