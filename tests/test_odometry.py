@@ -88,7 +88,7 @@ class JumpyMethod(OdometryMethod):
     def reset(self):
         self.k = 0
 
-    def register(self, points, timer, prior=None):
+    def register(self, points, timer, prior=None, interval_s=0.1):
         self.k += 1
         if self.k == 1:
             return None
@@ -385,7 +385,7 @@ class ScriptedMotions:
     def settings(self):
         return {"scripted": True}
 
-    def register(self, points, timer, prior=None):
+    def register(self, points, timer, prior=None, interval_s=0.1):
         self.k += 1
         motion = None if self.k == 1 else self.motions[self.k - 2]
         if isinstance(motion, Exception):
@@ -406,7 +406,7 @@ def test_mapping_keeps_the_prediction_when_registration_is_not_trusted(kitti_swe
     for wrong_frame in (0, 1):  # the first motion has no trusted one before it; the second has
         wrong = truth.copy()
         wrong[wrong_frame, 0, 3] += 0.8
-        method = NetworkWithMapping(max_disagreement_m=0.5)
+        method = NetworkWithMapping(max_disagreement_mps=5.0)
         method.seed = ScriptedMotions(list(wrong))
         with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
             result = OdometryPipeline(seq, method, progress=False).run()
@@ -422,6 +422,27 @@ def test_mapping_keeps_the_prediction_when_registration_is_not_trusted(kitti_swe
     starved.seed = ScriptedMotions(list(truth))
     OdometryPipeline(seq, starved, progress=False).run()
     assert starved.untrusted == 4
+
+
+def test_the_maps_bounds_are_rates_over_the_time_between_sweeps(kitti_sweeps):
+    """The bound on how far a registration may move from its seed is a speed: 5 m/s refuses a
+    seed 0.8 m off 0.1 s after the sweep before, and trusts the registration from it when the
+    same sweeps are stamped 0.2 s apart (1 m)."""
+    from selfvoxelo.odometry.mapping import NetworkWithMapping
+
+    truth = g.relative_poses(open_dataset(kitti_sweeps, "07").poses)
+    wrong = truth.copy()
+    wrong[0, 0, 3] += 0.8
+    untrusted = {}
+    for interval in (0.1, 0.2):
+        seq = open_dataset(kitti_sweeps, "07")
+        seq.timestamps = np.arange(len(seq)) * interval
+        method = NetworkWithMapping(max_disagreement_mps=5.0)
+        method.seed = ScriptedMotions(list(wrong))
+        result = OdometryPipeline(seq, method, progress=False).run()
+        untrusted[interval] = method.untrusted
+    assert untrusted == {0.1: 1, 0.2: 0}
+    assert np.linalg.norm(g.relative_poses(result.poses)[0, :3, 3] - truth[0, :3, 3]) < 0.02
 
 
 def test_mapping_starts_from_a_rigid_guess_whatever_its_seed(kitti_sweeps):

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .method import OdometryMethod, register_method
+from .method import NOMINAL_INTERVAL_S, OdometryMethod, register_method
 from .timing import StageTimer
 
 
@@ -22,7 +22,8 @@ class ConstantVelocity(OdometryMethod):
     def reset(self) -> None:
         self._seen = False
 
-    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
+    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None,
+                 interval_s: float = NOMINAL_INTERVAL_S) -> np.ndarray | None:
         if not self._seen:
             self._seen = True
             return None

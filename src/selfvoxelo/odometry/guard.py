@@ -10,8 +10,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..geometry import rotation_angle
-
-NOMINAL_INTERVAL_S = 0.1  # KITTI's 10 Hz: used where two timestamps do not increase
+from .method import NOMINAL_INTERVAL_S
 
 
 @dataclass
@@ -24,8 +23,6 @@ class MotionGuard:
         """None when the motion is plausible over `interval_s` seconds, else the reason it is not."""
         if not np.all(np.isfinite(motion)):
             return "motion holds NaN or inf"
-        if not interval_s > 0:
-            interval_s = NOMINAL_INTERVAL_S
         step = float(np.linalg.norm(motion[:3, 3]))
         turn = float(np.degrees(rotation_angle(motion[:3, :3])))
         if step > self.max_speed_mps * interval_s:

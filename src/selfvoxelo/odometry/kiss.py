@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .method import OdometryMethod, register_method
+from .method import NOMINAL_INTERVAL_S, OdometryMethod, register_method
 from .timing import StageTimer
 
 
@@ -43,7 +43,8 @@ class KissIcpMethod(OdometryMethod):
         self._odometry = KissICP(self._config())
         self._seen = False
 
-    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
+    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None,
+                 interval_s: float = NOMINAL_INTERVAL_S) -> np.ndarray | None:
         before = self._odometry.last_pose.copy()
         with timer.stage("regression"):
             self._odometry.register_frame(points[:, :3].astype(np.float64), np.empty(0))

@@ -8,9 +8,9 @@ to a Gaussian voxel map of the last keyframes, starting from the previous refine
 prediction. The refined pose is the next prediction's origin. A sweep becomes a keyframe once the
 car has moved `keyframe_m` or turned `keyframe_deg` since the last one; voxels no keyframe has
 touched for `window` keyframes are dropped (small_gicp's LRU). A registration with too few inliers
-(a count, and a share of the sweep), or one that moved more than `max_disagreement_m` / `_deg`
-away from both the prediction and the last trusted frame's motion (constant velocity), is not
-trusted: the frame keeps the seed's motion (logged) so one bad alignment cannot corrupt the
+(a count, and a share of the sweep), or one that moved further from both the prediction and the
+last trusted frame's motion (constant velocity) than `max_disagreement_mps` / `_dps` allow over
+the time between the sweeps, is not trusted: the frame keeps the seed's motion (logged) so one bad alignment cannot corrupt the
 trajectory, and the local map restarts from this sweep at that pose, so that the map and the
 trajectory agree again (registering to the old map would pull every later frame back by the same
 offset, and be refused each time). The map restarts the same way when the pipeline
@@ -22,14 +22,15 @@ one pass, not mirrored nor backwards, whatever the checkpoint's odometry makes):
 simulated towns that scored as the full reading did at less than half the time a frame (README,
 "Odometry on held-out simulated towns").
 
-The bounds are wide (1.5 m, 8 deg) on purpose: the network is the weaker of the two, off by a few
+The bounds are wide (15 m/s, 80 deg/s: 1.5 m and 8 deg at 10 Hz) on purpose: the network is the weaker of the two, off by a few
 tenths of a metre and up to several degrees on unseen streets, and a converged registration with
 most of the sweep as inliers is then right. Measured on 300 held-out simulated urban frames:
 with bounds of 0.5 m / 3 deg, 52 correct registrations were refused and the end point was 145 m
 off; with these, none were and it was 8 cm off. Where the network is off by more than the bounds
 (a highway at twice the speeds it was trained on), the last motion vouches for a registration that
-agrees with it: two of the three estimates agree. The bounds are per frame, sized for 10 Hz: at
-3.3 Hz they refuse right registrations in turns (README, "Not done yet").
+agrees with it: two of the three estimates agree. The bounds are rates, so that a sequence at a
+lower rate gets the wider bounds its larger motions need: held to 1.5 m and 8 deg at 3.3 Hz, a
+constant-velocity seed had 55 right registrations in turns refused (README).
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ import small_gicp
 from ..errors import log
 from ..geometry import inverse_pose, nearest_rotation, rotation_angle, translation_norm
 from .constant_velocity import ConstantVelocity
-from .method import OdometryMethod, register_method
+from .method import NOMINAL_INTERVAL_S, OdometryMethod, register_method
 from .network import NetworkOdometry
 from .timing import StageTimer
 
@@ -58,7 +59,7 @@ class ScanToMap(OdometryMethod):
                  downsampling: float = 0.25, neighbors: int = 20, map_voxel: float = 1.0, window: int = 30,
                  keyframe_m: float = 1.0, keyframe_deg: float = 5.0, max_correspondence_distance: float = 1.0,
                  max_iterations: int = 30, min_inliers: int = 200, min_inlier_ratio: float = 0.3,
-                 max_disagreement_m: float = 1.5, max_disagreement_deg: float = 8.0, **_ignored):
+                 max_disagreement_mps: float = 15.0, max_disagreement_dps: float = 80.0, **_ignored):
         self.seed = seed
         self.threads = threads
         self.downsampling = downsampling
@@ -71,8 +72,8 @@ class ScanToMap(OdometryMethod):
         self.max_iterations = max_iterations
         self.min_inliers = min_inliers
         self.min_inlier_ratio = min_inlier_ratio
-        self.max_disagreement_m = max_disagreement_m
-        self.max_disagreement_deg = max_disagreement_deg
+        self.max_disagreement_mps = max_disagreement_mps
+        self.max_disagreement_dps = max_disagreement_dps
         self.untrusted = 0
         self.vouched = 0  # registrations trusted on the last motion's word, not the seed's
         self.reset()
@@ -86,7 +87,7 @@ class ScanToMap(OdometryMethod):
             "max_correspondence_distance_m": self.max_correspondence_distance,
             "max_iterations": self.max_iterations,
             "min_inliers": self.min_inliers, "min_inlier_ratio": self.min_inlier_ratio,
-            "max_disagreement_m": self.max_disagreement_m, "max_disagreement_deg": self.max_disagreement_deg,
+            "max_disagreement_mps": self.max_disagreement_mps, "max_disagreement_dps": self.max_disagreement_dps,
             "trusted_within_bounds_of": "the prediction or the last trusted motion",
             "threads": self.threads,
         }
@@ -120,10 +121,11 @@ class ScanToMap(OdometryMethod):
         self.local_map.insert(cloud, pose)
         self.keyframe = pose.copy()
 
-    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
+    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None,
+                 interval_s: float = NOMINAL_INTERVAL_S) -> np.ndarray | None:
         self._origin = self.pose
         self._last_cloud = None
-        predicted = self.seed.register(points, timer, prior)
+        predicted = self.seed.register(points, timer, prior, interval_s)
         cloud = self._last_cloud = self._cloud(points, timer)
         if predicted is None and self.keyframe is None:  # the first sweep starts the map
             self.pose = np.eye(4)
@@ -145,9 +147,9 @@ class ScanToMap(OdometryMethod):
         inliers = result.num_inliers / max(cloud.size(), 1)
         converged = result.num_inliers >= self.min_inliers and inliers >= self.min_inlier_ratio \
             and bool(np.all(np.isfinite(refined)))
-        agrees = self._within_bounds(step, turn)
+        agrees = self._within_bounds(step, turn, interval_s)
         if converged and not agrees and self._last_trusted is not None:
-            agrees = self._within_bounds(*self._disagreement(self.pose @ self._last_trusted, refined))
+            agrees = self._within_bounds(*self._disagreement(self.pose @ self._last_trusted, refined), interval_s)
             self.vouched += int(agrees)
         if not (converged and agrees):
             log.warning("%s: registration not trusted (%d inliers, %.0f%% of the sweep; %.2f m / %.2f deg from "
@@ -163,8 +165,8 @@ class ScanToMap(OdometryMethod):
             self._maybe_insert(cloud, refined)
         return motion
 
-    def _within_bounds(self, step: float, turn: float) -> bool:
-        return step <= self.max_disagreement_m and turn <= self.max_disagreement_deg
+    def _within_bounds(self, step: float, turn: float, interval_s: float) -> bool:
+        return step <= self.max_disagreement_mps * interval_s and turn <= self.max_disagreement_dps * interval_s
 
     @staticmethod
     def _disagreement(guess: np.ndarray, refined: np.ndarray) -> tuple[float, float]:

@@ -15,6 +15,10 @@ from ..errors import ConfigError, SelfVoxeLOError
 from .timing import StageTimer
 
 
+# KITTI's 10 Hz: the interval where a sequence's timestamps do not say (or do not increase).
+NOMINAL_INTERVAL_S = 0.1
+
+
 class RegistrationFailed(SelfVoxeLOError):
     """A method could not produce a motion for this frame; the pipeline falls back and logs why."""
 
@@ -29,11 +33,13 @@ class OdometryMethod:
     def reset(self) -> None:
         """Forget every sweep seen so far (a new sequence begins)."""
 
-    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
+    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None,
+                 interval_s: float = NOMINAL_INTERVAL_S) -> np.ndarray | None:
         """Take the next sweep (float32 [N, 4]); return its motion from the previous sweep, or None
         for the first sweep. `prior` is the pipeline's constant-velocity guess (the last accepted
-        motion), which a method may use as its initial guess. Raise RegistrationFailed when the
-        sweep cannot be registered."""
+        motion), which a method may use as its initial guess; `interval_s` the seconds since the
+        previous sweep (from the timestamps), for bounds that are rates. Raise RegistrationFailed
+        when the sweep cannot be registered."""
         raise NotImplementedError
 
     def correct(self, motion: np.ndarray) -> None:

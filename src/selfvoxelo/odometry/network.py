@@ -21,7 +21,7 @@ import torch
 from ..devices import torch_device
 from ..errors import ConfigError
 from ..geometry import inverse_pose, make_pose
-from .method import OdometryMethod, RegistrationFailed, register_method
+from .method import NOMINAL_INTERVAL_S, OdometryMethod, RegistrationFailed, register_method
 from .timing import StageTimer
 
 if TYPE_CHECKING:
@@ -110,7 +110,8 @@ class NetworkOdometry(OdometryMethod):
         motion = self.predict((points_prev, bev_prev, prev), (bev_curr, curr), timer)
         return motion, prev.sweep(0), curr.sweep(0)
 
-    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
+    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None,
+                 interval_s: float = NOMINAL_INTERVAL_S) -> np.ndarray | None:
         try:
             current = self.encode(points, timer)
         except RegistrationFailed:

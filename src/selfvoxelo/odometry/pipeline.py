@@ -12,7 +12,7 @@ from ..datasets import LidarSequence
 from ..errors import ConfigError, log
 from ..geometry import inverse_pose
 from .guard import MotionGuard
-from .method import OdometryMethod, RegistrationFailed
+from .method import NOMINAL_INTERVAL_S, OdometryMethod, RegistrationFailed
 from .timing import StageTimer
 
 
@@ -77,13 +77,15 @@ class OdometryPipeline:
                 sweep = self.sequence[index]
             points += len(sweep)
             reason = None
+            interval = NOMINAL_INTERVAL_S if previous is None else float(times[index] - times[previous])
+            if not interval > 0:  # timestamps that do not increase say nothing of the rate
+                interval = NOMINAL_INTERVAL_S
             try:
-                motion = self.method.register(sweep, timer, prior=last_motion)
+                motion = self.method.register(sweep, timer, prior=last_motion, interval_s=interval)
             except RegistrationFailed as exc:
                 motion, reason = None, str(exc)
             if k > 0:
                 if reason is None:
-                    interval = float(times[index] - times[previous])
                     reason = "no motion returned" if motion is None else self.guard.check(motion, interval)
                 if reason is not None:
                     log.warning("%s frame %d: %s; using constant velocity", self.sequence.name, index, reason)

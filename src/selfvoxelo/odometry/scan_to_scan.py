@@ -14,7 +14,7 @@ import numpy as np
 import small_gicp
 
 from ..errors import ConfigError
-from .method import OdometryMethod, RegistrationFailed, register_method
+from .method import NOMINAL_INTERVAL_S, OdometryMethod, RegistrationFailed, register_method
 from .timing import StageTimer
 
 SMALL_GICP_TYPES = {"icp-po2po": "ICP", "icp-po2pl": "PLANE_ICP", "gicp": "GICP"}
@@ -66,7 +66,8 @@ class ScanToScan(OdometryMethod):
                 small_gicp.estimate_covariances(cloud, tree, self.neighbors, self.threads)
         return cloud, tree
 
-    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None) -> np.ndarray | None:
+    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None,
+                 interval_s: float = NOMINAL_INTERVAL_S) -> np.ndarray | None:
         try:
             source = self._prepare(points, timer)
         except RegistrationFailed:
