@@ -1,6 +1,7 @@
-"""Classic baselines through the odometry pipeline on real KITTI sweeps (00: 11 sweeps, 07: 5):
-median ms per frame by stage, points per second, peak memory, and each method's time as a ratio
-of KISS-ICP's from the same run (the peer every LiDAR user knows).
+"""Classic baselines through the odometry pipeline on real KITTI sweeps (00: 11 sweeps, 07: 5),
+with `cv+mapping` (our scan-to-map back end, seeded by constant velocity): median ms per frame by
+stage, points per second, peak memory, and each method's time as a ratio of KISS-ICP's from the
+same run (the peer every LiDAR user knows).
 
     python benchmarks/bench_baselines.py [--threads 2]
 """
@@ -13,7 +14,8 @@ from harness import PeakMemory, kitti_sweeps, machine_line, parse_args, print_ta
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.odometry import OdometryPipeline, make_method
 
-METHODS = ("icp-po2po", "icp-po2pl", "gicp", "kiss-icp")
+METHODS = ("icp-po2po", "icp-po2pl", "gicp", "cv+mapping", "kiss-icp")
+STAGES = ("voxelize", "features", "regression", "mapping")
 
 
 def main() -> None:
@@ -44,18 +46,18 @@ def main() -> None:
                 peak = max(peak, mem.peak_mb)
                 t = result.timer.summary("cpu", args.threads)
                 medians.append(t["median_total_ms"])
-                for k in ("voxelize", "features", "regression"):
+                for k in STAGES:
                     stages.setdefault(k, []).append(t["ms_per_frame"][k])
             total = float(np.median(medians))
             totals[method] = total
             points = np.mean([len(c) for c in cached])
-            rows.append([method, total, *(float(np.median(stages[k])) for k in ("voxelize", "features", "regression")),
+            rows.append([method, total, *(float(np.median(stages[k])) for k in STAGES),
                          points / total * 1e3, peak])
         for row in rows:
             row.append(row[1] / totals["kiss-icp"])
         print_table(f"KITTI {name}, {len(cached)} sweeps of ~{np.mean([len(c) for c in cached]):.0f} points, "
                     f"median of {args.repeats} runs ({machine_line()})",
-                    ["method", "ms/frame", "voxelize", "features", "regression", "points/s", "peak MB", "x kiss-icp"], rows)
+                    ["method", "ms/frame", *STAGES, "points/s", "peak MB", "x kiss-icp"], rows)
 
 
 if __name__ == "__main__":
