@@ -133,6 +133,39 @@ def test_the_guard_bounds_are_rates_over_the_time_between_sweeps(rng):
     assert MotionGuard().check(turn, 0.2) is None
 
 
+class OneMotionThenFails(OdometryMethod):
+    """1 m forward on the first pair, then no registration; keeps the priors it is given."""
+
+    name = "one-motion"
+
+    def reset(self):
+        self.k, self.priors = 0, []
+
+    def register(self, points, timer, prior=None, interval_s=0.1):
+        self.k += 1
+        self.priors.append(prior)
+        if self.k == 1:
+            return None
+        if self.k == 2:
+            return g.make_pose(g.so3_exp(np.radians([0.0, 0.0, 2.0])), [1.0, 0, 0])
+        raise RegistrationFailed("no registration")
+
+
+def test_constant_velocity_carries_the_last_motion_over_the_time_between_sweeps(rng):
+    """After a 1 m, 2 deg motion in 0.1 s, a sweep 0.3 s later (two dropped) gets three times that
+    twist as its prior and, when it fails, as its motion; the next, 0.1 s on, the motion as it was."""
+    seq = FakeSequence([rng.normal(size=(500, 4)).astype(np.float32)] * 4)
+    seq.timestamps = np.array([0.0, 0.1, 0.4, 0.5])
+    method = OneMotionThenFails()
+    result = OdometryPipeline(seq, method, progress=False).run()
+    step = g.make_pose(g.so3_exp(np.radians([0.0, 0.0, 2.0])), [1.0, 0, 0])
+    assert np.allclose(method.priors[2], step @ step @ step, atol=1e-12)
+    motions = g.relative_poses(result.poses)
+    assert np.allclose(motions[1], step @ step @ step, atol=1e-12)
+    assert np.allclose(motions[2], step, atol=1e-12)
+    assert [f for f, _ in result.fallbacks] == [2, 3]
+
+
 def test_too_few_points_falls_back_and_recovers(kitti_sweeps, caplog):
     real = open_dataset(kitti_sweeps, "07")
     sweeps = [real[i] for i in range(5)]

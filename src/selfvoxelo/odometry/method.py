@@ -37,7 +37,8 @@ class OdometryMethod:
                  interval_s: float = NOMINAL_INTERVAL_S) -> np.ndarray | None:
         """Take the next sweep (float32 [N, 4]); return its motion from the previous sweep, or None
         for the first sweep. `prior` is the pipeline's constant-velocity guess (the last accepted
-        motion), which a method may use as its initial guess; `interval_s` the seconds since the
+        motion, carried on at its velocity over this interval), which a method may use as its
+        initial guess; `interval_s` the seconds since the
         previous sweep (from the timestamps), for bounds that are rates. Raise RegistrationFailed
         when the sweep cannot be registered."""
         raise NotImplementedError

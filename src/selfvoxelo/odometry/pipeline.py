@@ -10,7 +10,7 @@ from tqdm import tqdm
 
 from ..datasets import LidarSequence
 from ..errors import ConfigError, log
-from ..geometry import inverse_pose
+from ..geometry import inverse_pose, se3_exp, se3_log
 from .guard import MotionGuard
 from .method import NOMINAL_INTERVAL_S, OdometryMethod, RegistrationFailed
 from .timing import StageTimer
@@ -53,6 +53,15 @@ def parse_frames(text: str | None, n: int) -> range:
     return frames
 
 
+def constant_velocity(motion: np.ndarray, ratio: float) -> np.ndarray:
+    """The last motion carried on at the same velocity for `ratio` times its interval (its twist
+    scaled), so that a sweep dropped or a lower rate does not halve the guess; the motion itself
+    where the intervals agree."""
+    if abs(ratio - 1.0) < 1e-6:
+        return motion.copy()
+    return se3_exp(se3_log(motion) * ratio)
+
+
 class OdometryPipeline:
     def __init__(self, sequence: LidarSequence, method: OdometryMethod, frames: range | None = None,
                  guard: MotionGuard | None = None, progress: bool = True):
@@ -66,7 +75,7 @@ class OdometryPipeline:
         timer = StageTimer()
         self.method.reset()
         poses = [np.eye(4)]
-        last_motion = np.eye(4)
+        last_motion, last_interval = np.eye(4), NOMINAL_INTERVAL_S
         fallbacks: list[tuple[int, str]] = []
         points = 0
         times, previous = np.asarray(self.sequence.timestamps, dtype=np.float64), None
@@ -80,8 +89,9 @@ class OdometryPipeline:
             interval = NOMINAL_INTERVAL_S if previous is None else float(times[index] - times[previous])
             if not interval > 0:  # timestamps that do not increase say nothing of the rate
                 interval = NOMINAL_INTERVAL_S
+            prior = constant_velocity(last_motion, interval / last_interval)
             try:
-                motion = self.method.register(sweep, timer, prior=last_motion, interval_s=interval)
+                motion = self.method.register(sweep, timer, prior=prior, interval_s=interval)
             except RegistrationFailed as exc:
                 motion, reason = None, str(exc)
             if k > 0:
@@ -90,10 +100,10 @@ class OdometryPipeline:
                 if reason is not None:
                     log.warning("%s frame %d: %s; using constant velocity", self.sequence.name, index, reason)
                     fallbacks.append((index, reason))
-                    motion = last_motion.copy()
+                    motion = prior.copy()
                     self.method.correct(motion)
                 poses.append(poses[-1] @ motion)
-                last_motion = motion
+                last_motion, last_interval = motion, interval
             previous = index
             timer.next_frame()
         return OdometryResult(self.sequence, self.method, self.frames, np.stack(poses), timer,
