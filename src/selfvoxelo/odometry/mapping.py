@@ -10,23 +10,24 @@ car has moved `keyframe_m` or turned `keyframe_deg` since the last one; voxels n
 touched for `window` keyframes are dropped (small_gicp's LRU). A registration with too few inliers
 (a count, and a share of the sweep), or one that moved further from both the prediction and the
 last trusted frame's motion (constant velocity) than `max_disagreement_mps` / `_dps` allow over
-the time between the sweeps, is not trusted: the frame keeps the seed's motion (logged) so one bad alignment cannot corrupt the
-trajectory, and the local map restarts from this sweep at that pose, so that the map and the
-trajectory agree again (registering to the old map would pull every later frame back by the same
-offset, and be refused each time). The map restarts the same way when the pipeline
-refuses a frame's motion (`correct`), and where the seed has no motion (a network that could not
-encode the sweep before), the registration is seeded by the pipeline's prior (the last motion).
+the time between the sweeps, is not trusted: the frame keeps the seed's motion (logged) so one bad
+alignment cannot corrupt the trajectory, and the local map restarts from this sweep at that pose,
+so that the map and the trajectory agree again (registering to the old map would pull every later
+frame back by the same offset, and be refused each time). The map restarts the same way when the
+pipeline refuses a frame's motion (`correct`), and where the seed has no motion (a network that
+could not encode the sweep before), the registration is seeded by the pipeline's prior (the last
+motion).
 
 The map does the precise work, so the network seeds it with one plain reading (`SEED_READING`:
 one pass, not mirrored nor backwards, whatever the checkpoint's odometry makes): on held-out
 simulated towns that scored as the full reading did at less than half the time a frame (README,
 "Odometry on held-out simulated towns").
 
-The bounds are wide (15 m/s, 80 deg/s: 1.5 m and 8 deg at 10 Hz) on purpose: the network is the weaker of the two, off by a few
-tenths of a metre and up to several degrees on unseen streets, and a converged registration with
-most of the sweep as inliers is then right. Measured on 300 held-out simulated urban frames:
-with bounds of 0.5 m / 3 deg, 52 correct registrations were refused and the end point was 145 m
-off; with these, none were and it was 8 cm off. Where the network is off by more than the bounds
+The bounds are wide (15 m/s, 80 deg/s: 1.5 m and 8 deg at 10 Hz) on purpose: the network is the
+weaker of the two, off by a few tenths of a metre and up to several degrees on unseen streets, and
+a converged registration with most of the sweep as inliers is then right. Measured on 300
+held-out simulated urban frames: with bounds of 0.5 m / 3 deg, 52 correct registrations were
+refused and the end point was 145 m off; with these, none were and it was 8 cm off. Where the network is off by more than the bounds
 (a highway at twice the speeds it was trained on), the last motion vouches for a registration that
 agrees with it: two of the three estimates agree. The bounds are rates, so that a sequence at a
 lower rate gets the wider bounds its larger motions need: held to 1.5 m and 8 deg at 3.3 Hz, a

@@ -78,7 +78,7 @@ class OdometryPipeline:
         last_motion, last_interval = np.eye(4), NOMINAL_INTERVAL_S
         fallbacks: list[tuple[int, str]] = []
         points = 0
-        times, previous = np.asarray(self.sequence.timestamps, dtype=np.float64), None
+        times = np.asarray(self.sequence.timestamps, dtype=np.float64)
         bar = tqdm(self.frames, unit="frame", desc=f"{self.method.name} {self.sequence.name}",
                    disable=not self.progress, dynamic_ncols=True)
         for k, index in enumerate(bar):
@@ -86,7 +86,7 @@ class OdometryPipeline:
                 sweep = self.sequence[index]
             points += len(sweep)
             reason = None
-            interval = NOMINAL_INTERVAL_S if previous is None else float(times[index] - times[previous])
+            interval = float(times[index] - times[self.frames[k - 1]]) if k else NOMINAL_INTERVAL_S
             if not interval > 0:  # timestamps that do not increase say nothing of the rate
                 interval = NOMINAL_INTERVAL_S
             prior = constant_velocity(last_motion, interval / last_interval)
@@ -104,7 +104,6 @@ class OdometryPipeline:
                     self.method.correct(motion)
                 poses.append(poses[-1] @ motion)
                 last_motion, last_interval = motion, interval
-            previous = index
             timer.next_frame()
         return OdometryResult(self.sequence, self.method, self.frames, np.stack(poses), timer,
                               points / max(len(self.frames), 1), fallbacks)
