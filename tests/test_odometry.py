@@ -80,6 +80,36 @@ def test_frames_slice(kitti_sweeps, tmp_path):
         parse_frames("five", len(seq))
 
 
+def test_frames_with_a_step_run_at_a_lower_rate(kitti_sweeps, tmp_path):
+    """`A:B:S` runs every S-th sweep: the method is told the time between the sweeps it gets, and
+    the result's ground truth and timestamps are those sweeps'."""
+    seq = open_dataset(kitti_sweeps, "00")
+    intervals = []
+
+    class Recorder(OdometryMethod):
+        name = "recorder"
+
+        def register(self, points, timer, prior=None, interval_s=0.1):
+            intervals.append(interval_s)
+            return np.eye(4)
+
+    frames = parse_frames("1::3", len(seq))
+    assert list(frames) == [1, 4, 7, 10]
+    result = OdometryPipeline(seq, Recorder(), frames, progress=False).run()
+    times = np.asarray(seq.timestamps)
+    assert np.allclose(intervals[1:], times[[4, 7, 10]] - times[[1, 4, 7]])
+    assert 0.25 < intervals[1] < 0.35  # KITTI records at 10 Hz
+    assert np.allclose(result.timestamps, times[[1, 4, 7, 10]])
+    assert np.allclose(result.ground_truth[-1], g.inverse_pose(seq.poses[1]) @ seq.poses[10])
+    write_results(tmp_path, result)
+    stamps, _ = g.read_tum_poses(tmp_path / "00_tum.txt")
+    assert np.allclose(stamps, times[[1, 4, 7, 10]])
+    for bad, message in (("::0", "positive whole number"), ("::-2", "positive whole number"),
+                         ("1:2:3:4", "expected A:B or A:B:S")):
+        with pytest.raises(ConfigError, match=message):
+            parse_frames(bad, len(seq))
+
+
 class JumpyMethod(OdometryMethod):
     """Moves 1 m a frame, except one absurd 20 m jump on frame 3."""
 

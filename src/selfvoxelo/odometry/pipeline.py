@@ -31,23 +31,33 @@ class OdometryResult:
         """Ground truth of the frames run, re-based to start at the identity as the estimate does."""
         if self.sequence.poses is None:
             return None
-        gt = self.sequence.poses[self.frames.start:self.frames.stop]
+        gt = self.sequence.poses[as_slice(self.frames)]
         return inverse_pose(gt[0]) @ gt
 
     @property
     def timestamps(self) -> np.ndarray:
-        return np.asarray(self.sequence.timestamps)[self.frames.start:self.frames.stop]
+        return np.asarray(self.sequence.timestamps)[as_slice(self.frames)]
+
+
+def as_slice(frames: range) -> slice:
+    return slice(frames.start, frames.stop, frames.step)
 
 
 def parse_frames(text: str | None, n: int) -> range:
-    """`A:B` (either end may be left out, negative counts from the end) -> a range of >= 2 frames."""
+    """`A:B` or `A:B:S` (either end may be left out, negative counts from the end; every S-th
+    sweep, as a sensor at 1/S of the rate would record) -> a range of >= 2 frames."""
     if not text:
         return range(0, n)
     try:
-        start, stop = (int(v) if v.strip() else None for v in text.split(":"))
+        parts = [int(v) if v.strip() else None for v in text.split(":")]
+        if len(parts) not in (2, 3):
+            raise ValueError
     except ValueError:
-        raise ConfigError(f"--frames {text!r}: expected A:B, e.g. 0:200") from None
-    frames = range(n)[slice(start, stop)]
+        raise ConfigError(f"--frames {text!r}: expected A:B or A:B:S, e.g. 0:200 or ::3") from None
+    start, stop, step = (parts + [None])[:3]
+    if step is not None and step < 1:
+        raise ConfigError(f"--frames {text!r}: the step S must be a positive whole number of sweeps")
+    frames = range(n)[slice(start, stop, step)]
     if len(frames) < 2:
         raise ConfigError(f"--frames {text!r} selects {len(frames)} frame(s) of {n}; need at least 2")
     return frames

@@ -63,7 +63,7 @@ def write_results(out: str | Path, result: OdometryResult, extra_config: dict | 
     config = {
         "selfvoxelo": __version__,
         "sequence": result.sequence.name,
-        "frames": [result.frames.start, result.frames.stop],
+        "frames": [result.frames.start, result.frames.stop, result.frames.step],
         "method": result.method.name,
         "settings": result.method.settings(),
         "outputs": {f"{stem}.txt": "KITTI format, camera-0 frame (via Tr)", f"{stem}_tum.txt": "TUM format, LiDAR frame"},
