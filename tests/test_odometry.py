@@ -508,6 +508,39 @@ def test_the_maps_bounds_are_rates_over_the_time_between_sweeps(kitti_sweeps):
     assert np.linalg.norm(g.relative_poses(result.poses)[0, :3, 3] - truth[0, :3, 3]) < 0.02
 
 
+# The back end's rescues, one at a time: a second start from the last motion, a retry from the coarse map.
+ONLY_THE_SEEDS_START = {"second_start_m": float("inf"), "second_start_deg": float("inf")}
+
+
+@pytest.mark.parametrize("rescue", ["coarse map", "last motion"])
+def test_a_seed_beyond_the_maps_reach_is_rescued(kitti_sweeps, rescue):
+    """A seed 3 m off is beyond the reach of the map's 1 m voxels: registered from it alone, real
+    KITTI 07's last sweep stays metres off. The back end registers from the last motion too when
+    the seed is far from it, and keeps the fit with more inliers; and a fit with few inliers is
+    tried again from an alignment to its coarse map (4 m voxels). Either finds the truth, and
+    the frames seeded well pay for neither."""
+    from selfvoxelo.odometry.mapping import NetworkWithMapping
+
+    seq = open_dataset(kitti_sweeps, "07")
+    truth = g.relative_poses(seq.poses)
+    wrong = truth.copy()
+    wrong[3, 0, 3] += 3.0
+    neither = {"coarse_voxel": 0.0, **ONLY_THE_SEEDS_START}
+    one = {"coarse_voxel": 4.0, **ONLY_THE_SEEDS_START} if rescue == "coarse map" else {"coarse_voxel": 0.0}
+    errors = {}
+    for name, options in (("neither", neither), ("one", one)):
+        method = NetworkWithMapping(**options)
+        method.seed = ScriptedMotions(list(wrong))
+        result = OdometryPipeline(seq, method, progress=False).run()
+        errors[name], _ = per_frame_errors(result)
+    assert errors["neither"][3] > 1.0  # stuck near the seed
+    assert np.all(errors["one"] < 0.02), errors["one"]
+    if rescue == "coarse map":
+        assert method.retried == 1 and method.retries_kept == 1 and method.second_starts == 0
+    else:
+        assert method.second_starts == 1 and method.second_starts_kept == 1 and method.retried == 0
+
+
 def test_mapping_starts_from_a_rigid_guess_whatever_its_seed(kitti_sweeps):
     """small_gicp keeps the non-rigid part of its initial guess, so a seed that is not quite a
     rotation (a float32 one, or the last motion repeated: cv+mapping) would pass it on to every
@@ -544,12 +577,12 @@ def test_mapping_after_a_pipeline_fallback(kitti_sweeps):
     assert np.linalg.norm(refined[:3, 3] - (truth[1] @ truth[2])[:3, 3]) < 0.02
     # Frame 2: a 5 m jump, which the pipeline's guard refuses (over 4 m) after the registration
     # kept or refined it: that sweep must not stay in the map at that pose, or frame 3 would
-    # register to it and be refused too.
+    # register to it and be refused too. (Without the back end's rescues, which would find the truth.)
     jump = truth.copy()
     jump[1, 0, 3] += 5.0
     untrusted = []
     for frames in (range(3), range(5)):
-        method = NetworkWithMapping(keyframe_m=0.01)
+        method = NetworkWithMapping(keyframe_m=0.01, coarse_voxel=0.0, **ONLY_THE_SEEDS_START)
         method.seed = ScriptedMotions(list(jump))
         result = OdometryPipeline(seq, method, frames, progress=False).run()
         untrusted.append(method.untrusted)

@@ -5,16 +5,19 @@ constant velocity (the last refined motion) instead, which shows what the networ
 Each frame the seed (the network, or constant velocity) predicts the motion from the previous
 sweep; the current sweep (downsampled, with covariances) is then registered by VGICP (small_gicp)
 to a Gaussian voxel map of the last keyframes, starting from the previous refined pose times that
-prediction. The refined pose is the next prediction's origin. A sweep becomes a keyframe once the
-car has moved `keyframe_m` or turned `keyframe_deg` since the last one; voxels no keyframe has
-touched for `window` keyframes are dropped (small_gicp's LRU). A registration with too few inliers
-(a count, and a share of the sweep), or one that moved further from both the prediction and the
-last trusted frame's motion (constant velocity) than `max_disagreement_mps` / `_dps` allow over
-the time between the sweeps, is not trusted: the frame keeps the seed's motion (logged) so one bad
-alignment cannot corrupt the trajectory, and the local map restarts from this sweep at that pose,
-so that the map and the trajectory agree again (registering to the old map would pull every later
-frame back by the same offset, and be refused each time). The map restarts the same way when the
-pipeline refuses a frame's motion (`correct`), and where the seed has no motion (a network that
+prediction; where that prediction is far from the last motion (constant velocity), it is also
+started from there, and a fit that did not converge or kept few inliers is tried again from an
+alignment to a coarse map (4 m voxels) of the same keyframes (`_align`: both matter at lower rates,
+where steps are metres long). The refined pose is the next prediction's origin. A sweep becomes a
+keyframe once the car has moved `keyframe_m` or turned `keyframe_deg` since the last one; voxels no
+keyframe has touched for `window` keyframes are dropped (small_gicp's LRU). A registration with too
+few inliers (a count, and a share of the sweep), or one that moved further from both the prediction
+and the last trusted frame's motion (constant velocity) than `max_disagreement_mps` / `_dps` allow
+over the time between the sweeps, is not trusted: the frame keeps the seed's motion (logged) so one
+bad alignment cannot corrupt the trajectory, and the local map restarts from this sweep at that
+pose, so that the map and the trajectory agree again (registering to the old map would pull every
+later frame back by the same offset, and be refused each time). The map restarts the same way when
+the pipeline refuses a frame's motion (`correct`), and where the seed has no motion (a network that
 could not encode the sweep before), the registration is seeded by the pipeline's prior (the last
 motion).
 
@@ -59,7 +62,9 @@ class ScanToMap(OdometryMethod):
     def __init__(self, seed: OdometryMethod, threads: int = 2,
                  downsampling: float = 0.25, neighbors: int = 20, map_voxel: float = 1.0, window: int = 30,
                  keyframe_m: float = 1.0, keyframe_deg: float = 5.0, max_correspondence_distance: float = 1.0,
-                 max_iterations: int = 30, min_inliers: int = 200, min_inlier_ratio: float = 0.3,
+                 max_iterations: int = 30, coarse_voxel: float = 4.0, coarse_iterations: int = 10,
+                 retry_inlier_ratio: float = 0.8, second_start_m: float = 0.5, second_start_deg: float = 1.0,
+                 last_motion_margin: float = 0.02, min_inliers: int = 200, min_inlier_ratio: float = 0.3,
                  max_disagreement_mps: float = 15.0, max_disagreement_dps: float = 80.0, **_ignored):
         self.seed = seed
         self.threads = threads
@@ -71,12 +76,22 @@ class ScanToMap(OdometryMethod):
         self.keyframe_deg = keyframe_deg
         self.max_correspondence_distance = max_correspondence_distance
         self.max_iterations = max_iterations
+        self.coarse_voxel = coarse_voxel
+        self.coarse_iterations = coarse_iterations
+        self.retry_inlier_ratio = retry_inlier_ratio
+        self.second_start_m = second_start_m
+        self.second_start_deg = second_start_deg
+        self.last_motion_margin = last_motion_margin
         self.min_inliers = min_inliers
         self.min_inlier_ratio = min_inlier_ratio
         self.max_disagreement_mps = max_disagreement_mps
         self.max_disagreement_dps = max_disagreement_dps
         self.untrusted = 0
         self.vouched = 0  # registrations trusted on the last motion's word, not the seed's
+        self.retried = 0  # registrations tried again from the coarse map's alignment
+        self.retries_kept = 0
+        self.second_starts = 0  # registrations also started from the last motion, the seed's being far from it
+        self.second_starts_kept = 0
         self.reset()
 
     def settings(self) -> dict:
@@ -87,6 +102,10 @@ class ScanToMap(OdometryMethod):
             "window_keyframes": self.window, "keyframe_m": self.keyframe_m, "keyframe_deg": self.keyframe_deg,
             "max_correspondence_distance_m": self.max_correspondence_distance,
             "max_iterations": self.max_iterations,
+            "coarse_voxel_m": self.coarse_voxel, "coarse_iterations": self.coarse_iterations,
+            "retry_below_inlier_ratio": self.retry_inlier_ratio,
+            "second_start_beyond": {"m": self.second_start_m, "deg": self.second_start_deg},
+            "last_motion_margin": self.last_motion_margin,
             "min_inliers": self.min_inliers, "min_inlier_ratio": self.min_inlier_ratio,
             "max_disagreement_mps": self.max_disagreement_mps, "max_disagreement_dps": self.max_disagreement_dps,
             "trusted_within_bounds_of": "the prediction or the last trusted motion",
@@ -104,6 +123,10 @@ class ScanToMap(OdometryMethod):
     def _new_map(self) -> None:
         self.local_map = small_gicp.GaussianVoxelMap(self.map_voxel)
         self.local_map.set_lru(horizon=self.window, clear_cycle=1)
+        self.coarse_map = None
+        if self.coarse_voxel > 0:
+            self.coarse_map = small_gicp.GaussianVoxelMap(self.coarse_voxel)
+            self.coarse_map.set_lru(horizon=self.window, clear_cycle=1)
         self.keyframe = None           # pose of the last keyframe
 
     def _cloud(self, points: np.ndarray, timer: StageTimer):
@@ -120,6 +143,8 @@ class ScanToMap(OdometryMethod):
             if not (moved or turned):
                 return
         self.local_map.insert(cloud, pose)
+        if self.coarse_map is not None:
+            self.coarse_map.insert(cloud, pose)
         self.keyframe = pose.copy()
 
     def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None,
@@ -135,14 +160,15 @@ class ScanToMap(OdometryMethod):
             return None
         if predicted is None:  # the seed had no previous sweep (a network that failed on it): seed from the prior
             predicted = prior if prior is not None else np.eye(4)
-        # small_gicp keeps whatever non-rigid part its initial guess has, and the next guess is built
-        # on this frame's pose, so a seed that repeats the last motion (cv+mapping) grows it threefold
-        # a frame (measured: the rotation's determinant at 0.63 forty frames in); so it starts rigid.
-        guess = self.pose @ predicted
-        guess[:3, :3] = nearest_rotation(guess[:3, :3])
+        guess = self._rigid(self.pose @ predicted)
+        starts = [guess]
+        if prior is not None and predicted is not prior:
+            last = self._rigid(self.pose @ prior)
+            far_m, far_deg = self._disagreement(guess, last)
+            if far_m > self.second_start_m or far_deg > self.second_start_deg:
+                starts.append(last)
         with timer.stage("mapping"):
-            result = small_gicp.align(self.local_map, cloud, guess, max_correspondence_distance=self.max_correspondence_distance,
-                                      num_threads=self.threads, max_iterations=self.max_iterations)
+            result = self._align(cloud, starts)
         refined = np.asarray(result.T_target_source)
         step, turn = self._disagreement(guess, refined)
         inliers = result.num_inliers / max(cloud.size(), 1)
@@ -165,6 +191,55 @@ class ScanToMap(OdometryMethod):
         with timer.stage("mapping"):
             self._maybe_insert(cloud, refined)
         return motion
+
+    @staticmethod
+    def _rigid(pose: np.ndarray) -> np.ndarray:
+        # small_gicp keeps whatever non-rigid part its initial guess has, and the next guess is built
+        # on this frame's pose, so a seed that repeats the last motion (cv+mapping) grows it threefold
+        # a frame (measured: the rotation's determinant at 0.63 forty frames in); so it starts rigid.
+        pose = pose.copy()
+        pose[:3, :3] = nearest_rotation(pose[:3, :3])
+        return pose
+
+    def _align(self, cloud, starts: list[np.ndarray]):
+        """VGICP to the local map from the seed's guess and, where the seed is far from the last
+        motion, from the last motion too; the fit with more inliers is kept, ties within
+        `last_motion_margin` of the sweep's points going to the last motion. Why both: a seed that
+        reads a highway's steps at 3.3 Hz metres short (the network, trained on 10 Hz town steps)
+        converges near itself along the road's barriers, with most of the sweep as inliers, and is
+        trusted: net+mapping on held-out highway 01 at 3.3 Hz scored 96.12 % against cv+mapping's
+        0.23, and with plain "more inliers" 17.16 %, where a stretch with nothing to fix the
+        motion along the road let the seed's fit win by chance (README).
+        A best fit that did not converge or kept few inliers (a guess too far off for the map's
+        1 m voxels: constant velocity at the start of a turn at a low rate, metres off at range)
+        is tried again from an alignment to the coarse map, whose wider voxels reach further, and
+        kept if it has more inliers. On held-out urban 00 at 3.3 Hz, where three frames were 5-9
+        deg off, t_rel 2.40 -> 0.06 % (README). Only those frames pay for it: aligning to the
+        coarse map first every frame drifted along the highway's barriers and slowed the fine pass."""
+        size = max(cloud.size(), 1)
+
+        def fine(start):
+            return small_gicp.align(self.local_map, cloud, start, max_correspondence_distance=self.max_correspondence_distance,
+                                    num_threads=self.threads, max_iterations=self.max_iterations)
+
+        best, best_start = fine(starts[0]), starts[0]
+        for start in starts[1:]:
+            self.second_starts += 1
+            other = fine(start)
+            if other.num_inliers + self.last_motion_margin * size > best.num_inliers:
+                self.second_starts_kept += 1
+                best, best_start = other, start
+        doubtful = not best.converged or best.num_inliers < self.retry_inlier_ratio * size
+        if self.coarse_map is None or not doubtful:
+            return best
+        self.retried += 1
+        coarse = small_gicp.align(self.coarse_map, cloud, best_start, max_correspondence_distance=self.coarse_voxel,
+                                  num_threads=self.threads, max_iterations=self.coarse_iterations)
+        retry = fine(np.asarray(coarse.T_target_source))
+        if retry.num_inliers > best.num_inliers:
+            self.retries_kept += 1
+            return retry
+        return best
 
     def _within_bounds(self, step: float, turn: float, interval_s: float) -> bool:
         return step <= self.max_disagreement_mps * interval_s and turn <= self.max_disagreement_dps * interval_s
