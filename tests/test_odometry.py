@@ -513,7 +513,7 @@ ONLY_THE_SEEDS_START = {"second_start_m": float("inf"), "second_start_deg": floa
 
 
 @pytest.mark.parametrize("rescue", ["coarse map", "last motion"])
-def test_a_seed_beyond_the_maps_reach_is_rescued(kitti_sweeps, rescue):
+def test_a_seed_beyond_the_maps_reach_is_rescued(kitti_sweeps, tmp_path, rescue):
     """A seed 3 m off is beyond the reach of the map's 1 m voxels: registered from it alone, real
     KITTI 07's last sweep stays metres off. The back end registers from the last motion too when
     the seed is far from it, and keeps the fit with more inliers; and a fit with few inliers is
@@ -539,6 +539,11 @@ def test_a_seed_beyond_the_maps_reach_is_rescued(kitti_sweeps, rescue):
         assert method.retried == 1 and method.retries_kept == 1 and method.second_starts == 0
     else:
         assert method.second_starts == 1 and method.second_starts_kept == 1 and method.retried == 0
+    write_results(tmp_path, result)  # the counts reach timing.json
+    counts = json.loads((tmp_path / "timing.json").read_text())["counts"]
+    assert counts == method.counts() and counts["untrusted"] == 0
+    OdometryPipeline(seq, method, progress=False).run()
+    assert method.counts() == counts  # per run: a reset starts them again
 
 
 def test_mapping_starts_from_a_rigid_guess_whatever_its_seed(kitti_sweeps):

@@ -86,12 +86,6 @@ class ScanToMap(OdometryMethod):
         self.min_inlier_ratio = min_inlier_ratio
         self.max_disagreement_mps = max_disagreement_mps
         self.max_disagreement_dps = max_disagreement_dps
-        self.untrusted = 0
-        self.vouched = 0  # registrations trusted on the last motion's word, not the seed's
-        self.retried = 0  # registrations tried again from the coarse map's alignment
-        self.retries_kept = 0
-        self.second_starts = 0  # registrations also started from the last motion, the seed's being far from it
-        self.second_starts_kept = 0
         self.reset()
 
     def settings(self) -> dict:
@@ -114,11 +108,22 @@ class ScanToMap(OdometryMethod):
 
     def reset(self) -> None:
         self.seed.reset()
+        self.untrusted = 0
+        self.vouched = 0  # registrations trusted on the last motion's word, not the seed's
+        self.retried = 0  # registrations tried again from the coarse map's alignment
+        self.retries_kept = 0
+        self.second_starts = 0  # registrations also started from the last motion, the seed's being far from it
+        self.second_starts_kept = 0
         self._new_map()
         self.pose = np.eye(4)          # refined pose of the last sweep in the map frame
         self._origin = np.eye(4)       # refined pose of the sweep before this one
         self._last_cloud = None        # the last sweep, downsampled (None where it failed before that)
         self._last_trusted = None      # the last frame's motion where its registration was trusted
+
+    def counts(self) -> dict[str, int]:
+        return {"untrusted": self.untrusted, "vouched": self.vouched, "retried": self.retried,
+                "retries_kept": self.retries_kept, "second_starts": self.second_starts,
+                "second_starts_kept": self.second_starts_kept}
 
     def _new_map(self) -> None:
         self.local_map = small_gicp.GaussianVoxelMap(self.map_voxel)

@@ -33,6 +33,10 @@ class OdometryMethod:
     def reset(self) -> None:
         """Forget every sweep seen so far (a new sequence begins)."""
 
+    def counts(self) -> dict[str, int]:
+        """How often the method's safeguards acted since the last reset (timing.json `counts`)."""
+        return {}
+
     def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None,
                  interval_s: float = NOMINAL_INTERVAL_S) -> np.ndarray | None:
         """Take the next sweep (float32 [N, 4]); return its motion from the previous sweep, or None

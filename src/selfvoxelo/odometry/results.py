@@ -44,6 +44,7 @@ def timing(result: OdometryResult, device: str = "cpu", threads: int | None = No
     summary = result.timer.summary(device=device, threads=threads or torch.get_num_threads())
     summary["points_per_sweep"] = result.points_per_sweep
     summary["fallback_frames"] = [{"frame": f, "reason": r} for f, r in result.fallbacks]
+    summary["counts"] = result.method.counts()
     return summary
 
 
