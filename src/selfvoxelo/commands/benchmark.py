@@ -17,7 +17,7 @@ def benchmark(
     methods: Optional[List[str]] = typer.Option(None, "--methods", help="methods to compare (default: every classic baseline)"),
     out: Path = typer.Option(..., "--out", help="output folder: table.md, results.json, plots/, runs/"),
     checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="network checkpoint (net, net+mapping)"),
-    frames: Optional[str] = typer.Option(None, "--frames", help="run a slice A:B of every sequence, or A:B:S for every S-th sweep (a lower rate)"),
+    frames: Optional[str] = typer.Option(None, "--frames", help="run a slice A:B of every sequence; a step (0:1200:3, ::3) runs every third sweep, as at a lower rate"),
     init: str = typer.Option("identity", "--init", help="initial guess of the ICP baselines: identity or constant-velocity"),
     threads: int = typer.Option(default_threads(), "--threads", help="CPU threads"),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda (network methods)"),

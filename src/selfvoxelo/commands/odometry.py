@@ -17,7 +17,7 @@ def odometry(
     out: Path = typer.Option(..., "--out", help="results folder"),
     sequence: Optional[str] = typer.Option(None, "--sequence", help="sequence within a KITTI or Apollo root"),
     checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="network checkpoint (net, net+mapping)"),
-    frames: Optional[str] = typer.Option(None, "--frames", help="run a slice A:B of the sequence, or A:B:S for every S-th sweep (a lower rate)"),
+    frames: Optional[str] = typer.Option(None, "--frames", help="run a slice A:B of the sequence; a step (0:1200:3, ::3) runs every third sweep, as at a lower rate"),
     init: str = typer.Option("identity", "--init", help="initial guess of icp-po2po / icp-po2pl / gicp: identity or constant-velocity"),
     topic: Optional[str] = typer.Option(None, "--topic", help="PointCloud2 topic of a bag"),
     threads: int = typer.Option(default_threads(), "--threads", help="CPU threads"),
