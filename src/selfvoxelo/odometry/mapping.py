@@ -167,7 +167,7 @@ class ScanToMap(OdometryMethod):
             predicted = prior if prior is not None else np.eye(4)
         guess = self._rigid(self.pose @ predicted)
         starts = [guess]
-        if prior is not None and predicted is not prior:
+        if prior is not None:  # a seed that is the last motion (cv+mapping) is never far from it
             last = self._rigid(self.pose @ prior)
             far_m, far_deg = self._disagreement(guess, last)
             if far_m > self.second_start_m or far_deg > self.second_start_deg:
