@@ -546,6 +546,29 @@ def test_a_seed_beyond_the_maps_reach_is_rescued(kitti_sweeps, tmp_path, rescue)
     assert method.counts() == counts  # per run: a reset starts them again
 
 
+@pytest.mark.parametrize("method", ["net+mapping", "cv+mapping"])
+def test_the_map_at_a_third_of_kittis_rate(kitti_sweeps, method):
+    """Every third real sweep of KITTI 00 (3.3 Hz: steps of 2.1-2.4 m, beyond the map's 1 m voxels
+    from the identity, where cv+mapping starts) registers within 3 cm and 0.1 deg of a pairwise
+    GICP of the raw sweeps started from the ground truth. The ground truth itself is 20-50 cm off
+    these steps (data README), and GICP and point-to-plane ICP from it differ by up to 2 cm."""
+    import small_gicp
+
+    seq = open_dataset(kitti_sweeps, "00")
+    frames = parse_frames("::3", len(seq))
+    result = OdometryPipeline(seq, make_method(method), frames, progress=False).run()
+    motions = g.relative_poses(result.poses)
+    sweeps = [seq[i][:, :3].astype(np.float64) for i in frames]
+    assert len(motions) == 3
+    for k, truth in enumerate(g.relative_poses(result.ground_truth)):
+        reference = small_gicp.align(sweeps[k], sweeps[k + 1], init_T_target_source=truth, registration_type="GICP",
+                                     downsampling_resolution=0.25, max_correspondence_distance=1.0, num_threads=2)
+        error = g.inverse_pose(reference.T_target_source) @ motions[k]
+        assert g.translation_norm(error) < 0.03 and np.degrees(g.rotation_angle(error[:3, :3])) < 0.1, (k, error)
+        assert 2.0 < g.translation_norm(motions[k]) < 2.5
+    assert not result.fallbacks
+
+
 def test_mapping_starts_from_a_rigid_guess_whatever_its_seed(kitti_sweeps):
     """small_gicp keeps the non-rigid part of its initial guess, so a seed that is not quite a
     rotation (a float32 one, or the last motion repeated: cv+mapping) would pass it on to every
