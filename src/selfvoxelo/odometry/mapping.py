@@ -47,6 +47,7 @@ import small_gicp
 from ..errors import log
 from ..geometry import inverse_pose, nearest_rotation, rotation_angle, translation_norm
 from .constant_velocity import ConstantVelocity
+from .guard import MotionGuard
 from .method import NOMINAL_INTERVAL_S, OdometryMethod, register_method
 from .network import NetworkOdometry
 from .timing import StageTimer
@@ -84,8 +85,8 @@ class ScanToMap(OdometryMethod):
         self.last_motion_margin = last_motion_margin
         self.min_inliers = min_inliers
         self.min_inlier_ratio = min_inlier_ratio
-        self.max_disagreement_mps = max_disagreement_mps
-        self.max_disagreement_dps = max_disagreement_dps
+        # how far a registration may move from the motion it started from: the pipeline's guard, with narrower rates
+        self.bounds = MotionGuard(max_speed_mps=max_disagreement_mps, max_turn_rate_dps=max_disagreement_dps)
         self.reset()
 
     def settings(self) -> dict:
@@ -101,7 +102,7 @@ class ScanToMap(OdometryMethod):
             "second_start_beyond": {"m": self.second_start_m, "deg": self.second_start_deg},
             "last_motion_margin": self.last_motion_margin,
             "min_inliers": self.min_inliers, "min_inlier_ratio": self.min_inlier_ratio,
-            "max_disagreement_mps": self.max_disagreement_mps, "max_disagreement_dps": self.max_disagreement_dps,
+            "max_disagreement_mps": self.bounds.max_speed_mps, "max_disagreement_dps": self.bounds.max_turn_rate_dps,
             "trusted_within_bounds_of": "the prediction or the last trusted motion",
             "threads": self.threads,
         }
@@ -179,9 +180,9 @@ class ScanToMap(OdometryMethod):
         inliers = result.num_inliers / max(cloud.size(), 1)
         converged = result.num_inliers >= self.min_inliers and inliers >= self.min_inlier_ratio \
             and bool(np.all(np.isfinite(refined)))
-        agrees = self._within_bounds(step, turn, interval_s)
+        agrees = self._agrees(guess, refined, interval_s)
         if converged and not agrees and self._last_trusted is not None:
-            agrees = self._within_bounds(*self._disagreement(self.pose @ self._last_trusted, refined), interval_s)
+            agrees = self._agrees(self.pose @ self._last_trusted, refined, interval_s)
             self.vouched += int(agrees)
         if not (converged and agrees):
             log.warning("%s: registration not trusted (%d inliers, %.0f%% of the sweep; %.2f m / %.2f deg from "
@@ -246,8 +247,8 @@ class ScanToMap(OdometryMethod):
             return retry
         return best
 
-    def _within_bounds(self, step: float, turn: float, interval_s: float) -> bool:
-        return step <= self.max_disagreement_mps * interval_s and turn <= self.max_disagreement_dps * interval_s
+    def _agrees(self, guess: np.ndarray, refined: np.ndarray, interval_s: float) -> bool:
+        return self.bounds.check(inverse_pose(guess) @ refined, interval_s) is None
 
     @staticmethod
     def _disagreement(guess: np.ndarray, refined: np.ndarray) -> tuple[float, float]:
