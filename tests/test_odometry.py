@@ -512,6 +512,38 @@ def test_the_maps_bounds_are_rates_over_the_time_between_sweeps(kitti_sweeps):
 ONLY_THE_SEEDS_START = {"second_start_m": float("inf"), "second_start_deg": float("inf")}
 
 
+@pytest.mark.parametrize("seed_inliers, last_inliers, margin, kept", [
+    (1000, 985, 0.02, "last motion"),  # within 2 % of the 1000-point sweep: a tie, which the last motion takes
+    (1000, 975, 0.02, "seed"),         # the seed's fit keeps 2.5 % more: it wins
+    (900, 950, 0.02, "last motion"),
+    (1000, 985, 0.0, "seed"),          # no margin: plain "more inliers"
+])
+def test_two_starts_ties_go_to_the_last_motion(monkeypatch, seed_inliers, last_inliers, margin, kept):
+    """Of the fits from the seed and from the last motion, the one with more inliers is kept, and
+    one within `last_motion_margin` of the sweep's points counts as a tie, which the last motion
+    takes: on a road that looks the same a few metres on, a fit short of the motion keeps a few
+    more inliers by chance (README, "At a lower rate"). The fits here are scripted by their start."""
+    import small_gicp
+
+    from selfvoxelo.odometry import mapping
+
+    seed_start, last_start = np.eye(4), g.make_pose(np.eye(3), [2.0, 0, 0])
+
+    class Fit:
+        def __init__(self, start):
+            self.T_target_source = start
+            self.num_inliers = seed_inliers if start[0, 3] == 0 else last_inliers
+            self.converged = True
+
+    monkeypatch.setattr(mapping.small_gicp, "align", lambda target, source, start, **options: Fit(start))
+    method = mapping.ConstantVelocityWithMapping(last_motion_margin=margin)
+    cloud = small_gicp.PointCloud(np.zeros((1000, 3)))
+    fit = method._align(cloud, [seed_start, last_start])
+    assert fit.T_target_source is (last_start if kept == "last motion" else seed_start)
+    assert method.second_starts == 1 and method.second_starts_kept == int(kept == "last motion")
+    assert method.retried == 0  # both fits converged with most of the sweep: no coarse retry
+
+
 @pytest.mark.parametrize("rescue", ["coarse map", "last motion"])
 def test_a_seed_beyond_the_maps_reach_is_rescued(kitti_sweeps, tmp_path, rescue):
     """A seed 3 m off is beyond the reach of the map's 1 m voxels: registered from it alone, real
