@@ -58,10 +58,17 @@ SEED_READING = {"refine_passes": 1, "mirror_average": False, "reverse_average": 
 
 
 class ScanToMap(OdometryMethod):
-    """The scan-to-map back end around a seed method, whose motion starts each registration."""
+    """The scan-to-map back end around a seed method, whose motion starts each registration.
+
+    Each sweep's covariances come from its 10 nearest points (small_gicp's own default): with 20,
+    which span about a metre at 0.25 m downsampling and round off edges and corners, cv+mapping
+    scored 0.130 / 0.192 % on training towns 03 / 04 (urban / highway) against 0.071 / 0.143 with
+    10, and 15 ms a frame slower. Coarser downsampling (0.4-0.5 m) was better still there and 1.6
+    times faster, but put real KITTI 07 frames 12 mm off where 0.25 m keeps them within 1 cm
+    (README, "Odometry on held-out simulated towns")."""
 
     def __init__(self, seed: OdometryMethod, threads: int = 2,
-                 downsampling: float = 0.25, neighbors: int = 20, map_voxel: float = 1.0, window: int = 30,
+                 downsampling: float = 0.25, neighbors: int = 10, map_voxel: float = 1.0, window: int = 30,
                  keyframe_m: float = 1.0, keyframe_deg: float = 5.0, max_correspondence_distance: float = 1.0,
                  max_iterations: int = 30, coarse_voxel: float = 4.0, coarse_iterations: int = 10,
                  retry_inlier_ratio: float = 0.8, second_start_m: float = 0.5, second_start_deg: float = 1.0,
