@@ -63,9 +63,9 @@ class ScanToMap(OdometryMethod):
     Each sweep's covariances come from its 10 nearest points (small_gicp's own default): with 20,
     which span about a metre at 0.25 m downsampling and round off edges and corners, cv+mapping
     scored 0.130 / 0.192 % on training towns 03 / 04 (urban / highway) against 0.071 / 0.143 with
-    10, and 15 ms a frame slower. Coarser downsampling (0.4-0.5 m) was better still there and 1.6
-    times faster, but put real KITTI 07 frames 12 mm off where 0.25 m keeps them within 1 cm
-    (README, "Odometry on held-out simulated towns")."""
+    10, and 14-26 ms a frame slower. Coarser downsampling (0.4-0.5 m) was as accurate there and
+    about twice as fast, but put a real KITTI 07 frame 12 mm off where 0.25 m keeps every frame
+    within 1 cm (README, "Odometry on held-out simulated towns")."""
 
     def __init__(self, seed: OdometryMethod, threads: int = 2,
                  downsampling: float = 0.25, neighbors: int = 10, map_voxel: float = 1.0, window: int = 30,
