@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import inspect
+import math
 import sys
 import time
 from pathlib import Path
@@ -73,11 +74,16 @@ def main() -> None:
     print(f"{'variant':<32}" + "".join(f"{seq + ' t_rel %':>12}{seq + ' ms':>10}" for seq in args.sequences) + f"{'wall s':>8}")
     for text, options in variants.items():
         start = time.perf_counter()
-        result = run_benchmark(args.data, args.sequences, [args.method], args.out / text.replace(",", "_"),
-                               method_options=options, progress=False)[args.method]
+        try:
+            result = run_benchmark(args.data, args.sequences, [args.method], args.out / text.replace(",", "_"),
+                                   method_options=options, progress=False)[args.method]
+        except SelfVoxeLOError as error:
+            sys.exit(f"error: {error}")
         row = f"{text:<32}"
         for seq in args.sequences:
-            row += f"{result['sequences'][seq]['t_rel']:>12.3f}{result['timing'][seq]['ms_per_frame']['total']:>10.1f}"
+            scored = result["sequences"].get(seq, {}).get("t_rel", math.nan)  # none without ground truth
+            t_rel = "-" if math.isnan(scored) else f"{scored:.3f}"  # NaN: shorter than 100 m
+            row += f"{t_rel:>12}{result['timing'][seq]['ms_per_frame']['total']:>10.1f}"
         print(row + f"{time.perf_counter() - start:>8.0f}", flush=True)
 
 
