@@ -47,37 +47,40 @@ def voxelize(points: torch.Tensor, normals: torch.Tensor, grid: VoxelGrid, max_v
     """Average [N, 4] points (x, y, z, r) and their [N, 3] normals into at most `max_voxels` voxels."""
     device = points.device
     nz, ny, nx = grid.shape
-    # Cells axis by axis on contiguous planes, keys in int32 (a 1408 x 768 x 40 grid has 43M cells):
-    # sorting int32 keys takes half the time of int64 ones on CPU.
-    planes = points[:, :3].t()
+    # Feature planes [7, N] (x, y, z, nx, ny, nz, r), contiguous: elementwise work on rows and
+    # index_add_ along the last dimension are several times faster on CPU than over columns of 7.
+    feats = torch.cat([points[:, :3].t(), normals.t(), points[:, 3:4].t()], dim=0)
+    # Cells axis by axis, keys in int32 (a 1408 x 768 x 40 grid has 43M cells): sorting int32 keys
+    # takes half the time of int64 ones on CPU.
     inside = torch.ones(points.shape[0], dtype=torch.bool, device=device)
     cell = []
     for axis, cells_along in enumerate((nx, ny, nz)):
-        c = ((planes[axis] - grid.extent_min[axis]) / grid.voxel_size[axis]).floor_()
+        c = ((feats[axis] - grid.extent_min[axis]) / grid.voxel_size[axis]).floor_()
         inside &= (c >= 0) & (c < cells_along)
         cell.append(c.int())
     # Points outside the grid get a key past every cell: they form the last group, dropped below.
-    outside_key = nz * ny * nx
-    key = torch.where(inside, (cell[2] * ny + cell[1]) * nx + cell[0], outside_key)
+    key = torch.where(inside, (cell[2] * ny + cell[1]) * nx + cell[0], nz * ny * nx)
     keys, inverse, counts = torch.unique(key, sorted=True, return_inverse=True, return_counts=True)
-    keys = keys.long()
-    # Feature planes [7, N] summed into [7, V]: index_add_ along the last dimension is several times
-    # faster on CPU than over rows of 7. Plane order: x, y, z, nx, ny, nz, r.
-    feats = torch.cat([planes, normals.t(), points[:, 3:4].t()], dim=0)
     sums = torch.zeros((7, keys.shape[0]), dtype=points.dtype, device=device).index_add_(1, inverse, feats)
     features = sums / counts.to(points.dtype)
     n_cells = keys.shape[0] - int(not bool(inside.all()))  # every group but the outside one
-    keys, counts, features = keys[:n_cells], counts[:n_cells], features[:, :n_cells]
-    inverse = torch.where(inverse < n_cells, inverse, -1)
 
     if n_cells > max_voxels:
-        kept = _nearest(features[0] ** 2 + features[1] ** 2 + features[2] ** 2, max_voxels)
-        renumber = torch.where(kept, kept.long().cumsum(0) - 1, -1)
+        # One renumbering of the groups, -1 for the outside group and the voxels past the cap, maps
+        # each point to its kept voxel in a single gather.
+        kept = torch.zeros(keys.shape[0], dtype=torch.bool, device=device)
+        kept[:n_cells] = _nearest(features[0, :n_cells] ** 2 + features[1, :n_cells] ** 2
+                                  + features[2, :n_cells] ** 2, max_voxels)
         index = kept.nonzero().squeeze(1)
-        keys, counts, features = keys[index], counts[index], features[:, index]
-        inverse = torch.where(inverse >= 0, renumber[inverse.clamp_min(0)], -1)
+        renumber = torch.full((keys.shape[0],), -1, dtype=inverse.dtype, device=device)
+        renumber[index] = torch.arange(index.shape[0], dtype=inverse.dtype, device=device)
+        inverse = renumber.index_select(0, inverse)
+        keys, counts, features = keys.index_select(0, index), counts.index_select(0, index), features.index_select(1, index)
+    else:
+        keys, counts, features = keys[:n_cells], counts[:n_cells], features[:, :n_cells]
+        inverse = torch.where(inverse < n_cells, inverse, -1)
 
     n_x, n_y, n_z = features[3:6]  # written out: norm(dim=0) over planes is a slow reduction on CPU
     features[3:6] /= (n_x * n_x + n_y * n_y + n_z * n_z).sqrt_().clamp_min_(1e-12)
-    coords = torch.stack([keys // (ny * nx), (keys // nx) % ny, keys % nx], dim=1).int()
+    coords = torch.stack([keys // (ny * nx), (keys // nx) % ny, keys % nx], dim=1)
     return Voxels(features.t().contiguous(), coords, counts.int(), inverse)
