@@ -37,7 +37,7 @@ from selfvoxelo.losses.flow_supervision import ego_motion_flow  # noqa: E402
 from selfvoxelo.losses.transformation_residual import icp_residual, rectified_motion  # noqa: E402
 from selfvoxelo.model.checkpoint import load_model  # noqa: E402
 from selfvoxelo.model.flow import occupied_cells  # noqa: E402
-from selfvoxelo.model.flow_fit import planar_fit, rigid_fit  # noqa: E402
+from selfvoxelo.model.flow_fit import motion_from_flows  # noqa: E402
 from selfvoxelo.model.network import ENCODER_STRIDE, stack_pair  # noqa: E402
 from selfvoxelo.odometry.network import SHIPPED_MODEL  # noqa: E402
 from selfvoxelo.preprocess import voxelize_sweeps  # noqa: E402
@@ -67,24 +67,11 @@ def strides(net):
     return [ENCODER_STRIDE * 2 ** (s + 1) for s in net.flow_stages]
 
 
-def weighted_motion(flows, log_vars, batch_size, planar, robust_m, reweightings=3, temperature=1.0):
-    weights = []
-    for flow, s in zip(flows, log_vars):
-        w = torch.exp(-(s - s.max()) / temperature)  # relative: only ratios matter within a head
-        total = w.new_zeros(batch_size).index_add_(0, flow.batch_index, w)
-        weights.append(w / (len(flows) * total[flow.batch_index]))
-    weight, batch_index = torch.cat(weights), torch.cat([f.batch_index for f in flows])
-    centres = torch.cat([f.centres for f in flows])
-    moved_back = centres - torch.cat([f.flow for f in flows])
-    fit = planar_fit if planar else rigid_fit
-    R, t = fit(moved_back, centres, weight, batch_index, batch_size)
-    for _ in range(reweightings if robust_m > 0 else 0):
-        residual = torch.einsum("nij,nj->ni", R[batch_index], moved_back) + t[batch_index] - centres
-        r = residual[:, :2].norm(dim=1) if planar else residual.norm(dim=1)
-        robust = weight / (1.0 + (r / robust_m) ** 2)
-        total = robust.new_zeros(batch_size).index_add_(0, batch_index, robust)
-        R, t = fit(moved_back, centres, robust / total[batch_index], batch_index, batch_size)
-    return R, t
+def weighted_motion(flows, log_vars, batch_size, planar, robust_m, temperature=1.0):
+    """The flow fit with each cell weighted by exp(-s / temperature) (relative to the head's largest
+    s: only ratios count within a head)."""
+    weights = [torch.exp((s.max() - s) / temperature) for s in log_vars]
+    return motion_from_flows(flows, batch_size, planar=planar, robust_m=robust_m, cell_weights=weights)
 
 
 def train(args):
@@ -122,7 +109,7 @@ def train(args):
             motion = net.regress(both.bev[:B], both.bev[B:])
             confidence = net.decoder(both.levels)
             flows = net.flows(motion, curr)
-            R, t = weighted_motion(flows, [torch.zeros_like(f.flow[:, 0]) for f in flows], B, True, 0.4)
+            R, t = motion_from_flows(flows, B, planar=True, robust_m=0.4)
             n_prev = prev.features.shape[0]
             c_prev, c_curr = confidence[:n_prev], confidence[n_prev:]
             R_s, t_s = [], []
@@ -189,37 +176,35 @@ def bench(args):
         print(seq, {k: m.get(k) for k in ("t_rel", "r_rel")})
 
 
+@torch.no_grad()
+def read_pair(net, prev, curr, temperature):
+    """One plain pass over a pair of one-sweep VoxelBatches: (R, t) of the plain fit, then of the
+    weighted one (both with the robust refits)."""
+    both = net.encode(stack_pair(prev, curr))
+    motion = net.regress(both.bev[:1], both.bev[1:])
+    flows = net.flows(motion, curr)
+    log_vars = [h(motion.stage_maps[s], curr, st) for h, s, st in zip(net.variance_heads, net.flow_stages, strides(net))]
+    return (*motion_from_flows(flows, 1, planar=True, robust_m=0.4),
+            *weighted_motion(flows, log_vars, 1, True, 0.4, temperature=temperature))
+
+
 def diagnose(args):
     """One plain pass (no mirror, no backward reading) over every `every`-th pair, plain and weighted
     fit against the ground truth (a diagnosis: reads the poses)."""
     from selfvoxelo.geometry import inverse_pose
     torch.set_num_threads(2)
     net = patched_net(args.heads, args.checkpoint, args.temperature)
-    heads = net.variance_heads
     pre = net.config.preprocess.for_inference()
     for name in args.sequences:
         seq = open_dataset(args.data, name)
         rows = []
         for t in range(1, len(seq), args.every):
             prev, curr = voxelize_sweeps([seq[t - 1]], pre), voxelize_sweeps([seq[t]], pre)
-            with torch.no_grad():
-                both = net.encode(stack_pair(prev, curr))
-                motion = net.regress(both.bev[:1], both.bev[1:])
-                flows = net.flows(motion, curr)
-                log_vars = [h(motion.stage_maps[s], curr, st) for h, s, st in zip(heads, net.flow_stages, strides(net))]
-                zeros = [torch.zeros_like(v) for v in log_vars]
-                Rp, tp = weighted_motion(flows, zeros, 1, True, 0.4)
-                Rw, tw = weighted_motion(flows, log_vars, 1, True, 0.4, temperature=args.temperature)
             if args.backwards:  # the pair read current sweep first: the net's t is then the forward step
-                with torch.no_grad():
-                    both = net.encode(stack_pair(curr, prev))
-                    motion = net.regress(both.bev[:1], both.bev[1:])
-                    flows = net.flows(motion, prev)
-                    log_vars = [h(motion.stage_maps[s], prev, st) for h, s, st in zip(heads, net.flow_stages, strides(net))]
-                    zeros = [torch.zeros_like(v) for v in log_vars]
-                    Rp, tp = weighted_motion(flows, zeros, 1, True, 0.4)
-                    Rw, tw = weighted_motion(flows, log_vars, 1, True, 0.4, temperature=args.temperature)
+                Rp, tp, Rw, tw = read_pair(net, curr, prev, args.temperature)
                 tp, tw, Rp, Rw = -tp, -tw, Rp.transpose(1, 2), Rw.transpose(1, 2)  # roughly inverted
+            else:
+                Rp, tp, Rw, tw = read_pair(net, prev, curr, args.temperature)
             gt = inverse_pose(inverse_pose(seq.poses[t - 1]) @ seq.poses[t])
             yaw = lambda R: float(np.degrees(np.arctan2(R[1, 0], R[0, 0])))
             rows.append((gt[0, 3], float(tp[0, 0]), float(tw[0, 0]), yaw(gt), yaw(Rp[0].double().numpy()),
@@ -233,35 +218,28 @@ def diagnose(args):
 
 
 def main():
-    p = argparse.ArgumentParser()
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
-    t = sub.add_parser("train")
-    t.add_argument("--data", required=True)
-    t.add_argument("--sequences", nargs="+", required=True)
+    commands = {name: sub.add_parser(name) for name in ("train", "bench", "diagnose")}
+    for name, c in commands.items():
+        c.add_argument("--data", required=True)
+        c.add_argument("--sequences", nargs="+", required=True)
+        c.add_argument("--checkpoint", help="the frozen net (default: the shipped model)")
+        if name != "train":
+            c.add_argument("--heads", required=True, help="the variance branches `train` wrote")
+            c.add_argument("--temperature", type=float, default=1.0, help="cells weigh exp(-s / this)")
+    t, b, d = commands.values()
     t.add_argument("--steps", type=int, default=1500)
     t.add_argument("--lr", type=float, default=3e-3)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--icp-iterations", type=int, default=10)
-    t.add_argument("--checkpoint")
     t.add_argument("--out", required=True)
-    b = sub.add_parser("bench")
-    b.add_argument("--heads", required=True)
-    b.add_argument("--checkpoint")
-    b.add_argument("--data", required=True)
-    b.add_argument("--sequences", nargs="+", required=True)
     b.add_argument("--frames")
-    b.add_argument("--temperature", type=float, default=1.0)
-    b.add_argument("--no-reverse", action="store_true")
-    b.add_argument("--passes", type=int)
+    b.add_argument("--no-reverse", action="store_true", help="read without model.reverse_average")
+    b.add_argument("--passes", type=int, help="model.refine_passes instead of the checkpoint's")
     b.add_argument("--out", required=True)
-    d = sub.add_parser("diagnose")
-    d.add_argument("--heads", required=True)
-    d.add_argument("--checkpoint")
-    d.add_argument("--data", required=True)
-    d.add_argument("--sequences", nargs="+", required=True)
     d.add_argument("--every", type=int, default=30)
-    d.add_argument("--backwards", action="store_true")
-    d.add_argument("--temperature", type=float, default=1.0)
+    d.add_argument("--backwards", action="store_true", help="read each pair current sweep first")
     args = p.parse_args()
     {"train": train, "bench": bench, "diagnose": diagnose}[args.cmd](args)
 

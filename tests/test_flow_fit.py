@@ -214,3 +214,23 @@ def test_set_inference_refuses_the_regression_head_of_a_net_trained_through_the_
     with pytest.raises(ConfigError, match="motion_readout must be flow_fit"):
         set_inference(path, motion_readout="regression")  # its regression head never learnt anything
     assert load_checkpoint(path)["config"]["model"]["motion_readout"] == "flow_fit_planar"
+
+
+def test_cell_weights_weigh_a_heads_cells_against_one_another(rng):
+    """Cells given no weight do not pull the fit (here a third of them, 3 m off); weights alike, of
+    any size, give the default fit, since each head's weights are normalised to its share."""
+    R_true, t_true = motion([1.2, -0.3, 0.0, 0.0, 0.0, 0.04])
+    flows, weights = [], []
+    for cells in (300, 90):
+        centres = torch.tensor(rng.uniform(-35, 35, (cells, 3))) * torch.tensor([1.0, 1.0, 0.05])
+        previous = (centres - t_true) @ R_true  # R^T (x - t) for row points
+        off = torch.arange(cells) % 3 == 0
+        previous[off, 0] += 3.0
+        flows.append(Flow(centres, torch.zeros(cells, dtype=torch.long), centres - previous))
+        weights.append((~off).double())
+    R, t = motion_from_flows(flows, 1, planar=True, cell_weights=weights)
+    assert torch.allclose(R[0], R_true, atol=1e-9) and torch.allclose(t[0], t_true, atol=1e-9)
+    alike = motion_from_flows(flows, 1, planar=True, cell_weights=[torch.full((len(f.flow),), 7.0).double() for f in flows])
+    plain = motion_from_flows(flows, 1, planar=True)
+    assert all(torch.allclose(a, b, atol=1e-12) for a, b in zip(alike, plain))
+    assert (plain[1][0] - t_true).norm() > 0.5

@@ -71,13 +71,17 @@ def planar_fit(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor,
 
 
 def motion_from_flows(flows: list[Flow], batch_size: int, planar: bool = False, robust_m: float = 0.0,
-                      reweightings: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
+                      reweightings: int = 3, cell_weights: list[torch.Tensor] | None = None
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
     """(R [B, 3, 3], t [B, 3]), x_t = R x_{t-1} + t, fitted to the cells of all flow heads (with
-    `planar`, a yaw and a translation only; with `robust_m` > 0, `reweightings` Cauchy refits)."""
+    `planar`, a yaw and a translation only; with `robust_m` > 0, `reweightings` Cauchy refits).
+    `cell_weights`, one [M] tensor per head, weigh its cells relative to one another (alike by
+    default); each head keeps the same total weight either way."""
     weights = []
-    for flow in flows:
-        cells = torch.bincount(flow.batch_index, minlength=batch_size).to(flow.flow.dtype)
-        weights.append(1.0 / (len(flows) * cells[flow.batch_index]))
+    for i, flow in enumerate(flows):
+        cell = torch.ones_like(flow.flow[:, 0]) if cell_weights is None else cell_weights[i]
+        total = cell.new_zeros(batch_size).index_add_(0, flow.batch_index, cell)
+        weights.append(cell / (len(flows) * total[flow.batch_index]))
     weight, batch_index = torch.cat(weights), torch.cat([f.batch_index for f in flows])
     centres = torch.cat([f.centres for f in flows])
     moved_back = centres - torch.cat([f.flow for f in flows])
