@@ -31,12 +31,13 @@ from torch import nn
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from selfvoxelo.datasets import open_dataset  # noqa: E402
+from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import mirror_y  # noqa: E402
 from selfvoxelo.geometry.torch_ops import transform_points  # noqa: E402
 from selfvoxelo.losses.flow_supervision import ego_motion_flow  # noqa: E402
 from selfvoxelo.losses.transformation_residual import icp_residual, rectified_motion  # noqa: E402
 from selfvoxelo.model.checkpoint import load_model  # noqa: E402
-from selfvoxelo.model.flow import occupied_cells  # noqa: E402
+from selfvoxelo.model.flow import head_body, occupied_cells  # noqa: E402
 from selfvoxelo.model.flow_fit import motion_from_flows  # noqa: E402
 from selfvoxelo.model.network import ENCODER_STRIDE, stack_pair  # noqa: E402
 from selfvoxelo.odometry.network import SHIPPED_MODEL  # noqa: E402
@@ -46,8 +47,7 @@ from selfvoxelo.preprocess import voxelize_sweeps  # noqa: E402
 class VarianceHead(nn.Module):
     def __init__(self, c_in: int, hidden: int = 16):
         super().__init__()
-        self.body = nn.Sequential(nn.Conv2d(c_in, hidden, 3, 1, 1, bias=False), nn.BatchNorm2d(hidden),
-                                  nn.ReLU(inplace=True), nn.Conv2d(hidden, 1, 1))
+        self.body = head_body(c_in, hidden, 1)  # a flow head's layers, one channel out
         nn.init.zeros_(self.body[-1].weight)
         nn.init.zeros_(self.body[-1].bias)
 
@@ -67,11 +67,14 @@ def strides(net):
     return [ENCODER_STRIDE * 2 ** (s + 1) for s in net.flow_stages]
 
 
-def weighted_motion(flows, log_vars, batch_size, planar, robust_m, temperature=1.0):
-    """The flow fit with each cell weighted by exp(-s / temperature) (relative to the head's largest
-    s: only ratios count within a head)."""
-    weights = [torch.exp((s.max() - s) / temperature) for s in log_vars]
-    return motion_from_flows(flows, batch_size, planar=planar, robust_m=robust_m, cell_weights=weights)
+def fit(net, flows, batch_size, log_vars=None, temperature=1.0):
+    """The flow fit as the checkpoint's readout makes it (planar or not, its robust refits), each
+    cell weighted by exp(-s / temperature) where log variances are given (relative to the head's
+    largest s: only ratios count within a head)."""
+    cfg = net.config.model
+    weights = None if log_vars is None else [torch.exp((s.max() - s) / temperature) for s in log_vars]
+    return motion_from_flows(flows, batch_size, planar=cfg.motion_readout == "flow_fit_planar",
+                             robust_m=cfg.flow_fit_robust_m, cell_weights=weights)
 
 
 def train(args):
@@ -109,7 +112,7 @@ def train(args):
             motion = net.regress(both.bev[:B], both.bev[B:])
             confidence = net.decoder(both.levels)
             flows = net.flows(motion, curr)
-            R, t = motion_from_flows(flows, B, planar=True, robust_m=0.4)
+            R, t = fit(net, flows, B)
             n_prev = prev.features.shape[0]
             c_prev, c_curr = confidence[:n_prev], confidence[n_prev:]
             R_s, t_s = [], []
@@ -150,13 +153,11 @@ def patched_net(heads_path, checkpoint=None, temperature=1.0, **reading):
     heads = heads_for(net)
     heads.load_state_dict(state["heads"])
     heads.eval()
-    cfg = net.config.model
 
     def read_motion(self, motion, curr):
         flows = self.flows(motion, curr)
         log_vars = [h(motion.stage_maps[s], curr, st) for h, s, st in zip(heads, self.flow_stages, strides(self))]
-        return weighted_motion(flows, log_vars, curr.batch_size, cfg.motion_readout == "flow_fit_planar",
-                               cfg.flow_fit_robust_m, temperature=temperature)
+        return fit(self, flows, curr.batch_size, log_vars, temperature)
 
     net.read_motion = types.MethodType(read_motion, net)
     net.variance_heads = heads
@@ -179,13 +180,12 @@ def bench(args):
 @torch.no_grad()
 def read_pair(net, prev, curr, temperature):
     """One plain pass over a pair of one-sweep VoxelBatches: (R, t) of the plain fit, then of the
-    weighted one (both with the robust refits)."""
+    weighted one."""
     both = net.encode(stack_pair(prev, curr))
     motion = net.regress(both.bev[:1], both.bev[1:])
     flows = net.flows(motion, curr)
     log_vars = [h(motion.stage_maps[s], curr, st) for h, s, st in zip(net.variance_heads, net.flow_stages, strides(net))]
-    return (*motion_from_flows(flows, 1, planar=True, robust_m=0.4),
-            *weighted_motion(flows, log_vars, 1, True, 0.4, temperature=temperature))
+    return (*fit(net, flows, 1), *fit(net, flows, 1, log_vars, temperature))
 
 
 def diagnose(args):
@@ -241,7 +241,10 @@ def main():
     d.add_argument("--every", type=int, default=30)
     d.add_argument("--backwards", action="store_true", help="read each pair current sweep first")
     args = p.parse_args()
-    {"train": train, "bench": bench, "diagnose": diagnose}[args.cmd](args)
+    try:
+        {"train": train, "bench": bench, "diagnose": diagnose}[args.cmd](args)
+    except SelfVoxeLOError as error:
+        sys.exit(f"error: {error}")
 
 
 if __name__ == "__main__":

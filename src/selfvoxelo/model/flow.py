@@ -35,11 +35,16 @@ def occupied_cells(curr: VoxelBatch, stride: int, H: int, W: int) -> tuple[torch
     return torch.unique((c[:, 0] * H + jy) * W + jx, sorted=True, return_inverse=True)
 
 
+def head_body(c_in: int, hidden: int, c_out: int) -> nn.Sequential:
+    """A head's layers on a BEV stage map: 3x3 conv, BN, ReLU, 1x1 conv to `c_out` channels a cell."""
+    return nn.Sequential(nn.Conv2d(c_in, hidden, 3, 1, 1, bias=False), nn.BatchNorm2d(hidden),
+                         nn.ReLU(inplace=True), nn.Conv2d(hidden, c_out, 1))
+
+
 class FlowHead(nn.Module):
     def __init__(self, c_in: int, hidden: int):
         super().__init__()
-        self.body = nn.Sequential(nn.Conv2d(c_in, hidden, 3, 1, 1, bias=False), nn.BatchNorm2d(hidden),
-                                  nn.ReLU(inplace=True), nn.Conv2d(hidden, 3, 1))
+        self.body = head_body(c_in, hidden, 3)
 
     def forward(self, stage_map: torch.Tensor, curr: VoxelBatch, stride: int) -> Flow:
         flow_map = self.body(stage_map)                                            # [B, 3, H, W]
