@@ -33,9 +33,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import mirror_y  # noqa: E402
-from selfvoxelo.geometry.torch_ops import transform_points  # noqa: E402
 from selfvoxelo.losses.flow_supervision import ego_motion_flow  # noqa: E402
-from selfvoxelo.losses.transformation_residual import icp_residual, rectified_motion  # noqa: E402
+from selfvoxelo.losses import PairInputs, SelfSupervisedLoss  # noqa: E402
 from selfvoxelo.model.checkpoint import load_model  # noqa: E402
 from selfvoxelo.model.flow import head_body, occupied_cells  # noqa: E402
 from selfvoxelo.model.flow_fit import motion_from_flows  # noqa: E402
@@ -89,7 +88,7 @@ def train(args):
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=args.steps, pct_start=0.1)
     seqs = [open_dataset(args.data, s, ground_truth=False) for s in args.sequences]
     pre = net.config.preprocess.for_inference()
-    lcfg = net.config.loss
+    objective = SelfSupervisedLoss(net.config.loss.model_copy(update={"icp_iterations": args.icp_iterations}))
     B = 2
     start = time.time()
     log = []
@@ -115,15 +114,9 @@ def train(args):
             R, t = fit(net, flows, B)
             n_prev = prev.features.shape[0]
             c_prev, c_curr = confidence[:n_prev], confidence[n_prev:]
-            R_s, t_s = [], []
-            for k, (sp, sc) in enumerate(zip(prev.sweep_slices(), curr.sweep_slices())):
-                moved = transform_points(R[k], t[k], prev.points[sp])
-                res = icp_residual(moved, curr.points[sc], curr.normals[sc], c_prev[sp], c_curr[sc],
-                                   iterations=args.icp_iterations, max_distance=lcfg.icp_max_distance,
-                                   epsilon=lcfg.epsilon)
-                r_star, t_star = rectified_motion(R[k], t[k], res)
-                R_s.append(r_star)
-                t_s.append(t_star)
+            R_s, t_s = zip(*(objective.rectified(PairInputs(prev.points[sp], curr.points[sc], curr.normals[sc],
+                                                            c_prev[sp], c_curr[sc], R[k], t[k]))
+                             for k, (sp, sc) in enumerate(zip(prev.sweep_slices(), curr.sweep_slices()))))
             R_s, t_s = torch.stack(R_s), torch.stack(t_s)
             errors = []
             for f in flows:

@@ -42,6 +42,19 @@ class SelfSupervisedLoss(nn.Module):
         self.u_alpha = UncertaintyWeight()  # translation residual and flow (the paper shares alpha)
         self.u_beta = UncertaintyWeight()   # rotation residual
 
+    def rectified(self, pair: PairInputs, moved: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(R*, t*): the pair's predicted motion corrected by point-to-plane ICP from where it puts
+        P_{t-1} (`moved`, computed when not given), the target of L_tr and L_fs (Eq. 7-9)."""
+        cfg = self.config
+        if moved is None:
+            moved = transform_points(pair.rotation, pair.translation, pair.points_prev)
+        residual = icp_residual(moved, pair.points_curr, pair.normals_curr,
+                                pair.confidence_prev if cfg.confidence else None,
+                                pair.confidence_curr if cfg.confidence else None,
+                                iterations=cfg.icp_iterations, max_distance=cfg.icp_max_distance,
+                                epsilon=cfg.epsilon)
+        return rectified_motion(pair.rotation, pair.translation, residual)
+
     def forward(self, pairs: list[PairInputs], flows: list | None = None) -> dict[str, torch.Tensor]:
         """Loss terms averaged over the pairs, their weighted sum under "total", the rectified motions
         (R*, t*) under "rectified_rotation" / "rectified_translation" and the uncertainty weights
@@ -64,12 +77,7 @@ class SelfSupervisedLoss(nn.Module):
                 partners = moved if cfg.range_alignment_moves_motion else moved.detach()
                 terms.setdefault("ra", []).append(range_alignment_loss(pair.points_curr, partners, match, w, cfg.gamma))
             if cfg.transformation_residual or cfg.flow_supervision:
-                residual = icp_residual(moved, pair.points_curr, pair.normals_curr,
-                                        pair.confidence_prev if cfg.confidence else None,
-                                        pair.confidence_curr if cfg.confidence else None,
-                                        iterations=cfg.icp_iterations, max_distance=cfg.icp_max_distance,
-                                        epsilon=cfg.epsilon)
-                R_star, t_star = rectified_motion(pair.rotation, pair.translation, residual)
+                R_star, t_star = self.rectified(pair, moved)
                 R_stars.append(R_star)
                 t_stars.append(t_star)
                 if cfg.transformation_residual:
