@@ -33,8 +33,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import mirror_y  # noqa: E402
-from selfvoxelo.losses.flow_supervision import ego_motion_flow  # noqa: E402
 from selfvoxelo.losses import PairInputs, SelfSupervisedLoss  # noqa: E402
+from selfvoxelo.losses.flow_supervision import ego_motion_flow  # noqa: E402
 from selfvoxelo.model.checkpoint import load_model  # noqa: E402
 from selfvoxelo.model.flow import head_body, occupied_cells  # noqa: E402
 from selfvoxelo.model.flow_fit import motion_from_flows  # noqa: E402

@@ -44,7 +44,7 @@ class SelfSupervisedLoss(nn.Module):
 
     def rectified(self, pair: PairInputs, moved: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """(R*, t*): the pair's predicted motion corrected by point-to-plane ICP from where it puts
-        P_{t-1} (`moved`, computed when not given), the target of L_tr and L_fs (Eq. 7-9)."""
+        P_{t-1} (`moved`, computed when not given): the target of L_tr and L_fs (paper Eq. 3, 8)."""
         cfg = self.config
         if moved is None:
             moved = transform_points(pair.rotation, pair.translation, pair.points_prev)
