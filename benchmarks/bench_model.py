@@ -24,9 +24,10 @@ import torch
 from harness import PeakMemory, kitti_sweeps, machine_line, median_ms, parse_args, print_table
 from selfvoxelo.config import load_config
 from selfvoxelo.datasets import open_dataset
-from selfvoxelo.losses import PairInputs, SelfSupervisedLoss
+from selfvoxelo.losses import SelfSupervisedLoss
 from selfvoxelo.model import build_model
 from selfvoxelo.preprocess import voxelize_sweeps
+from selfvoxelo.training.objective_module import pair_inputs
 
 # The paper's Table 5 (Xeon E5-2697A v4 + Tesla V100), ms.
 PAPER_MS = {"voxelisation": 0.7, "voxel feature extraction": 65.8, "odometry regression": 21.9, "total per frame": 88.4}
@@ -38,9 +39,7 @@ def stand_in_loss(out) -> torch.Tensor:
 
 
 def paper_loss(objective: SelfSupervisedLoss, prev, curr, out) -> torch.Tensor:
-    pairs = [PairInputs(prev.points[p], curr.points[c], curr.normals[c], out.confidence_prev[p], out.confidence_curr[c],
-                        out.rotation[i], out.translation[i])
-             for i, (p, c) in enumerate(zip(prev.sweep_slices(), curr.sweep_slices()))]
+    pairs = pair_inputs(prev, curr, out.confidence_prev, out.confidence_curr, out.rotation, out.translation)
     return objective(pairs, out.flows)["total"]
 
 

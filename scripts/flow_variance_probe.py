@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import mirror_y  # noqa: E402
-from selfvoxelo.losses import PairInputs, SelfSupervisedLoss  # noqa: E402
+from selfvoxelo.losses import SelfSupervisedLoss  # noqa: E402
 from selfvoxelo.losses.flow_supervision import ego_motion_flow  # noqa: E402
 from selfvoxelo.model.checkpoint import load_model  # noqa: E402
 from selfvoxelo.model.flow import head_body, occupied_cells  # noqa: E402
@@ -41,6 +41,7 @@ from selfvoxelo.model.flow_fit import motion_from_flows  # noqa: E402
 from selfvoxelo.model.network import ENCODER_STRIDE, stack_pair  # noqa: E402
 from selfvoxelo.odometry.network import SHIPPED_MODEL  # noqa: E402
 from selfvoxelo.preprocess import voxelize_sweeps  # noqa: E402
+from selfvoxelo.training.objective_module import pair_inputs  # noqa: E402
 
 
 class VarianceHead(nn.Module):
@@ -114,9 +115,7 @@ def train(args):
             R, t = fit(net, flows, B)
             n_prev = prev.features.shape[0]
             c_prev, c_curr = confidence[:n_prev], confidence[n_prev:]
-            R_s, t_s = zip(*(objective.rectified(PairInputs(prev.points[sp], curr.points[sc], curr.normals[sc],
-                                                            c_prev[sp], c_curr[sc], R[k], t[k]))
-                             for k, (sp, sc) in enumerate(zip(prev.sweep_slices(), curr.sweep_slices()))))
+            R_s, t_s = zip(*(objective.rectified(pair) for pair in pair_inputs(prev, curr, c_prev, c_curr, R, t)))
             R_s, t_s = torch.stack(R_s), torch.stack(t_s)
             errors = []
             for f in flows:

@@ -26,14 +26,14 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
-from selfvoxelo.config import load_config  # noqa: E402
+from selfvoxelo.config import LossConfig, load_config  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import inverse_pose  # noqa: E402
-from selfvoxelo.losses import PairInputs, SelfSupervisedLoss  # noqa: E402
+from selfvoxelo.losses import SelfSupervisedLoss  # noqa: E402
 from selfvoxelo.losses.transformation_residual import icp_residual  # noqa: E402
 from selfvoxelo.model.checkpoint import load_model  # noqa: E402
-from selfvoxelo.model.flow_fit import motion_from_flows  # noqa: E402
 from selfvoxelo.preprocess import preprocess_sweep, voxelize_sweeps  # noqa: E402
+from selfvoxelo.training.objective_module import pair_inputs, scored_motion  # noqa: E402
 from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
 
 GROUND_NZ = 0.8  # |n_z| above this counts as ground
@@ -56,18 +56,18 @@ def target_errors(sequence, config, skip: int, start_share: float, no_ground: bo
     return np.array(rows)
 
 
-def net_target_errors(sequence, net, skip: int, pairs: int) -> np.ndarray:
-    """[pairs, 3, 3]: the true translation, the network's (its flow fit in training mode, as the
-    losses see it) and the objective's ICP-rectified target from there."""
-    objective = SelfSupervisedLoss(net.config.loss)
+def net_target_errors(sequence, net, loss: LossConfig, skip: int, pairs: int) -> np.ndarray:
+    """[pairs, 3, 3]: the true translation, the network's (the motion the losses score, in training
+    mode) and the objective's ICP-rectified target from there."""
+    objective = SelfSupervisedLoss(loss)
     rows = []
     for k in np.linspace(0, len(sequence) - 1 - skip, pairs).astype(int):
         prev, curr = (voxelize_sweeps([sequence[i]], net.config.preprocess) for i in (k, k + skip))
         truth = inverse_pose(sequence.poses[k + skip]) @ sequence.poses[k]
         with torch.no_grad():
             out = net(prev, curr)
-            R, t = motion_from_flows(out.flows, 1) if net.config.loss.motion == "flow_fit" else (out.rotation, out.translation)
-            pair = PairInputs(prev.points, curr.points, curr.normals, out.confidence_prev, out.confidence_curr, R[0], t[0])
+            R, t = scored_motion(out, loss.motion, 1)
+            [pair] = pair_inputs(prev, curr, out.confidence_prev, out.confidence_curr, R, t)
             _, target = objective.rectified(pair)
         rows.append((truth[:3, 3], t[0].double().numpy(), target.double().numpy()))
     return np.array(rows)
@@ -90,13 +90,13 @@ def main() -> None:
     try:
         if args.checkpoint:
             net = load_model(args.checkpoint).train()  # batch statistics, as the losses see the net
-            net.config = net.config.model_copy(update={"loss": net.config.loss.model_copy(update=overrides)})
+            loss = net.config.loss.model_copy(update=overrides)
             sequence = sequence_with_poses(args.data, args.sequence)
             print(f"sequence {args.sequence}, {args.pairs} pairs, from {args.checkpoint}'s reading, "
-                  f"{net.config.loss.icp_iterations} steps, matches within {net.config.loss.icp_max_distance} m")
+                  f"{loss.icp_iterations} steps, matches within {loss.icp_max_distance} m")
             print("| pair | true |t| m | net |t| m | target |t| m | target error m (median, max) |\n|---|---|---|---|---|")
             for skip in args.skip:
-                rows = net_target_errors(sequence, net, skip, args.pairs)
+                rows = net_target_errors(sequence, net, loss, skip, args.pairs)
                 truth, start, target = np.linalg.norm(rows, axis=2).T
                 error = np.linalg.norm(rows[:, 2] - rows[:, 0], axis=1)
                 print(f"| skip {skip} | {np.median(truth):.2f} | {np.median(start):.2f} | {np.median(target):.2f} | "

@@ -18,15 +18,22 @@ from ..model.network import NetOutput, SelfVoxeLONet
 from ..preprocess import VoxelBatch
 
 
-def pair_inputs(prev: VoxelBatch, curr: VoxelBatch, out: NetOutput, rotation: torch.Tensor,
-                translation: torch.Tensor) -> list[PairInputs]:
-    """Split a batch of B pairs, and their motions [B, 3, 3], [B, 3], into the per-pair tensors the
-    losses take."""
+def pair_inputs(prev: VoxelBatch, curr: VoxelBatch, confidence_prev: torch.Tensor, confidence_curr: torch.Tensor,
+                rotation: torch.Tensor, translation: torch.Tensor) -> list[PairInputs]:
+    """Split a batch of B pairs, their voxels' confidences and their motions [B, 3, 3], [B, 3], into
+    the per-pair tensors the losses take."""
     pairs = []
     for b, (sp, sc) in enumerate(zip(prev.sweep_slices(), curr.sweep_slices())):
-        pairs.append(PairInputs(prev.points[sp], curr.points[sc], curr.normals[sc], out.confidence_prev[sp],
-                                out.confidence_curr[sc], rotation[b], translation[b]))
+        pairs.append(PairInputs(prev.points[sp], curr.points[sc], curr.normals[sc], confidence_prev[sp],
+                                confidence_curr[sc], rotation[b], translation[b]))
     return pairs
+
+
+def scored_motion(out: NetOutput, motion: str, batch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The motion the losses score (`loss.motion`): the regression head's, or the flow fit's."""
+    if motion == "flow_fit":
+        return motion_from_flows(out.flows, batch_size)
+    return out.rotation, out.translation
 
 
 class SelfSupervisedModel(nn.Module):
@@ -37,9 +44,6 @@ class SelfSupervisedModel(nn.Module):
 
     def forward(self, prev: VoxelBatch, curr: VoxelBatch) -> dict[str, torch.Tensor]:
         out = self.net(prev, curr)
-        if self.loss.config.motion == "flow_fit":
-            rotation, translation = motion_from_flows(out.flows, prev.batch_size)
-        else:
-            rotation, translation = out.rotation, out.translation
+        rotation, translation = scored_motion(out, self.loss.config.motion, prev.batch_size)
         flows = [(f.centres, f.batch_index, f.flow) for f in out.flows]
-        return self.loss(pair_inputs(prev, curr, out, rotation, translation), flows)
+        return self.loss(pair_inputs(prev, curr, out.confidence_prev, out.confidence_curr, rotation, translation), flows)
