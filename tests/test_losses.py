@@ -248,6 +248,28 @@ def test_brute_force_neighbours_of_the_cuda_path_match_the_tree(kitti_pair, monk
     assert float((tree_index == brute_index)[tree_found].double().mean()) > 0.999
 
 
+def test_the_cpu_tree_finds_what_scipy_finds_and_nothing_in_an_empty_cloud(kitti_pair):
+    """small_gicp's k-d tree, the CPU search, against scipy's cKDTree on real sweeps (a tie may pick
+    another row at the same distance); an empty reference or query finds nothing instead of crashing."""
+    from scipy.spatial import cKDTree
+
+    from selfvoxelo.losses import correspondence
+
+    p0, p1, *_ = kitti_pair
+    index, found = correspondence.NeighborIndex(p1).query(p0, within=0.5)
+    distance, reference = cKDTree(p1.double().numpy()).query(p0.double().numpy(), k=1, distance_upper_bound=0.5)
+    assert torch.equal(found, torch.from_numpy(np.isfinite(distance)))
+    assert 0.2 < float(found.double().mean()) < 1.0  # some matches, some beyond the bound
+    assert torch.equal(index[~found], torch.zeros_like(index[~found]))
+    mine = (p0.double() - p1.double()[index]).norm(dim=1)[found]
+    assert torch.allclose(mine, torch.from_numpy(distance[np.isfinite(distance)]), atol=1e-9)
+    assert float((index.numpy() == reference)[found.numpy()].mean()) > 0.999
+    empty = torch.zeros(0, 3)
+    for reference_points, query_points in ((empty, p0[:5]), (p1, empty)):
+        index, found = correspondence.NeighborIndex(reference_points).query(query_points, within=1.0)
+        assert index.shape == found.shape == (len(query_points),) and not found.any()
+
+
 def test_the_rotation_lever_weighs_a_yaw_error_by_the_displacement_it_makes():
     """With lever L, a yaw error theta costs what it moves two orthogonal points at L metres in the
     horizontal plane: each by the chord 2 L sin(theta / 2)."""

@@ -1,16 +1,21 @@
 """Nearest-neighbour correspondences M(.) between two point sets.
 
-Indices carry no gradient, so they are found on detached points: a k-d tree on the CPU
-(scipy cKDTree, all cores; 30k x 30k in ~24 ms here against ~1.9 s brute force in torch) and a
+Indices carry no gradient, so they are found on detached points: a k-d tree on the CPU and a
 chunked brute-force search on CUDA, where it is fast. Distances are then computed in torch from
 the indices, so they stay differentiable.
+
+The CPU tree is small_gicp's (nanoflann; already the mapping back end's dependency) rather than
+scipy's cKDTree, which DESIGN.md first chose: on two real KITTI sweeps of 40k voxels each, 2
+threads, it builds in 6.6 against 12.3 ms and answers the 40k queries in 9.0 against 20.8 ms (cKDTree
+with the 1 m bound that prunes its search), the same neighbours. L_tr's ICP queries the tree once
+per Gauss-Newton step: with cKDTree a `paper` training step spent about a tenth of its time here.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import small_gicp
 import torch
-from scipy.spatial import cKDTree
 
 _CUDA_CHUNK = 8192
 _CANDIDATES = 8  # nearest rows by cdist's rounded distances, re-ranked exactly
@@ -22,17 +27,22 @@ class NeighborIndex:
     def __init__(self, reference: torch.Tensor, brute_force: bool | None = None):
         """`brute_force` defaults to the reference being on CUDA (a test runs it on the CPU too)."""
         self.device = reference.device
+        self.size = len(reference)
+        self.reference, self.tree = None, None
+        if self.size == 0:  # small_gicp crashes on an empty cloud; `query` finds nothing in one
+            return
         if reference.is_cuda if brute_force is None else brute_force:
             self.reference = reference.detach().float()
-            self.tree = None
         else:
-            self.tree = cKDTree(np.asarray(reference.detach().cpu(), dtype=np.float64))
+            self.tree = small_gicp.KdTree(np.asarray(reference.detach().cpu(), dtype=np.float64), num_threads=torch.get_num_threads())
 
     @torch.no_grad()
     def query(self, points: torch.Tensor, within: float = np.inf) -> tuple[torch.Tensor, torch.Tensor]:
         """(index [N] int64, found [N] bool): for each row of `points` [N, 3] its nearest reference
-        row; `found` is False where none lies within `within` metres (the index is then 0).
-        A finite `within` also lets the k-d tree prune most of its search."""
+        row; `found` is False where none lies within `within` metres (the index is then 0)."""
+        if self.size == 0 or len(points) == 0:
+            nothing = torch.zeros(len(points), dtype=torch.long, device=self.device)
+            return nothing, nothing.bool()
         if self.tree is None:
             index = torch.empty(len(points), dtype=torch.long, device=self.device)
             distance = torch.empty(len(points), dtype=torch.float32, device=self.device)
@@ -49,11 +59,12 @@ class NeighborIndex:
                 distance[rows], index[rows] = best.sqrt(), candidates.gather(1, pick[:, None]).squeeze(1)
             found = distance < within
             return torch.where(found, index, 0), found
-        distance, index = self.tree.query(np.asarray(points.detach().cpu(), dtype=np.float64), k=1, workers=-1,
-                                          distance_upper_bound=within)
-        found = np.isfinite(distance)
-        index = np.where(found, index, 0)
-        return torch.from_numpy(index.astype(np.int64)).to(self.device), torch.from_numpy(found).to(self.device)
+        index, squared = self.tree.batch_knn_search(np.asarray(points.detach().cpu(), dtype=np.float64), 1,
+                                                    num_threads=torch.get_num_threads())
+        found = squared[:, 0] < within * within  # NaN (a non-finite query) compares False: not found
+        index = np.where(found, index[:, 0].astype(np.int64), 0)
+        return torch.from_numpy(index).to(self.device), torch.from_numpy(found).to(self.device)
+
 
 
 def nearest_neighbors(query: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
