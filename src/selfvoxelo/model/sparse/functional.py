@@ -20,6 +20,12 @@ i through offset k exactly when i reads o through K-1-k). The weight's gradient 
 pairs in both ways: gathering the empty slots there costs more than the scatter saved
 (0.56-0.9x the time of the gathered version on a KITTI sweep at 8-32 channels).
 
+Tried and not kept (thirtieth session): gathering by groups of rows that have neighbours in the
+same z slabs of the kernel (flat ground has them in its own slab only: 17.8 and 20.3 of 27 slots
+gathered on the paper grid's first levels), with both gradients from one gather of grad_out and
+the gather-GEMM up to 64 channels. Each layer ran 0.8-0.95x the time, but building the groups
+each step took that back: a `paper` training step 0.92-1.0x, `small`'s encoder 1.1x.
+
 Both ways' backwards recompute the gathers rather than keep them from the forward (they would cost
 pairs x channels floats per layer).
 """
