@@ -1,0 +1,93 @@
+"""The self-supervised losses on a real KITTI pair (07 sweeps 0 -> 1 at the `paper` config's 40k
+voxel means each): the nearest-neighbour search they are built on, L_tr's point-to-plane ICP and
+the paper objective's forward (L_sr + L_ra + L_tr + L_fs, default LossConfig) on the outputs of a
+random-initialised `paper` network. The peer is the same code with scipy's cKDTree (all cores, the
+search bounded where the losses bound it) in place of small_gicp's k-d tree.
+
+    python benchmarks/bench_losses.py [--threads 2] [--repeats 9]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from bench_model import paper_loss
+from harness import PeakMemory, kitti_sweeps, machine_line, median_ms, parse_args, print_table
+from selfvoxelo.config import LossConfig, load_config
+from selfvoxelo.datasets import open_dataset
+from selfvoxelo.losses import SelfSupervisedLoss, correspondence, icp_residual
+from selfvoxelo.losses import transformation_residual
+from selfvoxelo.model import build_model
+from selfvoxelo.preprocess import voxelize_sweeps
+
+LOSS = LossConfig()  # L_tr's default steps and match distance
+
+
+class ScipyIndex:
+    """Peer: correspondence.NeighborIndex's interface on scipy's cKDTree."""
+
+    def __init__(self, reference: torch.Tensor, brute_force: bool | None = None):
+        self.tree = cKDTree(np.asarray(reference.detach().cpu(), dtype=np.float64))
+
+    def query(self, points: torch.Tensor, within: float = np.inf) -> tuple[torch.Tensor, torch.Tensor]:
+        distance, index = self.tree.query(np.asarray(points.detach().cpu(), dtype=np.float64), k=1, workers=-1,
+                                          distance_upper_bound=within)
+        found = np.isfinite(distance)
+        return torch.from_numpy(np.where(found, index, 0).astype(np.int64)), torch.from_numpy(found)
+
+
+def with_index(index_class, fn):
+    """fn run with the losses' neighbour index swapped for index_class."""
+    def run():
+        saved = correspondence.NeighborIndex, transformation_residual.NeighborIndex
+        correspondence.NeighborIndex = transformation_residual.NeighborIndex = index_class
+        try:
+            return fn()
+        finally:
+            correspondence.NeighborIndex, transformation_residual.NeighborIndex = saved
+    return run
+
+
+def main() -> None:
+    args = parse_args(__doc__, repeats=9, device=False)
+    root = kitti_sweeps()
+    if root is None:
+        return
+    config = load_config("paper")
+    seq = open_dataset(root, "07")
+    prev, curr = (voxelize_sweeps([seq[i]], config.preprocess, torch.device("cpu")) for i in (0, 1))
+    torch.manual_seed(0)
+    net = build_model(config, torch.device("cpu")).train()
+    with torch.no_grad():
+        out = net(prev, curr)
+    objective = SelfSupervisedLoss()
+    target, moved, normals = curr.points, prev.points, curr.normals
+    n = len(target)
+
+    def search(index_class):
+        return lambda: index_class(target).query(moved, within=LOSS.icp_max_distance)
+
+    def icp():
+        return icp_residual(moved, target, normals, iterations=LOSS.icp_iterations, max_distance=LOSS.icp_max_distance)
+
+    steps = {
+        f"nearest neighbours ({n} queries within {LOSS.icp_max_distance:g} m, index built)":
+            (search(correspondence.NeighborIndex), search(ScipyIndex)),
+        f"L_tr's point-to-plane ICP ({LOSS.icp_iterations} Gauss-Newton steps)": (icp, with_index(ScipyIndex, icp)),
+        "paper objective, forward (L_sr + L_ra + L_tr + L_fs)":
+            (lambda: paper_loss(objective, prev, curr, out), with_index(ScipyIndex, lambda: paper_loss(objective, prev, curr, out))),
+    }
+    rows = []
+    for name, (ours, peer) in steps.items():
+        with PeakMemory(False) as memory:
+            ms, _ = median_ms(ours, args.repeats)
+        peer_ms, _ = median_ms(peer, args.repeats)
+        rows.append([name, ms, n / ms / 1e3, memory.peak_mb, "scipy cKDTree", peer_ms, f"{peer_ms / ms:.1f}x"])
+    print_table(f"Losses, KITTI 07 sweeps 0 -> 1 ({len(moved)} + {n} voxel means, paper config); {machine_line()}",
+                ["step", "ms", "Mpoints/s", "peak MB (RSS added)", "peer", "peer ms", "peer / ours"], rows)
+
+
+if __name__ == "__main__":
+    main()
