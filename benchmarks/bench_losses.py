@@ -1,8 +1,10 @@
 """The self-supervised losses on a real KITTI pair (07 sweeps 0 -> 1 at the `paper` config's 40k
 voxel means each): the nearest-neighbour search they are built on, L_tr's point-to-plane ICP and
 the paper objective's forward (L_sr + L_ra + L_tr + L_fs, default LossConfig) on the outputs of a
-random-initialised `paper` network. The peer is the same code with scipy's cKDTree (all cores, the
-search bounded where the losses bound it) in place of small_gicp's k-d tree.
+random-initialised `paper` network; then a whole training step with those losses (forward and
+backward of the pair) for each config, at its training voxel cap. The peer is the same code with
+scipy's cKDTree (all cores, the search bounded where the losses bound it) in place of small_gicp's
+k-d tree; the two are timed in turn within each repeat.
 
     python benchmarks/bench_losses.py [--threads 2] [--repeats 9]
 """
@@ -14,7 +16,7 @@ import torch
 from scipy.spatial import cKDTree
 
 from bench_model import paper_loss
-from harness import PeakMemory, kitti_sweeps, machine_line, median_ms, parse_args, print_table
+from harness import PeakMemory, interleaved_median_ms, kitti_sweeps, machine_line, parse_args, print_table
 from selfvoxelo.config import LossConfig, load_config
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.losses import SelfSupervisedLoss, correspondence, icp_residual
@@ -50,6 +52,20 @@ def with_index(index_class, fn):
     return run
 
 
+def training_step(name: str, seq) -> tuple:
+    """(ours, peer) callables: one training step of config `name` on the pair, as bench_model times it."""
+    config = load_config(name)
+    prev, curr = (voxelize_sweeps([seq[i]], config.preprocess, torch.device("cpu")) for i in (0, 1))
+    torch.manual_seed(0)
+    net = build_model(config, torch.device("cpu")).train()
+    objective = SelfSupervisedLoss()
+
+    def step():
+        net.zero_grad(set_to_none=True)
+        paper_loss(objective, prev, curr, net(prev, curr)).backward()
+    return step, with_index(ScipyIndex, step)
+
+
 def main() -> None:
     args = parse_args(__doc__, repeats=9, device=False)
     root = kitti_sweeps()
@@ -79,13 +95,16 @@ def main() -> None:
         "paper objective, forward (L_sr + L_ra + L_tr + L_fs)":
             (lambda: paper_loss(objective, prev, curr, out), with_index(ScipyIndex, lambda: paper_loss(objective, prev, curr, out))),
     }
+    for name in ("paper", "small"):
+        steps[f"training step, {name} config (fwd + bwd of a pair, paper losses)"] = training_step(name, seq)
     rows = []
     for name, (ours, peer) in steps.items():
         with PeakMemory(False) as memory:
-            ms, _ = median_ms(ours, args.repeats)
-        peer_ms, _ = median_ms(peer, args.repeats)
+            ours()
+        ms, peer_ms = interleaved_median_ms([ours, peer], args.repeats)
         rows.append([name, ms, n / ms / 1e3, memory.peak_mb, "scipy cKDTree", peer_ms, f"{peer_ms / ms:.1f}x"])
-    print_table(f"Losses, KITTI 07 sweeps 0 -> 1 ({len(moved)} + {n} voxel means, paper config); {machine_line()}",
+    print_table(f"Losses, KITTI 07 sweeps 0 -> 1 ({len(moved)} + {n} voxel means, paper config; the small config's "
+                f"step at its own cap); {machine_line()}",
                 ["step", "ms", "Mpoints/s", "peak MB (RSS added)", "peer", "peer ms", "peer / ours"], rows)
 
 

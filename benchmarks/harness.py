@@ -102,6 +102,21 @@ def median_ms(fn: Callable[[], object], repeats: int = 5, warmup: int = 1, sync:
     return statistics.median(times), times
 
 
+def interleaved_median_ms(fns: list[Callable[[], object]], repeats: int = 5, warmup: int = 1) -> list[float]:
+    """Median wall time in ms of each of `fns`, run in turn within every repeat: this machine's
+    speed drifts by the minute, and one run after another would lay the drift on the comparison."""
+    for _ in range(warmup):
+        for fn in fns:
+            fn()
+    times = [[] for _ in fns]
+    for _ in range(repeats):
+        for fn, own in zip(fns, times):
+            start = time.perf_counter()
+            fn()
+            own.append((time.perf_counter() - start) * 1e3)
+    return [statistics.median(own) for own in times]
+
+
 def print_table(title: str, columns: list[str], rows: list[list]) -> str:
     """Print (and return) a fixed-width table; floats get 1-3 significant decimals."""
     def fmt(v):
