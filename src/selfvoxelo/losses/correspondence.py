@@ -5,10 +5,11 @@ chunked brute-force search on CUDA, where it is fast. Distances are then compute
 the indices, so they stay differentiable.
 
 The CPU tree is small_gicp's (nanoflann; already the mapping back end's dependency) rather than
-scipy's cKDTree, which DESIGN.md first chose: on two real KITTI sweeps of 40k voxels each, 2
-threads, it builds in 6.6 against 12.3 ms and answers the 40k queries in 9.0 against 20.8 ms (cKDTree
-with the 1 m bound that prunes its search), the same neighbours. L_tr's ICP queries the tree once
-per Gauss-Newton step: with cKDTree a `paper` training step spent about a tenth of its time here.
+scipy's cKDTree, which DESIGN.md first chose. It finds the same neighbours (a test), and on two real
+KITTI sweeps of 40k voxels each, at 2 threads, builds and answers the 40k queries in 13.3 against
+30.5 ms (cKDTree with the search bounded at 1.5 m; `benchmarks/bench_losses.py`). L_tr's ICP queries
+the tree once per Gauss-Newton step: with cKDTree a `paper` training step spent about a tenth of
+its time here.
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ class NeighborIndex:
         if reference.is_cuda if brute_force is None else brute_force:
             self.reference = reference.detach().float()
         else:
-            self.tree = small_gicp.KdTree(np.asarray(reference.detach().cpu(), dtype=np.float64), num_threads=torch.get_num_threads())
+            self.tree = small_gicp.KdTree(np.asarray(reference.detach().cpu(), dtype=np.float64),
+                                          num_threads=torch.get_num_threads())
 
     @torch.no_grad()
     def query(self, points: torch.Tensor, within: float = np.inf) -> tuple[torch.Tensor, torch.Tensor]:
@@ -64,7 +66,6 @@ class NeighborIndex:
         found = squared[:, 0] < within * within  # NaN (a non-finite query) compares False: not found
         index = np.where(found, index[:, 0].astype(np.int64), 0)
         return torch.from_numpy(index).to(self.device), torch.from_numpy(found).to(self.device)
-
 
 
 def nearest_neighbors(query: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
