@@ -52,18 +52,24 @@ def with_index(index_class, fn):
     return run
 
 
-def training_step(name: str, seq) -> tuple:
-    """(ours, peer) callables: one training step of config `name` on the pair, as bench_model times it."""
+def pair_and_net(name: str, seq):
+    """The pair voxelised at config `name`'s training cap and a random-initialised net of it."""
     config = load_config(name)
     prev, curr = (voxelize_sweeps([seq[i]], config.preprocess, torch.device("cpu")) for i in (0, 1))
     torch.manual_seed(0)
-    net = build_model(config, torch.device("cpu")).train()
+    return prev, curr, build_model(config, torch.device("cpu")).train()
+
+
+def training_step(name: str, seq) -> tuple:
+    """(ours, peer, voxels of a sweep): one training step of config `name` on the pair, as
+    bench_model times it, with each neighbour index."""
+    prev, curr, net = pair_and_net(name, seq)
     objective = SelfSupervisedLoss()
 
     def step():
         net.zero_grad(set_to_none=True)
         paper_loss(objective, prev, curr, net(prev, curr)).backward()
-    return step, with_index(ScipyIndex, step)
+    return step, with_index(ScipyIndex, step), len(curr.points)
 
 
 def main() -> None:
@@ -71,15 +77,12 @@ def main() -> None:
     root = kitti_sweeps()
     if root is None:
         return
-    config = load_config("paper")
     seq = open_dataset(root, "07")
-    prev, curr = (voxelize_sweeps([seq[i]], config.preprocess, torch.device("cpu")) for i in (0, 1))
-    torch.manual_seed(0)
-    net = build_model(config, torch.device("cpu")).train()
+    prev, curr, net = pair_and_net("paper", seq)
     with torch.no_grad():
         out = net(prev, curr)
     objective = SelfSupervisedLoss()
-    target, moved, normals = curr.points, prev.points, curr.normals
+    target, moved, normals = curr.points, prev.points, curr.normals  # L_tr moves P_{t-1} onto P_t
     n = len(target)
 
     def search(index_class):
@@ -90,22 +93,22 @@ def main() -> None:
 
     steps = {
         f"nearest neighbours ({n} queries within {LOSS.icp_max_distance:g} m, index built)":
-            (search(correspondence.NeighborIndex), search(ScipyIndex)),
-        f"L_tr's point-to-plane ICP ({LOSS.icp_iterations} Gauss-Newton steps)": (icp, with_index(ScipyIndex, icp)),
+            (search(correspondence.NeighborIndex), search(ScipyIndex), n),
+        f"L_tr's point-to-plane ICP ({LOSS.icp_iterations} Gauss-Newton steps)": (icp, with_index(ScipyIndex, icp), n),
         "paper objective, forward (L_sr + L_ra + L_tr + L_fs)":
-            (lambda: paper_loss(objective, prev, curr, out), with_index(ScipyIndex, lambda: paper_loss(objective, prev, curr, out))),
+            (lambda: paper_loss(objective, prev, curr, out), with_index(ScipyIndex, lambda: paper_loss(objective, prev, curr, out)), n),
     }
     for name in ("paper", "small"):
         steps[f"training step, {name} config (fwd + bwd of a pair, paper losses)"] = training_step(name, seq)
     rows = []
-    for name, (ours, peer) in steps.items():
+    for name, (ours, peer, points) in steps.items():
         with PeakMemory(False) as memory:
             ours()
         ms, peer_ms = interleaved_median_ms([ours, peer], args.repeats)
-        rows.append([name, ms, n / ms / 1e3, memory.peak_mb, "scipy cKDTree", peer_ms, f"{peer_ms / ms:.1f}x"])
+        rows.append([name, ms, points / ms / 1e3, memory.peak_mb, "scipy cKDTree", peer_ms, f"{peer_ms / ms:.1f}x"])
     print_table(f"Losses, KITTI 07 sweeps 0 -> 1 ({len(moved)} + {n} voxel means, paper config; the small config's "
                 f"step at its own cap); {machine_line()}",
-                ["step", "ms", "Mpoints/s", "peak MB (RSS added)", "peer", "peer ms", "peer / ours"], rows)
+                ["step", "ms", "Mvoxels/s (a sweep's)", "peak MB (RSS added)", "peer", "peer ms", "peer / ours"], rows)
 
 
 if __name__ == "__main__":
