@@ -91,12 +91,14 @@ def main() -> None:
     def icp():
         return icp_residual(moved, target, normals, iterations=LOSS.icp_iterations, max_distance=LOSS.icp_max_distance)
 
+    def losses():
+        return paper_loss(objective, prev, curr, out)
+
     steps = {
         f"nearest neighbours ({n} queries within {LOSS.icp_max_distance:g} m, index built)":
             (search(correspondence.NeighborIndex), search(ScipyIndex), n),
         f"L_tr's point-to-plane ICP ({LOSS.icp_iterations} Gauss-Newton steps)": (icp, with_index(ScipyIndex, icp), n),
-        "paper objective, forward (L_sr + L_ra + L_tr + L_fs)":
-            (lambda: paper_loss(objective, prev, curr, out), with_index(ScipyIndex, lambda: paper_loss(objective, prev, curr, out)), n),
+        "paper objective, forward (L_sr + L_ra + L_tr + L_fs)": (losses, with_index(ScipyIndex, losses), n),
     }
     for name in ("paper", "small"):
         steps[f"training step, {name} config (fwd + bwd of a pair, paper losses)"] = training_step(name, seq)
