@@ -115,9 +115,11 @@ class Trainer:
             raise ConfigError(f"{self.last_path}: no checkpoint to resume from")
         if init_from and resume:
             raise ConfigError(f"--init-from {init_from}: a resumed run already has its weights; leave one out")
-        self.resume_state = load_checkpoint(self.last_path, self.device) if resume else None
+        # Read to the host: every entry is copied into the device's tensors, and an optimiser state
+        # mapped to CUDA would keep AdamW's step counts there, a host sync per parameter every step.
+        self.resume_state = load_checkpoint(self.last_path) if resume else None
         self.init_from = Path(init_from) if init_from else None
-        self.init_state = load_checkpoint(self.init_from, self.device) if init_from else None
+        self.init_state = load_checkpoint(self.init_from) if init_from else None
         self.max_steps = max_steps or self.train_cfg.max_steps
         if self.resume_state is not None:
             scheduled = self.resume_state["training"]["total_steps"]
@@ -256,7 +258,7 @@ class Trainer:
                               f"{len(state['optimizer']['param_groups'])} parameter group(s); start a new run")
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
-        torch.set_rng_state(state["rng"]["torch"].cpu())  # the checkpoint was mapped to the device
+        torch.set_rng_state(state["rng"]["torch"])
         return state["training"]
 
     # ---- the loop ------------------------------------------------------------------------------
