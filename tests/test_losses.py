@@ -234,8 +234,8 @@ def test_brute_force_neighbours_of_the_cuda_path_match_the_tree(kitti_pair, monk
     |a|^2 + |b|^2 - 2ab, which at 70 m would reorder neighbours a few centimetres apart."""
     from selfvoxelo.losses import correspondence
 
-    monkeypatch.setattr(correspondence, "_CUDA_CHUNK", 1024)  # blocks of [1024, references] distances
     p0, p1, *_ = kitti_pair
+    monkeypatch.setattr(correspondence, "_CUDA_BLOCK", 1024 * len(p1))  # blocks of [1024, references] distances
     p0 = p0[::4]
     assert float(p1.norm(dim=1).max()) > 60
     tree_index, tree_found = correspondence.NeighborIndex(p1).query(p0, within=1.0)

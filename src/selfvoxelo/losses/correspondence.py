@@ -18,7 +18,7 @@ import numpy as np
 import small_gicp
 import torch
 
-_CUDA_CHUNK = 8192
+_CUDA_BLOCK = 1 << 26  # distances per block of queries: 256 MB of float32, whatever the reference's size
 _CANDIDATES = 8  # nearest rows by cdist's rounded distances, re-ranked exactly
 
 
@@ -48,8 +48,9 @@ class NeighborIndex:
         if self.tree is None:
             index = torch.empty(len(points), dtype=torch.long, device=self.device)
             distance = torch.empty(len(points), dtype=torch.float32, device=self.device)
-            for start in range(0, len(points), _CUDA_CHUNK):
-                block = points[start:start + _CUDA_CHUNK].detach().float()
+            queries = max(1, _CUDA_BLOCK // self.size)  # per block
+            for start in range(0, len(points), queries):
+                block = points[start:start + queries].detach().float()
                 # cdist's fast form, |a|^2 + |b|^2 - 2ab, rounds by ~1e-3 m^2 in float32 at 70 m,
                 # enough to reorder neighbours centimetres apart (its exact form is hundreds of
                 # times slower on CUDA): it picks candidates, and exact differences choose among them.

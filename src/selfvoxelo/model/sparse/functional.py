@@ -2,9 +2,10 @@
 x[i] @ W[k], in either of two ways.
 
 Gather-GEMM-scatter (any map): forward and backward loop over the kernel map's segments (one
-offset, at most CHUNK_ROWS pairs each): index_select -> matmul -> index_add_. Every accumulation
-goes through index_add_, which is exact and race-free at any thread count (the fault found in
-spconv's CPU build).
+offset, at most CHUNK_ROWS pairs each on CPU): index_select -> matmul -> index_add_. Every
+accumulation goes through index_add_, which on CPU is exact and race-free at any thread count (the
+fault found in spconv's CPU build); on CUDA it adds by atomics, so sums may differ in their last
+bits from run to run.
 
 Gather-GEMM (submanifold maps of narrow layers; every map in bfloat16): each output row's K
 inputs are gathered side by side from the full neighbour table (empty slots read a zero row) and
@@ -65,8 +66,10 @@ def _weight_gradient(features: torch.Tensor, grad_out: torch.Tensor, weight: tor
 # every layer in these dtypes.
 GATHER_MAX_CHANNELS = 32
 GATHER_EVERY_MAP = (torch.bfloat16,)
-# Gathered elements per block (rows x K x C_in): ~1.7 MB of float32, which stays in cache.
+# Gathered elements per block (rows x K x C_in): ~1.7 MB of float32 on CPU, which stays in cache;
+# 256 MB on a GPU, whole layers of a batch, so that it does not wait on launches.
 GATHER_BLOCK = 32768 * 27 // 2
+GATHER_BLOCK_GPU = 1 << 26
 
 
 def _gathered_matmul(source: torch.Tensor, weight: torch.Tensor, table: torch.Tensor) -> torch.Tensor:
@@ -75,7 +78,7 @@ def _gathered_matmul(source: torch.Tensor, weight: torch.Tensor, table: torch.Te
     channels = source.shape[1]
     padded = torch.cat([source, source.new_zeros(1, channels)])
     out = source.new_empty((table.shape[0], weight.shape[1]))
-    rows = max(1, GATHER_BLOCK // (table.shape[1] * channels))
+    rows = max(1, (GATHER_BLOCK if source.is_cpu else GATHER_BLOCK_GPU) // (table.shape[1] * channels))
     for start in range(0, table.shape[0], rows):
         block = padded.index_select(0, table[start:start + rows].reshape(-1)).view(-1, weight.shape[0])
         torch.mm(block, weight, out=out[start:start + rows])

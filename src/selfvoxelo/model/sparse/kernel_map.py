@@ -23,8 +23,9 @@ import torch
 
 Triple = tuple[int, int, int]
 
-# Rows per matmul: gathered blocks this size stay in cache and are reused by the allocator; one
-# large gather of every pair costs several times more on CPU (page faults on fresh buffers).
+# Rows per matmul on CPU: gathered blocks this size stay in cache and are reused by the allocator;
+# one large gather of every pair costs several times more there (page faults on fresh buffers). A
+# GPU takes each offset's pairs whole: small blocks would leave it waiting on kernel launches.
 CHUNK_ROWS = 8192
 
 
@@ -36,16 +37,17 @@ class KernelMap:
     n_in: int
     n_out: int
     identity_offset: int | None   # offset whose pairs are (i, i) for all rows (submanifold centre)
-    # (offset, start, end) of at most CHUNK_ROWS pairs each, the identity offset left out
+    # (offset, start, end) of at most CHUNK_ROWS pairs each on CPU, the identity offset left out
     segments: list[tuple[int, int, int]] = field(init=False)
 
     def __post_init__(self):
         self.segments = []
+        rows = CHUNK_ROWS if self.in_index.is_cpu else max([1, *self.pair_counts])
         start = 0
         for k, count in enumerate(self.pair_counts):
             if k != self.identity_offset:
-                for s in range(start, start + count, CHUNK_ROWS):
-                    self.segments.append((k, s, min(s + CHUNK_ROWS, start + count)))
+                for s in range(start, start + count, rows):
+                    self.segments.append((k, s, min(s + rows, start + count)))
             start += count
 
     @cached_property
