@@ -12,6 +12,18 @@ SHARED_DATA = Path(os.environ.get("SELFVOXELO_SHARED_DATA", REPO.parent / "share
 torch.set_num_threads(2)
 
 
+def pytest_addoption(parser):
+    parser.addoption("--device", default="cpu",
+                     help="the device tests/test_device.py compares with the CPU (cuda, cuda:N); cpu skips them")
+
+
+@pytest.fixture(scope="session")
+def device(request) -> torch.device:
+    from selfvoxelo.devices import torch_device
+
+    return torch_device(request.config.getoption("--device"))
+
+
 def shared_path(*parts: str) -> Path:
     """A path under ../shared/data, or skip the test where that data is absent."""
     path = SHARED_DATA.joinpath(*parts)

@@ -182,15 +182,6 @@ def test_preprocessing_does_not_depend_on_point_order(kitti_sweeps, rng):
     assert torch.allclose(a.features, b.features, atol=1e-5)
 
 
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
-def test_cuda_gives_the_cpu_result(kitti_sweeps):
-    points = torch.from_numpy(open_dataset(kitti_sweeps, "07")[0].copy())
-    cpu = preprocess_sweep(points, CFG)
-    gpu = preprocess_sweep(points.cuda(), CFG)
-    assert torch.equal(cpu.coords, gpu.coords.cpu())
-    assert torch.allclose(cpu.features, gpu.features.cpu(), atol=1e-4)
-
-
 def test_empty_sweeps_and_bad_shapes():
     from selfvoxelo.errors import SelfVoxeLOError
     from selfvoxelo.preprocess import voxelize_sweeps
