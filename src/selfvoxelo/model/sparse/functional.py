@@ -25,7 +25,11 @@ Tried and not kept (thirtieth session): gathering by groups of rows that have ne
 same z slabs of the kernel (flat ground has them in its own slab only: 17.8 and 20.3 of 27 slots
 gathered on the paper grid's first levels), with both gradients from one gather of grad_out and
 the gather-GEMM up to 64 channels. Each layer ran 0.8-0.95x the time, but building the groups
-each step took that back: a `paper` training step 0.92-1.0x, `small`'s encoder 1.1x.
+each step took that back: a `paper` training step 0.92-1.0x, `small`'s encoder 1.1x. Gathering by
+int32 copies of the maps' indices (thirty-second session): index_select alone ran 1.5-2x faster so
+at 8192 random rows of 16-64 channels, but the gathers' share of a `paper` training step stayed
+16-18 % and the step's time with it (paired runs 0.6-1.9x, median 1.02x); index_add_ by int32
+indices ran 3-5x slower, so scatters need the int64 ones either way.
 
 Both ways' backwards recompute the gathers rather than keep them from the forward (they would cost
 pairs x channels floats per layer).
