@@ -16,7 +16,7 @@ import torch
 
 from selfvoxelo.config import PreprocessConfig, load_config
 from selfvoxelo.datasets import open_dataset
-from selfvoxelo.geometry import inverse_pose
+from selfvoxelo.geometry import relative_poses, rotation_angle
 from selfvoxelo.losses import SelfSupervisedLoss
 from selfvoxelo.model.checkpoint import build_model
 from selfvoxelo.model.sparse import SparseConv3d, SparseInverseConv3d, SparseSequential, SparseTensor, SubMConv3d
@@ -138,8 +138,7 @@ def test_net_odometry(kitti_sweeps, device):
     motions = []
     for on in ("cpu", str(device)):
         result = OdometryPipeline(seq, make_method("net", device=on), progress=False).run()
-        motions.append([inverse_pose(a) @ b for a, b in zip(result.poses[:-1], result.poses[1:])])
-    for cpu, dev in zip(*motions):
-        assert np.abs(dev[:3, 3] - cpu[:3, 3]).max() < 5e-3
-        angle = np.degrees(np.arccos(np.clip((np.trace(cpu[:3, :3].T @ dev[:3, :3]) - 1) / 2, -1, 1)))
-        assert angle < 1e-2
+        motions.append(relative_poses(result.poses))
+    cpu, dev = motions
+    assert np.abs(dev[:, :3, 3] - cpu[:, :3, 3]).max() < 5e-3
+    assert np.degrees(rotation_angle(cpu[:, :3, :3].transpose(0, 2, 1) @ dev[:, :3, :3])).max() < 1e-2
