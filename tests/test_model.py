@@ -259,15 +259,17 @@ def test_refinement_passes_shrink_a_shortfall_geometrically():
 def test_bfloat16_encoder_reads_nearly_the_float32_motion_and_training_stays_float32(sweeps, tmp_path):
     """bfloat16 keeps 8 mantissa bits (relative rounding 2^-9 a value) with float32 sums: the
     shipped model set to a bfloat16 encoder gives a BEV within 2 % of its float32 one and, read
-    once by the plain flow fit (the robust one's reweighting carries on the rounding, to 1.8 mm), a
-    motion within a millimetre on real sweeps; in training mode the key is not read."""
+    once by the plain flow fit (one pass, as it is, neither mirrored nor backwards: the robust
+    fit's reweighting and further passes carry the rounding on, to 7 mm through the shipped
+    reading), a motion within a millimetre on real sweeps; in training mode the key is not read."""
     import shutil
     from conftest import REPO
     from selfvoxelo.model.checkpoint import set_inference
     paths = {dtype: tmp_path / f"{dtype}.pt" for dtype in ("float32", "bfloat16")}
     for dtype, path in paths.items():
         shutil.copy(REPO / "models" / "selfvoxelo-small-sim.pt", path)
-        set_inference(path, encoder_dtype=dtype, flow_fit_robust_m=0.0, mirror_average=False)
+        set_inference(path, encoder_dtype=dtype, flow_fit_robust_m=0.0, mirror_average=False,
+                      reverse_average=False, refine_passes=1)
     net32, net16 = load_model(paths["float32"]).eval(), load_model(paths["bfloat16"]).eval()
     assert net16.encoder.inference_dtype == torch.bfloat16
     _, curr = pair(sweeps, net32.config)

@@ -298,7 +298,7 @@ def test_mapping_is_seeded_by_one_plain_reading_of_the_same_weights(kitti_sweeps
 
     model = shipped_model_with()
     shipped = model.config.model
-    assert shipped.refine_passes == 2 and shipped.mirror_average and shipped.reverse_average
+    assert shipped.refine_passes == 3 and shipped.mirror_average and shipped.reverse_average
     mapping = NetworkWithMapping(model=model)
     seed = mapping.seed.model
     read = seed.config.model
@@ -358,9 +358,12 @@ def test_net_makes_the_configured_refinement_passes(kitti_sweeps):
 def test_mirror_average_reads_a_mirrored_pair_as_the_mirror_of_its_motion(kitti_sweeps):
     """Read mirrored too, the net's motion for the mirror image of a pair's voxels is the mirror of
     its motion for the pair (the two readings swap), which the plain reading is not: its own yaw
-    does not turn with the scene. Through the pipeline, with two passes (the previous sweep's
-    points moved and voxelised again, which mirrors only nearly), the asymmetry is a small share of
-    the plain reading's."""
+    does not turn with the scene. Through the pipeline, with the shipped passes, the mirror holds
+    only nearly: the mirrored sweep's points are voxelised anew (their normals and the nearest-voxel
+    cap need not mirror exactly), and each pass moves the previous sweep's points and voxelises
+    them again. There the
+    asymmetry stays within 2 cm (a fifth of these sweeps' 0.1 m step) and a quarter of the plain
+    reading's."""
     from selfvoxelo.geometry import MIRROR_Y, mirror_y
     from selfvoxelo.odometry.network import NetworkOdometry
     from selfvoxelo.odometry.timing import StageTimer
@@ -384,7 +387,7 @@ def test_mirror_average_reads_a_mirrored_pair_as_the_mirror_of_its_motion(kitti_
         of_mirror, _, _ = net.pair_motion(mirror_y(prev), mirror_y(curr), StageTimer())
         through_pipeline[mirrored] = np.abs(MIRROR_Y @ of_mirror @ MIRROR_Y - motion).max()
     assert exact[True] < 1e-5 < 1e-3 < exact[False], exact
-    assert through_pipeline[True] < 0.05 * through_pipeline[False], through_pipeline
+    assert through_pipeline[True] < min(0.02, 0.25 * through_pipeline[False]), through_pipeline
 
 
 def test_reverse_average_reads_a_reversed_pair_as_the_inverse_rotation(kitti_sweeps):
