@@ -25,8 +25,7 @@ sys.path.insert(0, str(REPO / "src"))
 from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.evaluation.kitti_metric import segment_errors  # noqa: E402
-from selfvoxelo.geometry import accumulate, camera_to_lidar  # noqa: E402
-from selfvoxelo.geometry.pose_files import read_kitti_poses  # noqa: E402
+from selfvoxelo.geometry import accumulate  # noqa: E402
 from selfvoxelo.simulation.trajectory import rotation_zyx  # noqa: E402
 
 
@@ -76,9 +75,7 @@ def main() -> None:
         if sequence.poses is None:
             raise SelfVoxeLOError(f"{args.data}: sequence {args.sequence} has no ground truth")
         truth = frame_motions(sequence.poses)
-        estimate = frame_motions(camera_to_lidar(read_kitti_poses(args.estimate), sequence.lidar_to_camera))
-        if len(estimate) != len(truth):
-            raise SelfVoxeLOError(f"{args.estimate}: {len(estimate) + 1} poses, the sequence has {len(truth) + 1}")
+        estimate = frame_motions(sequence.read_estimate(args.estimate))
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")
 

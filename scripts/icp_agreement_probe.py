@@ -27,8 +27,6 @@ from selfvoxelo.config import load_config  # noqa: E402
 from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.evaluation.icp_agreement import icp_correction  # noqa: E402
-from selfvoxelo.geometry import camera_to_lidar  # noqa: E402
-from selfvoxelo.geometry.pose_files import read_kitti_poses  # noqa: E402
 from selfvoxelo.preprocess import voxelize_sweeps  # noqa: E402
 
 
@@ -49,9 +47,7 @@ def main() -> None:
         sweeps = {t: voxelize_sweeps([sequence[t]], cfg, "cpu") for f in frames for t in (f - 1, f)}
         rows = []
         for path in args.estimates:
-            poses = camera_to_lidar(read_kitti_poses(path), sequence.lidar_to_camera)
-            if len(poses) != len(sequence):
-                raise SelfVoxeLOError(f"{path}: {len(poses)} poses, the sequence has {len(sequence)} sweeps")
+            poses = sequence.read_estimate(path)
             t_rel = json.loads((path.parent / "metrics.json").read_text())["sequences"][sequence.name]["t_rel"]
             corrections = [icp_correction(sweeps[f - 1].points, sweeps[f].points, sweeps[f].normals,
                                           np.linalg.inv(poses[f - 1]) @ poses[f]) for f in frames]

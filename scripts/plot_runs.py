@@ -18,8 +18,6 @@ sys.path.insert(0, str(REPO / "src"))
 from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.evaluation.plots import LIDAR_PLANE, plot_trajectories  # noqa: E402
-from selfvoxelo.geometry import camera_to_lidar  # noqa: E402
-from selfvoxelo.geometry.pose_files import read_kitti_poses  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -36,10 +34,7 @@ def main(argv: list[str] | None = None) -> int:
             name, sep, path = run.partition("=")
             if not sep or not name or not path:
                 raise SelfVoxeLOError(f"{run}: expected NAME=POSES")
-            poses = read_kitti_poses(path)
-            if len(poses) != len(seq):
-                raise SelfVoxeLOError(f"{path}: holds {len(poses)} poses but sequence {seq.name} has {len(seq)} sweeps")
-            estimates[name] = camera_to_lidar(poses, seq.lidar_to_camera)
+            estimates[name] = seq.read_estimate(path)
         plot_trajectories(args.out, seq.poses, estimates, title=f"sequence {seq.name} (LiDAR frame, top view)",
                           plane=LIDAR_PLANE)
     except SelfVoxeLOError as error:

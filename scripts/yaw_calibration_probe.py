@@ -29,8 +29,6 @@ from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
 from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.evaluation.icp_agreement import icp_correction  # noqa: E402
-from selfvoxelo.geometry import camera_to_lidar  # noqa: E402
-from selfvoxelo.geometry.pose_files import read_kitti_poses  # noqa: E402
 from selfvoxelo.odometry.network import NetworkOdometry  # noqa: E402
 from selfvoxelo.odometry.timing import StageTimer  # noqa: E402
 
@@ -60,9 +58,7 @@ def main() -> None:
         calibration = open_dataset(args.data, args.calibrate, ground_truth=False)
         sequence = sequence_with_poses(args.data, args.sequence)
         truth = frame_motions(sequence.poses)
-        estimate = frame_motions(camera_to_lidar(read_kitti_poses(args.estimate), sequence.lidar_to_camera))
-        if len(estimate) != len(truth):
-            raise SelfVoxeLOError(f"{args.estimate}: {len(estimate) + 1} poses, the sequence has {len(truth) + 1}")
+        estimate = frame_motions(sequence.read_estimate(args.estimate))
         net, corrected = icp_yaws(calibration, args.checkpoint, range(1, min(len(calibration), args.frames), args.every))
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")

@@ -361,9 +361,8 @@ def test_mirror_average_reads_a_mirrored_pair_as_the_mirror_of_its_motion(kitti_
     does not turn with the scene. Through the pipeline, with the shipped passes, the mirror holds
     only nearly: the mirrored sweep's points are voxelised anew (their normals and the nearest-voxel
     cap need not mirror exactly), and each pass moves the previous sweep's points and voxelises
-    them again. There the
-    asymmetry stays within 2 cm (a fifth of these sweeps' 0.1 m step) and a quarter of the plain
-    reading's."""
+    them again. There the asymmetry stays within 2 cm (a fifth of these sweeps' 0.1 m step) and a
+    quarter of the plain reading's."""
     from selfvoxelo.geometry import MIRROR_Y, mirror_y
     from selfvoxelo.odometry.network import NetworkOdometry
     from selfvoxelo.odometry.timing import StageTimer

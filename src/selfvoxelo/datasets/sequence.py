@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError, log
+from ..geometry import camera_to_lidar, read_kitti_poses
 
 
 @dataclass
@@ -73,6 +74,11 @@ class LidarSequence:
         if poses is not None and len(poses) != len(self):
             raise DataError(poses_path, f"holds {len(poses)} poses but the sequence has {len(self)} sweeps")
         return poses
+
+    def read_estimate(self, path: str | Path) -> np.ndarray:
+        """An estimated trajectory of this sequence from its KITTI poses file (camera-0 frame, as
+        `odometry` writes it), in the LiDAR frame of `.poses`, one pose a sweep."""
+        return self._check_poses(camera_to_lidar(read_kitti_poses(path), self.lidar_to_camera), Path(path))
 
     def __repr__(self) -> str:
         gt = "with" if self.poses is not None else "without"
