@@ -29,7 +29,12 @@ def main() -> None:
 
         class InMemory:
             def __init__(self):
-                self.name, self.poses, self.timestamps, self.lidar_to_camera = seq.name, seq.poses, seq.timestamps, seq.lidar_to_camera
+                self.name, self.poses, self.timestamps, self.lidar_to_camera = (
+                    seq.name,
+                    seq.poses,
+                    seq.timestamps,
+                    seq.lidar_to_camera,
+                )
 
             def __len__(self):
                 return len(cached)
@@ -42,7 +47,9 @@ def main() -> None:
             medians, stages, peak = [], {}, 0.0
             for _ in range(args.repeats):
                 with PeakMemory() as mem:
-                    result = OdometryPipeline(InMemory(), make_method(method, threads=args.threads), progress=False).run()
+                    result = OdometryPipeline(
+                        InMemory(), make_method(method, threads=args.threads), progress=False
+                    ).run()
                 peak = max(peak, mem.peak_mb)
                 t = result.timer.summary("cpu", args.threads)
                 medians.append(t["median_total_ms"])
@@ -51,13 +58,15 @@ def main() -> None:
             total = float(np.median(medians))
             totals[method] = total
             points = np.mean([len(c) for c in cached])
-            rows.append([method, total, *(float(np.median(stages[k])) for k in STAGES),
-                         points / total * 1e3, peak])
+            rows.append([method, total, *(float(np.median(stages[k])) for k in STAGES), points / total * 1e3, peak])
         for row in rows:
             row.append(row[1] / totals["kiss-icp"])
-        print_table(f"KITTI {name}, {len(cached)} sweeps of ~{np.mean([len(c) for c in cached]):.0f} points, "
-                    f"median of {args.repeats} runs ({machine_line()})",
-                    ["method", "ms/frame", *STAGES, "points/s", "peak MB", "x kiss-icp"], rows)
+        print_table(
+            f"KITTI {name}, {len(cached)} sweeps of ~{np.mean([len(c) for c in cached]):.0f} points, "
+            f"median of {args.repeats} runs ({machine_line()})",
+            ["method", "ms/frame", *STAGES, "points/s", "peak MB", "x kiss-icp"],
+            rows,
+        )
 
 
 if __name__ == "__main__":

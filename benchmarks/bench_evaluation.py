@@ -20,7 +20,9 @@ def devkit_loop(gt: np.ndarray, est: np.ndarray) -> float:
     errors = []
     for first in range(0, len(gt), 10):
         for length in SEGMENT_LENGTHS:
-            last = next((i for i in range(first, len(gt)) if dist[i] > np.float32(dist[first] + np.float32(length))), -1)
+            last = next(
+                (i for i in range(first, len(gt)) if dist[i] > np.float32(dist[first] + np.float32(length))), -1
+            )
             if last == -1:
                 continue
             e = np.linalg.inv(np.linalg.inv(est[first]) @ est[last]) @ (np.linalg.inv(gt[first]) @ gt[last])
@@ -41,8 +43,11 @@ def main() -> None:
         peer_ms, _ = median_ms(lambda: devkit_loop(gt, est), repeats=1, warmup=0)
         segments = len(segment_errors(gt, est))
         rows.append([seq, len(gt), segments, ms, segments / ms * 1e3, mem.peak_mb, peer_ms, peer_ms / ms])
-    print_table(f"KITTI metric, IMLS trajectories ({machine_line()})",
-                ["seq", "frames", "segments", "ms (median of 7)", "segments/s", "peak MB", "loop ms", "speed-up"], rows)
+    print_table(
+        f"KITTI metric, IMLS trajectories ({machine_line()})",
+        ["seq", "frames", "segments", "ms (median of 7)", "segments/s", "peak MB", "loop ms", "speed-up"],
+        rows,
+    )
 
 
 if __name__ == "__main__":

@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
-
 from bench_model import paper_loss
 from harness import PeakMemory, interleaved_median_ms, kitti_sweeps, machine_line, parse_args, print_table
+from scipy.spatial import cKDTree
+
 from selfvoxelo.config import LossConfig, load_config
 from selfvoxelo.datasets import open_dataset
-from selfvoxelo.losses import SelfSupervisedLoss, correspondence, icp_residual
-from selfvoxelo.losses import transformation_residual
+from selfvoxelo.losses import SelfSupervisedLoss, correspondence, icp_residual, transformation_residual
 from selfvoxelo.model import build_model
 from selfvoxelo.preprocess import voxelize_sweeps
 
@@ -34,14 +33,16 @@ class ScipyIndex:
         self.tree = cKDTree(np.asarray(reference.detach().cpu(), dtype=np.float64))
 
     def query(self, points: torch.Tensor, within: float = np.inf) -> tuple[torch.Tensor, torch.Tensor]:
-        distance, index = self.tree.query(np.asarray(points.detach().cpu(), dtype=np.float64), k=1, workers=-1,
-                                          distance_upper_bound=within)
+        distance, index = self.tree.query(
+            np.asarray(points.detach().cpu(), dtype=np.float64), k=1, workers=-1, distance_upper_bound=within
+        )
         found = np.isfinite(distance)
         return torch.from_numpy(np.where(found, index, 0).astype(np.int64)), torch.from_numpy(found)
 
 
 def with_index(index_class, fn):
     """fn run with the losses' neighbour index swapped for index_class."""
+
     def run():
         saved = correspondence.NeighborIndex, transformation_residual.NeighborIndex
         correspondence.NeighborIndex = transformation_residual.NeighborIndex = index_class
@@ -49,6 +50,7 @@ def with_index(index_class, fn):
             return fn()
         finally:
             correspondence.NeighborIndex, transformation_residual.NeighborIndex = saved
+
     return run
 
 
@@ -69,6 +71,7 @@ def training_step(name: str, seq) -> tuple:
     def step():
         net.zero_grad(set_to_none=True)
         paper_loss(objective, prev, curr, net(prev, curr)).backward()
+
     return step, with_index(ScipyIndex, step), len(curr.points)
 
 
@@ -95,8 +98,11 @@ def main() -> None:
         return paper_loss(objective, prev, curr, out)
 
     steps = {
-        f"nearest neighbours ({n} queries within {LOSS.icp_max_distance:g} m, index built)":
-            (search(correspondence.NeighborIndex), search(ScipyIndex), n),
+        f"nearest neighbours ({n} queries within {LOSS.icp_max_distance:g} m, index built)": (
+            search(correspondence.NeighborIndex),
+            search(ScipyIndex),
+            n,
+        ),
         f"L_tr's point-to-plane ICP ({LOSS.icp_iterations} Gauss-Newton steps)": (icp, with_index(ScipyIndex, icp), n),
         "paper objective, forward (L_sr + L_ra + L_tr + L_fs)": (losses, with_index(ScipyIndex, losses), n),
     }
@@ -108,9 +114,12 @@ def main() -> None:
             ours()
         ms, peer_ms = interleaved_median_ms([ours, peer], args.repeats)
         rows.append([name, ms, points / ms / 1e3, memory.peak_mb, "scipy cKDTree", peer_ms, f"{peer_ms / ms:.1f}x"])
-    print_table(f"Losses, KITTI 07 sweeps 0 -> 1 ({len(moved)} + {n} voxel means, paper config; the small config's "
-                f"step at its own cap); {machine_line()}",
-                ["step", "ms", "Mvoxels/s (a sweep's)", "peak MB (RSS added)", "peer", "peer ms", "peer / ours"], rows)
+    print_table(
+        f"Losses, KITTI 07 sweeps 0 -> 1 ({len(moved)} + {n} voxel means, paper config; the small config's "
+        f"step at its own cap); {machine_line()}",
+        ["step", "ms", "Mvoxels/s (a sweep's)", "peak MB (RSS added)", "peer", "peer ms", "peer / ours"],
+        rows,
+    )
 
 
 if __name__ == "__main__":

@@ -20,8 +20,8 @@ from __future__ import annotations
 import multiprocessing
 
 import torch
-
 from harness import PeakMemory, kitti_sweeps, machine_line, median_ms, parse_args, print_table
+
 from selfvoxelo.config import load_config
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.losses import SelfSupervisedLoss
@@ -34,8 +34,13 @@ PAPER_MS = {"voxelisation": 0.7, "voxel feature extraction": 65.8, "odometry reg
 
 
 def stand_in_loss(out) -> torch.Tensor:
-    return (out.translation.square().sum() + (1 - out.quaternion[:, 0]).sum() + out.confidence_prev.mean()
-            + out.confidence_curr.mean() + sum(f.flow.square().mean() for f in out.flows))
+    return (
+        out.translation.square().sum()
+        + (1 - out.quaternion[:, 0]).sum()
+        + out.confidence_prev.mean()
+        + out.confidence_curr.mean()
+        + sum(f.flow.square().mean() for f in out.flows)
+    )
 
 
 def paper_loss(objective: SelfSupervisedLoss, prev, curr, out) -> torch.Tensor:
@@ -77,7 +82,9 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
         net16 = build_model(low, device).eval()
         net16.load_state_dict(net.state_dict())
         encode16 = timed(lambda: net16.encode(curr))
-        frame16 = timed(lambda: net16.refined_motion(prev_raw, bev_prev, *net16.encode_points(curr_raw), prev=prev_views))
+        frame16 = timed(
+            lambda: net16.refined_motion(prev_raw, bev_prev, *net16.encode_points(curr_raw), prev=prev_views)
+        )
         del net16
 
     net.train()
@@ -91,14 +98,20 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
     with PeakMemory(cuda) as train_memory:
         train = timed(lambda: step(stand_in_loss), max(3, repeats // 2))
     with PeakMemory(cuda) as paper_memory:
-        train_paper = timed(lambda: step(lambda out: paper_loss(objective, train_prev, train_curr, out)),
-                            max(3, repeats // 2))
-    peak = (lambda m: m.cuda_peak_mb if cuda else m.peak_mb)
-    voxels, train_voxels = (f"{a.features.shape[0]}+{b.features.shape[0]}" for a, b in ((prev, curr), (train_prev, train_curr)))
+        train_paper = timed(
+            lambda: step(lambda out: paper_loss(objective, train_prev, train_curr, out)), max(3, repeats // 2)
+        )
+    peak = lambda m: m.cuda_peak_mb if cuda else m.peak_mb
+    voxels, train_voxels = (
+        f"{a.features.shape[0]}+{b.features.shape[0]}" for a, b in ((prev, curr), (train_prev, train_curr))
+    )
     n = config.model.refine_passes
     # each pass after the first encodes the moved sweep again; read mirrored, each encoding is of 2
-    passes = (f"{n} pass{'es' if n > 1 else ''}" + (", mirrored too" if config.model.mirror_average else "")
-              + (", backwards too" if config.model.reverse_average else ""))
+    passes = (
+        f"{n} pass{'es' if n > 1 else ''}"
+        + (", mirrored too" if config.model.mirror_average else "")
+        + (", backwards too" if config.model.reverse_average else "")
+    )
 
     def row(label, ms, paper_key=None, memory="", voxels=voxels):
         return [name, label, ms, PAPER_MS.get(paper_key, ""), memory, voxels]
@@ -124,8 +137,9 @@ def amx_available() -> bool:
 
 
 def main() -> None:
-    args = parse_args(__doc__, repeats=5,
-                      extra=lambda p: p.add_argument("--configs", nargs="+", default=["paper", "small"]))
+    args = parse_args(
+        __doc__, repeats=5, extra=lambda p: p.add_argument("--configs", nargs="+", default=["paper", "small"])
+    )
     root = kitti_sweeps()
     if root is None:
         return
@@ -135,11 +149,16 @@ def main() -> None:
         with spawn.Pool(1) as pool:
             rows += pool.apply(measure, (name, str(root), args.threads, args.device, args.repeats))
     memory = "peak CUDA MB" if args.device.startswith("cuda") else "peak MB (RSS added)"
-    print_table(f"Network runtime, KITTI 07 sweeps 0 -> 1; {machine_line()}, {args.device}",
-                ["config", "module", "ms", "paper ms (V100)", memory, "voxels prev+curr"], rows)
+    print_table(
+        f"Network runtime, KITTI 07 sweeps 0 -> 1; {machine_line()}, {args.device}",
+        ["config", "module", "ms", "paper ms (V100)", memory, "voxels prev+curr"],
+        rows,
+    )
     print("targets (paper config, 2 CPU cores): total per frame <= 250 ms, training step <= 1500 ms")
-    print("bfloat16 rows: model.encoder_dtype bfloat16, the same weights; its matmuls are fast where the CPU has "
-          f"AMX (this one: {'yes' if amx_available() else 'no'}) or on a recent GPU")
+    print(
+        "bfloat16 rows: model.encoder_dtype bfloat16, the same weights; its matmuls are fast where the CPU has "
+        f"AMX (this one: {'yes' if amx_available() else 'no'}) or on a recent GPU"
+    )
 
 
 if __name__ == "__main__":

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from harness import PeakMemory, kitti_sweeps, machine_line, median_ms, parse_args, print_table
 from scipy.spatial import cKDTree
 
-from harness import PeakMemory, kitti_sweeps, machine_line, median_ms, parse_args, print_table
 from selfvoxelo.config import PreprocessConfig
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.geometry import mirror_y
@@ -63,7 +63,10 @@ def main() -> None:
     peers = {
         "normals (incl. range image)": ("scipy cKDTree PCA, k=16", lambda: pca_normals(raw[:, :3])),
         "voxel means": ("NumPy unique + add.at", lambda: numpy_voxel_means(raw, normals.cpu().numpy(), cfg)),
-        "mirror image of the voxels": ("preprocess the mirrored points", lambda: preprocess_sweep(mirrored_points, cfg)),
+        "mirror image of the voxels": (
+            "preprocess the mirrored points",
+            lambda: preprocess_sweep(mirrored_points, cfg),
+        ),
     }
     rows = []
     for name, fn in steps.items():
@@ -75,10 +78,20 @@ def main() -> None:
             peer_ms, _ = median_ms(peer, max(3, args.repeats // 5))
             row[4:] = [label, peer_ms, f"{peer_ms / ms:.1f}x"]
         rows.append(row)
-    print_table(f"Preprocessing, KITTI 07/000000 ({n} points, grid {cfg.grid_shape} z-y-x, cap {cfg.max_voxels}); "
-                f"{machine_line()}, {device}",
-                ["step", "ms", "Mpoints/s", "peak CUDA MB" if cuda else "peak MB (RSS added)", "peer", "peer ms",
-                 "peer / ours"], rows)
+    print_table(
+        f"Preprocessing, KITTI 07/000000 ({n} points, grid {cfg.grid_shape} z-y-x, cap {cfg.max_voxels}); "
+        f"{machine_line()}, {device}",
+        [
+            "step",
+            "ms",
+            "Mpoints/s",
+            "peak CUDA MB" if cuda else "peak MB (RSS added)",
+            "peer",
+            "peer ms",
+            "peer / ours",
+        ],
+        rows,
+    )
     print("target: normals + voxelisation <= 20 ms on 2 CPU cores")
 
 

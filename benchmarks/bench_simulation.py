@@ -50,15 +50,37 @@ def throughput(profiles: list[str], frames: int, seed: int) -> dict[str, list[np
             records = serial.sweep_stages[3:]
             stage = {s: 1e3 * float(np.median([r.get(s, 0.0) for r in records])) for s in STAGES}
             stage["world"] = 1e3 * float(np.mean([r.get("world", 0.0) for r in serial.sweep_stages]))
-            rows.append([profile, frames / piped.seconds, frames / serial.seconds, int(piped.mean_points),
-                         piped.mean_points * frames / piped.seconds / 1e6, *(stage[s] for s in STAGES),
-                         sum(stage.values()), cpu_ms, mem.peak_mb])
+            rows.append(
+                [
+                    profile,
+                    frames / piped.seconds,
+                    frames / serial.seconds,
+                    int(piped.mean_points),
+                    piped.mean_points * frames / piped.seconds / 1e6,
+                    *(stage[s] for s in STAGES),
+                    sum(stage.values()),
+                    cpu_ms,
+                    mem.peak_mb,
+                ]
+            )
             seq = open_dataset(Path(tmp) / profile, "00")
             sweeps[profile] = [seq[i] for i in np.linspace(frames // 3, frames - 1, 3).astype(int)]
-    print_table(f"End to end: {frames} sweeps a profile, default sensor, written to disk, {THREADS} ray-casting threads "
-                f"({machine_line()})",
-                ["profile", "sweeps/s 2 in flight", "sweeps/s 1 at a time", "points/sweep", "Mpoints/s",
-                 *(f"{s} ms" for s in STAGES), "total ms", "CPU ms 2 in flight", "peak MB"], rows)
+    print_table(
+        f"End to end: {frames} sweeps a profile, default sensor, written to disk, {THREADS} ray-casting threads "
+        f"({machine_line()})",
+        [
+            "profile",
+            "sweeps/s 2 in flight",
+            "sweeps/s 1 at a time",
+            "points/sweep",
+            "Mpoints/s",
+            *(f"{s} ms" for s in STAGES),
+            "total ms",
+            "CPU ms 2 in flight",
+            "peak MB",
+        ],
+        rows,
+    )
     return sweeps
 
 
@@ -81,13 +103,19 @@ def peer(seed: int) -> None:
     both = np.isfinite(distance) & np.isfinite(reference)
     differ = int((np.abs(distance[both] - reference[both]) > 0.01).sum())
     rays = len(directions)
-    print_table(f"Ray casting: {rays} beams against {scene.triangle_count} triangles (urban, sweep 150), median of 5",
-                ["caster", "ms", "Mrays/s", "x peer"],
-                [[f"RayScene.cast, {THREADS} threads", ours, rays / ours / 1e3, ours / theirs],
-                 ["peer: trimesh intersects_location", theirs, rays / theirs / 1e3, 1.0]])
+    print_table(
+        f"Ray casting: {rays} beams against {scene.triangle_count} triangles (urban, sweep 150), median of 5",
+        ["caster", "ms", "Mrays/s", "x peer"],
+        [
+            [f"RayScene.cast, {THREADS} threads", ours, rays / ours / 1e3, ours / theirs],
+            ["peer: trimesh intersects_location", theirs, rays / theirs / 1e3, 1.0],
+        ],
+    )
     agree = (np.isfinite(distance) == np.isfinite(reference)).mean()
-    print(f"same hit or miss on {agree:.4%} of beams; distances differ by more than 1 cm on {differ} of {both.sum()} "
-          "(edge hits that float32 rounding gives to the neighbouring surface)\n")
+    print(
+        f"same hit or miss on {agree:.4%} of beams; distances differ by more than 1 cm on {differ} of {both.sum()} "
+        "(edge hits that float32 rounding gives to the neighbouring surface)\n"
+    )
 
 
 def memory(seed: int, frames: int) -> None:
@@ -96,11 +124,23 @@ def memory(seed: int, frames: int) -> None:
     rows, start = [], time.perf_counter()
     for k, _ in enumerate(sim.sweeps()):
         if k in checkpoints:
-            driven = np.linalg.norm(np.diff(sim.poses[:k + 1, :3, 3], axis=0), axis=1).sum()
-            rows.append([k, float(driven), rss_mb(), len(sim.world.tiles), sim.world.rebuilds, sim.world.tiles_built,
-                         (k + 1) / (time.perf_counter() - start)])
-    print_table(f"Memory over a long drive: urban, default sensor, {frames} sweeps, rendered and dropped",
-                ["sweep", "metres driven", "RSS MB", "tiles held", "scene rebuilds", "tiles built", "sweeps/s so far"], rows)
+            driven = np.linalg.norm(np.diff(sim.poses[: k + 1, :3, 3], axis=0), axis=1).sum()
+            rows.append(
+                [
+                    k,
+                    float(driven),
+                    rss_mb(),
+                    len(sim.world.tiles),
+                    sim.world.rebuilds,
+                    sim.world.tiles_built,
+                    (k + 1) / (time.perf_counter() - start),
+                ]
+            )
+    print_table(
+        f"Memory over a long drive: urban, default sensor, {frames} sweeps, rendered and dropped",
+        ["sweep", "metres driven", "RSS MB", "tiles held", "scene rebuilds", "tiles built", "sweeps/s so far"],
+        rows,
+    )
 
 
 def realism(sweeps: dict[str, list[np.ndarray]]) -> None:
@@ -116,8 +156,11 @@ def realism(sweeps: dict[str, list[np.ndarray]]) -> None:
     sets += [(f"simulated {name}", clouds) for name, clouds in sweeps.items()]
     means = [np.mean([stats(p) for p in clouds], axis=0) for _, clouds in sets]
     rows = [[name, len(clouds), int(m[0]), *(float(x) for x in m[1:])] for (name, clouds), m in zip(sets, means)]
-    print_table("Sweeps against real KITTI (means over sweeps)",
-                ["data", "sweeps", "points/sweep", "median range m", "share > 40 m", "share < 10 m", "reflectance"], rows)
+    print_table(
+        "Sweeps against real KITTI (means over sweeps)",
+        ["data", "sweeps", "points/sweep", "median range m", "share > 40 m", "share < 10 m", "reflectance"],
+        rows,
+    )
 
 
 def main() -> None:

@@ -31,8 +31,9 @@ def sweep_tensor(root, device, channels: int) -> SparseTensor:
 def fresh(x: SparseTensor, requires_grad: bool) -> SparseTensor:
     """The same voxels with an empty map cache (so a run includes building the neighbour tables);
     the history stays (an inverse conv reuses its strided conv's pairs, it builds nothing)."""
-    return SparseTensor(x.features.detach().requires_grad_(requires_grad), x.coords, x.spatial_shape, x.batch_size,
-                        history=x.history)
+    return SparseTensor(
+        x.features.detach().requires_grad_(requires_grad), x.coords, x.spatial_shape, x.batch_size, history=x.history
+    )
 
 
 def forward_backward_ms(forward, grad: torch.Tensor, repeats: int, sync) -> tuple[float, float]:
@@ -77,16 +78,25 @@ def main() -> None:
     x16, x32 = sweep_tensor(root, device, 16), sweep_tensor(root, device, 32)
     down = SparseConv3d(32, 64, 3, stride=2, padding=1).to(device)
     coarse = down(x32)
-    x64 = SparseTensor(torch.randn(coarse.features.shape[0], 64, device=device), coarse.coords,
-                       coarse.spatial_shape, 1, history=coarse.history)
+    x64 = SparseTensor(
+        torch.randn(coarse.features.shape[0], 64, device=device),
+        coarse.coords,
+        coarse.spatial_shape,
+        1,
+        history=coarse.history,
+    )
     rows = [
         ["SubMConv3d 16->32"] + time_layer(x16, SubMConv3d(16, 32).to(device), args.repeats, sync, cuda),
         ["SparseConv3d 32->64 s2"] + time_layer(x32, down, args.repeats, sync, cuda),
-        ["SparseInverseConv3d 64->32"] + time_layer(x64, SparseInverseConv3d(64, 32).to(device), args.repeats, sync, cuda),
+        ["SparseInverseConv3d 64->32"]
+        + time_layer(x64, SparseInverseConv3d(64, 32).to(device), args.repeats, sync, cuda),
     ]
     memory_column = "peak CUDA MB" if cuda else "peak MB (RSS added)"
-    print_table(f"Sparse conv layers, KITTI 07/000000, {x16.features.shape[0]} voxels (no cap); {machine_line()}, {device}",
-                ["layer", "fwd ms (maps built)", "fwd ms (maps cached)", "bwd ms", "Mvoxel/s fwd", memory_column], rows)
+    print_table(
+        f"Sparse conv layers, KITTI 07/000000, {x16.features.shape[0]} voxels (no cap); {machine_line()}, {device}",
+        ["layer", "fwd ms (maps built)", "fwd ms (maps cached)", "bwd ms", "Mvoxel/s fwd", memory_column],
+        rows,
+    )
 
     # The probe of DESIGN.md: 4 submanifold layers 7->16->32->64->32 with BN and ReLU, maps built each run.
     widths = [7, 16, 32, 64, 32]
@@ -98,12 +108,15 @@ def main() -> None:
     grad = torch.randn(x7.features.shape[0], 32, device=device)
     with PeakMemory(cuda) as memory:
         forward, backward = forward_backward_ms(lambda: net(fresh(x7, True)), grad, args.repeats, sync)
-    print_table(f"4-layer probe net (SubM 7-16-32-64-32, BN, ReLU) on {x7.features.shape[0]} voxels; {device}",
-                ["implementation", "fwd ms", "bwd ms", memory_column], [
-                    ["selfvoxelo", forward, backward, memory.cuda_peak_mb if cuda else memory.peak_mb],
-                    ["DESIGN.md probe (2 CPU threads)", PROBE_FORWARD_MS, PROBE_BACKWARD_MS, "-"],
-                    ["probe / selfvoxelo", f"{PROBE_FORWARD_MS / forward:.2f}x", f"{PROBE_BACKWARD_MS / backward:.2f}x", ""],
-                ])
+    print_table(
+        f"4-layer probe net (SubM 7-16-32-64-32, BN, ReLU) on {x7.features.shape[0]} voxels; {device}",
+        ["implementation", "fwd ms", "bwd ms", memory_column],
+        [
+            ["selfvoxelo", forward, backward, memory.cuda_peak_mb if cuda else memory.peak_mb],
+            ["DESIGN.md probe (2 CPU threads)", PROBE_FORWARD_MS, PROBE_BACKWARD_MS, "-"],
+            ["probe / selfvoxelo", f"{PROBE_FORWARD_MS / forward:.2f}x", f"{PROBE_BACKWARD_MS / backward:.2f}x", ""],
+        ],
+    )
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 from harness import REPO, machine_line
+
 from selfvoxelo.evaluation.report import format_figure
 from selfvoxelo.model.checkpoint import load_checkpoint
 
@@ -43,32 +44,91 @@ def main() -> None:
     for seq, profile in TOWNS.items():
         if not (args.data / "sequences" / seq / "velodyne").is_dir():
             frames = VALIDATION_FRAMES if seq == VALIDATION else FRAMES
-            selfvoxelo("simulate", str(args.data), "--sequences", seq, "--frames", str(frames), "--seed", str(SEED),
-                       "--profile", profile)
+            selfvoxelo(
+                "simulate",
+                str(args.data),
+                "--sequences",
+                seq,
+                "--frames",
+                str(frames),
+                "--seed",
+                str(SEED),
+                "--profile",
+                profile,
+            )
     run = args.out / "run"
     config = args.out / "config.yaml"  # the named config, validated without ground truth
     args.out.mkdir(parents=True, exist_ok=True)
-    config.write_text(f"base: {args.config}\ntrain:\n  validation_score: icp_drift\n  validate_every: 200\n"
-                      f"  validation_frames: {VALIDATION_FRAMES}\n")
+    config.write_text(
+        f"base: {args.config}\ntrain:\n  validation_score: icp_drift\n  validate_every: 200\n"
+        f"  validation_frames: {VALIDATION_FRAMES}\n"
+    )
     start = time.perf_counter()
     if not (run / "checkpoints" / "last.pt").is_file():
-        selfvoxelo("train", "--config", str(config), "--data", str(args.data), "--sequences", "00", "01", "02",
-                   "--val-sequence", VALIDATION, "--out", str(run), "--minutes", str(args.minutes), "--quiet")
+        selfvoxelo(
+            "train",
+            "--config",
+            str(config),
+            "--data",
+            str(args.data),
+            "--sequences",
+            "00",
+            "01",
+            "02",
+            "--val-sequence",
+            VALIDATION,
+            "--out",
+            str(run),
+            "--minutes",
+            str(args.minutes),
+            "--quiet",
+        )
     wall = (time.perf_counter() - start) / 60
     checkpoints = run / "checkpoints"
-    selfvoxelo("benchmark", "--data", str(args.data), "--sequences", "03", "--methods", "net", "constant-velocity",
-               "icp-po2po", "--checkpoint", str(checkpoints / "last.pt"), "--out", str(args.out / "eval"), "--quiet")
-    selfvoxelo("benchmark", "--data", str(args.data), "--sequences", "03", "--methods", "net",
-               "--checkpoint", str(checkpoints / "best.pt"), "--out", str(args.out / "eval_best"), "--quiet")
+    selfvoxelo(
+        "benchmark",
+        "--data",
+        str(args.data),
+        "--sequences",
+        "03",
+        "--methods",
+        "net",
+        "constant-velocity",
+        "icp-po2po",
+        "--checkpoint",
+        str(checkpoints / "last.pt"),
+        "--out",
+        str(args.out / "eval"),
+        "--quiet",
+    )
+    selfvoxelo(
+        "benchmark",
+        "--data",
+        str(args.data),
+        "--sequences",
+        "03",
+        "--methods",
+        "net",
+        "--checkpoint",
+        str(checkpoints / "best.pt"),
+        "--out",
+        str(args.out / "eval_best"),
+        "--quiet",
+    )
     results = json.loads((args.out / "eval" / "results.json").read_text())
     best = json.loads((args.out / "eval_best" / "results.json").read_text())["net"]
     chosen = load_checkpoint(checkpoints / "best.pt", "cpu")["training"]
     steps = sum(1 for _ in open(run / "log.csv")) - 1
-    print(f"\nTraining benchmark ({machine_line()}): `{args.config}` trained {steps} steps in {wall:.1f} min "
-          f"(budget {args.minutes:g} min) on simulated towns 00-02, scored on town 03 ({FRAMES} frames)")
+    print(
+        f"\nTraining benchmark ({machine_line()}): `{args.config}` trained {steps} steps in {wall:.1f} min "
+        f"(budget {args.minutes:g} min) on simulated towns 00-02, scored on town 03 ({FRAMES} frames)"
+    )
     print("| method | t_rel % | r_rel deg/100m | segments |\n|---|---|---|---|")
-    rows = {f"net, best.pt (step {chosen['step']}, the lowest drift ICP estimates on town {VALIDATION})": best,
-            f"net, last.pt (step {steps})": results.pop("net"), **results}
+    rows = {
+        f"net, best.pt (step {chosen['step']}, the lowest drift ICP estimates on town {VALIDATION})": best,
+        f"net, last.pt (step {steps})": results.pop("net"),
+        **results,
+    }
     for method, r in rows.items():
         m = r["sequences"]["03"]
         print(f"| {method} | {format_figure(m['t_rel'], 2)} | {format_figure(m['r_rel'], 2)} | {m['segments']} |")

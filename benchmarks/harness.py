@@ -7,8 +7,8 @@ import os
 import statistics
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("SELFVOXELO_SHARED_DATA", REPO.parent / "shared" / "data"))
@@ -86,7 +86,9 @@ class PeakMemory:
         return False
 
 
-def median_ms(fn: Callable[[], object], repeats: int = 5, warmup: int = 1, sync: Callable[[], None] | None = None) -> tuple[float, list[float]]:
+def median_ms(
+    fn: Callable[[], object], repeats: int = 5, warmup: int = 1, sync: Callable[[], None] | None = None
+) -> tuple[float, list[float]]:
     """Median and all wall times in ms of `fn()` over `repeats` runs after `warmup` runs."""
     for _ in range(warmup):
         fn()
@@ -119,6 +121,7 @@ def interleaved_median_ms(fns: list[Callable[[], object]], repeats: int = 5, war
 
 def print_table(title: str, columns: list[str], rows: list[list]) -> str:
     """Print (and return) a fixed-width table; floats get 1-3 significant decimals."""
+
     def fmt(v):
         if isinstance(v, float):
             return f"{v:.3f}" if abs(v) < 10 else f"{v:.1f}" if abs(v) < 1e5 else f"{v:.3g}"

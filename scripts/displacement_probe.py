@@ -30,8 +30,14 @@ from selfvoxelo.model.checkpoint import load_model  # noqa: E402
 from selfvoxelo.model.network import reading_with  # noqa: E402
 from selfvoxelo.training.augment import rotate_about_z  # noqa: E402
 
-PROBES = [("x +0.5 m", (0.5, 0.0), 0.0), ("x -0.5 m", (-0.5, 0.0), 0.0), ("y +0.5 m", (0.0, 0.5), 0.0),
-          ("y -0.5 m", (0.0, -0.5), 0.0), ("yaw +2 deg", (0.0, 0.0), 2.0), ("yaw -2 deg", (0.0, 0.0), -2.0)]
+PROBES = [
+    ("x +0.5 m", (0.5, 0.0), 0.0),
+    ("x -0.5 m", (-0.5, 0.0), 0.0),
+    ("y +0.5 m", (0.0, 0.5), 0.0),
+    ("y -0.5 m", (0.0, -0.5), 0.0),
+    ("yaw +2 deg", (0.0, 0.0), 2.0),
+    ("yaw -2 deg", (0.0, 0.0), -2.0),
+]
 
 
 def moved(points: np.ndarray, shift: tuple[float, float], yaw: float) -> np.ndarray:
@@ -47,7 +53,9 @@ def main() -> None:
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--sequence", default="03")
     parser.add_argument("--frames", type=int, nargs="+", default=[100, 400, 700])
-    parser.add_argument("--x-shifts", type=float, nargs="+", help="forward shifts (m) to read, averaged over the frames")
+    parser.add_argument(
+        "--x-shifts", type=float, nargs="+", help="forward shifts (m) to read, averaged over the frames"
+    )
     parser.add_argument("--one-pass", action="store_true", help="one pass, not mirrored nor backwards")
     args = parser.parse_args()
     try:
@@ -59,8 +67,10 @@ def main() -> None:
         if args.x_shifts:
             print(f"frames {' '.join(map(str, args.frames))}\n| moved by x m | found t_x m (mean) |\n|---|---|")
             for shift in args.x_shifts:
-                found = [net.predict_motion(sweep, moved(sweep, (shift, 0.0), 0.0))[1][0]
-                         for sweep in (sequence[frame] for frame in args.frames)]
+                found = [
+                    net.predict_motion(sweep, moved(sweep, (shift, 0.0), 0.0))[1][0]
+                    for sweep in (sequence[frame] for frame in args.frames)
+                ]
                 print(f"| {shift:+.2f} | {np.mean(found):+.3f} |")
             return
         print("| frame | moved by | found t_x m | t_y m | yaw deg |\n|---|---|---|---|---|")

@@ -80,14 +80,20 @@ def main() -> None:
         sys.exit(f"error: {error}")
 
     slope, offset = yaw_fit(truth, estimate)
-    print(f"{args.estimate}: yaw = {slope:.2f} x true {offset:+.3f} deg a frame; "
-          f"path {path_ratio(truth, estimate):.3f} x the true one")
+    print(
+        f"{args.estimate}: yaw = {slope:.2f} x true {offset:+.3f} deg a frame; "
+        f"path {path_ratio(truth, estimate):.3f} x the true one"
+    )
     true_rotation, true_translation = estimate.copy(), estimate.copy()
     true_rotation[:, :3, :3] = truth[:, :3, :3]
     true_translation[:, :3, 3] = truth[:, :3, 3]
     print("| motions | t_rel % | r_rel deg/100 m |\n|---|---|---|")
-    for name, motions in [("as estimated", estimate), ("true rotation", true_rotation),
-                          ("true yaw", with_yaw(estimate, yaw_of(truth))), ("true translation", true_translation)]:
+    for name, motions in [
+        ("as estimated", estimate),
+        ("true rotation", true_rotation),
+        ("true yaw", with_yaw(estimate, yaw_of(truth))),
+        ("true translation", true_translation),
+    ]:
         scores = kitti_scores(truth, motions)
         print(f"| {name} | {scores['t_rel']:.2f} | {scores['r_rel']:.2f} |")
 

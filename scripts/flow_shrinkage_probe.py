@@ -22,6 +22,8 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
+from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
+
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import inverse_pose  # noqa: E402
 from selfvoxelo.model.checkpoint import load_model  # noqa: E402
@@ -29,7 +31,6 @@ from selfvoxelo.model.flow import occupied_cells  # noqa: E402
 from selfvoxelo.model.flow_fit import planar_fit  # noqa: E402
 from selfvoxelo.model.network import ENCODER_STRIDE, stack_pair  # noqa: E402
 from selfvoxelo.preprocess import voxelize_sweeps  # noqa: E402
-from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
 
 STEEP = 0.7  # |n_z| below this: a steep surface
 # How each cell weighs in the refitted motion, from its steep share (each head then normalised).
@@ -103,8 +104,10 @@ def main() -> None:
         for name, rows in cells.items():
             a = np.concatenate(rows)
             rms = np.sqrt(((a[:, :2] - a[:, 2:]) ** 2).sum(1).mean())
-            print(f"| {name} | {len(a) / n_all:.2f} | {slope(a[:, 0], a[:, 2]):.3f} | {slope(a[:, 1], a[:, 3]):.3f} "
-                  f"| {rms:.3f} |")
+            print(
+                f"| {name} | {len(a) / n_all:.2f} | {slope(a[:, 0], a[:, 2]):.3f} | {slope(a[:, 1], a[:, 3]):.3f} "
+                f"| {rms:.3f} |"
+            )
         truth = np.array(truth)
         print("\n| motion read with | yaw slope | yaw rms error deg |\n|---|---|---|")
         for name, values in yaws.items():

@@ -73,8 +73,13 @@ def fit(net, flows, batch_size, log_vars=None, temperature=1.0):
     largest s: only ratios count within a head)."""
     cfg = net.config.model
     weights = None if log_vars is None else [torch.exp((s.max() - s) / temperature) for s in log_vars]
-    return motion_from_flows(flows, batch_size, planar=cfg.motion_readout == "flow_fit_planar",
-                             robust_m=cfg.flow_fit_robust_m, cell_weights=weights)
+    return motion_from_flows(
+        flows,
+        batch_size,
+        planar=cfg.motion_readout == "flow_fit_planar",
+        robust_m=cfg.flow_fit_robust_m,
+        cell_weights=weights,
+    )
 
 
 def train(args):
@@ -122,7 +127,9 @@ def train(args):
                 target = ego_motion_flow(f.centres, R_s[f.batch_index], t_s[f.batch_index])
                 errors.append((f.flow - target)[:, :2].square().sum(1))
         loss = 0.0
-        for head, stride, s_map_in, e2 in zip(heads, strides(net), [motion.stage_maps[s] for s in net.flow_stages], errors):
+        for head, stride, s_map_in, e2 in zip(
+            heads, strides(net), [motion.stage_maps[s] for s in net.flow_stages], errors
+        ):
             s = head(s_map_in, curr, stride)
             loss = loss + (torch.exp(-s) * e2 + s).mean()
         opt.zero_grad()
@@ -131,13 +138,17 @@ def train(args):
         sched.step()
         log.append(float(loss.detach()))
         if (step + 1) % 50 == 0:
-            print(f"step {step + 1}: nll {np.mean(log[-50:]):.4f}, e2 mean {float(errors[0].mean()):.3f}, "
-                  f"{(time.time() - start) / (step + 1):.2f} s a step", flush=True)
+            print(
+                f"step {step + 1}: nll {np.mean(log[-50:]):.4f}, e2 mean {float(errors[0].mean()):.3f}, "
+                f"{(time.time() - start) / (step + 1):.2f} s a step",
+                flush=True,
+            )
     torch.save({"heads": heads.state_dict(), "checkpoint": str(args.checkpoint or SHIPPED_MODEL)}, args.out)
 
 
 def patched_net(heads_path, checkpoint=None, temperature=1.0, **reading):
     from selfvoxelo.model.network import reading_with
+
     state = torch.load(heads_path, weights_only=False)
     net = load_model(checkpoint or state["checkpoint"])
     net.eval()
@@ -158,13 +169,15 @@ def patched_net(heads_path, checkpoint=None, temperature=1.0, **reading):
 
 def bench(args):
     from selfvoxelo.odometry.benchmark import run_benchmark
+
     torch.set_num_threads(2)
     reading = {} if not args.no_reverse else {"reverse_average": False}
     if args.passes:
         reading["refine_passes"] = args.passes
     net = patched_net(args.heads, args.checkpoint, args.temperature, **reading)
-    results = run_benchmark(args.data, args.sequences, ["net"], args.out, method_options={"model": net},
-                            frames=args.frames, progress=False)
+    results = run_benchmark(
+        args.data, args.sequences, ["net"], args.out, method_options={"model": net}, frames=args.frames, progress=False
+    )
     for seq, m in results["net"]["sequences"].items():
         print(seq, {k: m.get(k) for k in ("t_rel", "r_rel")})
 
@@ -176,7 +189,9 @@ def read_pair(net, prev, curr, temperature):
     both = net.encode(stack_pair(prev, curr))
     motion = net.regress(both.bev[:1], both.bev[1:])
     flows = net.flows(motion, curr)
-    log_vars = [h(motion.stage_maps[s], curr, st) for h, s, st in zip(net.variance_heads, net.flow_stages, strides(net))]
+    log_vars = [
+        h(motion.stage_maps[s], curr, st) for h, s, st in zip(net.variance_heads, net.flow_stages, strides(net))
+    ]
     return (*fit(net, flows, 1), *fit(net, flows, 1, log_vars, temperature))
 
 
@@ -184,6 +199,7 @@ def diagnose(args):
     """One plain pass (no mirror, no backward reading) over every `every`-th pair, plain and weighted
     fit against the ground truth (a diagnosis: reads the poses)."""
     from selfvoxelo.geometry import inverse_pose
+
     torch.set_num_threads(2)
     net = patched_net(args.heads, args.checkpoint, args.temperature)
     pre = net.config.preprocess.for_inference()
@@ -199,14 +215,24 @@ def diagnose(args):
                 Rp, tp, Rw, tw = read_pair(net, prev, curr, args.temperature)
             gt = inverse_pose(inverse_pose(seq.poses[t - 1]) @ seq.poses[t])
             yaw = lambda R: float(np.degrees(np.arctan2(R[1, 0], R[0, 0])))
-            rows.append((gt[0, 3], float(tp[0, 0]), float(tw[0, 0]), yaw(gt), yaw(Rp[0].double().numpy()),
-                         yaw(Rw[0].double().numpy())))
+            rows.append(
+                (
+                    gt[0, 3],
+                    float(tp[0, 0]),
+                    float(tw[0, 0]),
+                    yaw(gt),
+                    yaw(Rp[0].double().numpy()),
+                    yaw(Rw[0].double().numpy()),
+                )
+            )
         a = np.array(rows)
         slope = lambda x, y: float((x * y).sum() / (x * x).sum())
-        print(f"{name}: {len(a)} pairs; t_x slope plain {slope(a[:, 0], a[:, 1]):.3f}, weighted {slope(a[:, 0], a[:, 2]):.3f}; "
-              f"t_x rms error plain {np.sqrt(np.mean((a[:, 1] - a[:, 0]) ** 2)):.3f} m, weighted {np.sqrt(np.mean((a[:, 2] - a[:, 0]) ** 2)):.3f}; "
-              f"yaw slope plain {slope(a[:, 3], a[:, 4]):.3f}, weighted {slope(a[:, 3], a[:, 5]):.3f}; "
-              f"yaw rms error plain {np.sqrt(np.mean((a[:, 4] - a[:, 3]) ** 2)):.3f} deg, weighted {np.sqrt(np.mean((a[:, 5] - a[:, 3]) ** 2)):.3f}")
+        print(
+            f"{name}: {len(a)} pairs; t_x slope plain {slope(a[:, 0], a[:, 1]):.3f}, weighted {slope(a[:, 0], a[:, 2]):.3f}; "
+            f"t_x rms error plain {np.sqrt(np.mean((a[:, 1] - a[:, 0]) ** 2)):.3f} m, weighted {np.sqrt(np.mean((a[:, 2] - a[:, 0]) ** 2)):.3f}; "
+            f"yaw slope plain {slope(a[:, 3], a[:, 4]):.3f}, weighted {slope(a[:, 3], a[:, 5]):.3f}; "
+            f"yaw rms error plain {np.sqrt(np.mean((a[:, 4] - a[:, 3]) ** 2)):.3f} deg, weighted {np.sqrt(np.mean((a[:, 5] - a[:, 3]) ** 2)):.3f}"
+        )
 
 
 def main():

@@ -23,6 +23,7 @@ sys.path.insert(0, str(REPO / "scripts"))
 sys.path.insert(0, str(REPO / "src"))
 
 from probe_inputs import probe_parser  # noqa: E402
+
 from selfvoxelo.config import load_config  # noqa: E402
 from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
@@ -49,8 +50,12 @@ def main() -> None:
         for path in args.estimates:
             poses = sequence.read_estimate(path)
             t_rel = json.loads((path.parent / "metrics.json").read_text())["sequences"][sequence.name]["t_rel"]
-            corrections = [icp_correction(sweeps[f - 1].points, sweeps[f].points, sweeps[f].normals,
-                                          np.linalg.inv(poses[f - 1]) @ poses[f]) for f in frames]
+            corrections = [
+                icp_correction(
+                    sweeps[f - 1].points, sweeps[f].points, sweeps[f].normals, np.linalg.inv(poses[f - 1]) @ poses[f]
+                )
+                for f in frames
+            ]
             values = np.array([(c.displacement_m, c.yaw_deg) for c in corrections])
             rows.append((str(path), float(np.median(values[:, 0])), float(np.mean(values[:, 1])), t_rel))
     except SelfVoxeLOError as error:
@@ -62,8 +67,10 @@ def main() -> None:
     t_rels = [r[3] for r in rows]
     if len(rows) < 3:
         return
-    print(f"\nrank correlation with t_rel: disagreement {spearman([r[1] for r in rows], t_rels):.2f}, "
-          f"size of the heading correction {spearman([abs(r[2]) for r in rows], t_rels):.2f}")
+    print(
+        f"\nrank correlation with t_rel: disagreement {spearman([r[1] for r in rows], t_rels):.2f}, "
+        f"size of the heading correction {spearman([abs(r[2]) for r in rows], t_rels):.2f}"
+    )
 
 
 if __name__ == "__main__":

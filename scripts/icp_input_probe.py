@@ -22,12 +22,13 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
+from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
+
 from selfvoxelo.config import load_config  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import inverse_pose  # noqa: E402
 from selfvoxelo.losses.transformation_residual import icp_residual  # noqa: E402
 from selfvoxelo.preprocess import preprocess_sweep  # noqa: E402
-from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
 
 
 def downsampled(points: np.ndarray, voxel: float = 0.25):
@@ -44,11 +45,23 @@ def translations(prev: np.ndarray, curr: np.ndarray, capped, uncapped) -> dict[s
     found = {}
     source, _ = downsampled(prev)
     target, tree = downsampled(curr)
-    result = small_gicp.align(target, source, tree, np.eye(4), registration_type="PLANE_ICP",
-                              max_correspondence_distance=2.0, num_threads=2, max_iterations=50)
+    result = small_gicp.align(
+        target,
+        source,
+        tree,
+        np.eye(4),
+        registration_type="PLANE_ICP",
+        max_correspondence_distance=2.0,
+        num_threads=2,
+        max_iterations=50,
+    )
     found["small_gicp plane ICP, raw 0.25 m"] = np.linalg.norm(np.asarray(result.T_target_source)[:3, 3])
-    p, q, n = (torch.tensor(a[:, :3], dtype=torch.float32) for a in (source.points(), target.points(), target.normals()))
-    found["icp_residual, raw 0.25 m"] = float(icp_residual(p, q, n, iterations=iterations, max_distance=reach).translation.norm())
+    p, q, n = (
+        torch.tensor(a[:, :3], dtype=torch.float32) for a in (source.points(), target.points(), target.normals())
+    )
+    found["icp_residual, raw 0.25 m"] = float(
+        icp_residual(p, q, n, iterations=iterations, max_distance=reach).translation.norm()
+    )
     for name, config in (("voxel means", capped), ("voxel means, no cap", uncapped)):
         a, b = (preprocess_sweep(torch.from_numpy(s), config.preprocess).features for s in (prev, curr))
         residual = icp_residual(a[:, :3], b[:, :3], b[:, 3:6], iterations=iterations, max_distance=reach)
@@ -73,8 +86,10 @@ def main() -> None:
             truth.append(np.linalg.norm(motion[:3, 3]))
             for name, value in translations(sequence[k], sequence[k + 1], capped, uncapped).items():
                 rows.setdefault(name.split(" (")[0], []).append(value)
-        print(f"sequence {args.sequence}, {args.pairs} consecutive pairs from the identity; true |t| median "
-              f"{np.median(truth):.2f} m")
+        print(
+            f"sequence {args.sequence}, {args.pairs} consecutive pairs from the identity; true |t| median "
+            f"{np.median(truth):.2f} m"
+        )
         print("| input and solver | found |t| m (median) | error of |t| m (median) |\n|---|---|---|")
         for name, values in rows.items():
             values = np.array(values)

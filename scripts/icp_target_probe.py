@@ -26,6 +26,8 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
+from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
+
 from selfvoxelo.config import LossConfig, load_config  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import inverse_pose  # noqa: E402
@@ -34,7 +36,6 @@ from selfvoxelo.losses.transformation_residual import icp_residual  # noqa: E402
 from selfvoxelo.model.checkpoint import load_model  # noqa: E402
 from selfvoxelo.preprocess import preprocess_sweep, voxelize_sweeps  # noqa: E402
 from selfvoxelo.training.objective_module import pair_inputs, scored_motion  # noqa: E402
-from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
 
 GROUND_NZ = 0.8  # |n_z| above this counts as ground
 
@@ -44,13 +45,20 @@ def target_errors(sequence, config, skip: int, start_share: float, no_ground: bo
     cfg = config.loss
     rows = []
     for k in np.linspace(0, len(sequence) - 1 - skip, pairs).astype(int):
-        prev, curr = (preprocess_sweep(torch.from_numpy(sequence[i]), config.preprocess).features for i in (k, k + skip))
+        prev, curr = (
+            preprocess_sweep(torch.from_numpy(sequence[i]), config.preprocess).features for i in (k, k + skip)
+        )
         if no_ground:
             prev, curr = prev[prev[:, 5].abs() < GROUND_NZ], curr[curr[:, 5].abs() < GROUND_NZ]
         truth = inverse_pose(sequence.poses[k + skip]) @ sequence.poses[k]  # x_curr = truth x_prev
         start = torch.tensor(start_share * truth[:3, 3], dtype=torch.float32)
-        residual = icp_residual(prev[:, :3] + start, curr[:, :3], curr[:, 3:6], iterations=cfg.icp_iterations,
-                                max_distance=cfg.icp_max_distance)
+        residual = icp_residual(
+            prev[:, :3] + start,
+            curr[:, :3],
+            curr[:, 3:6],
+            iterations=cfg.icp_iterations,
+            max_distance=cfg.icp_max_distance,
+        )
         target = residual.rotation.double() @ start.double() + residual.translation.double()
         rows.append((truth[:3, 3], target.numpy()))
     return np.array(rows)
@@ -77,7 +85,9 @@ def main() -> None:
     parser = probe_parser(__doc__, "05")
     parser.add_argument("--config", default="small")
     parser.add_argument("--skip", type=int, nargs="+", default=[1, 2], help="frames between the sweeps of a pair")
-    parser.add_argument("--start", type=float, nargs="+", default=[0.0, 0.5], help="share of the true translation to start from")
+    parser.add_argument(
+        "--start", type=float, nargs="+", default=[0.0, 0.5], help="share of the true translation to start from"
+    )
     parser.add_argument("--pairs", type=int, default=15)
     parser.add_argument("--no-ground", action="store_true")
     parser.add_argument("--checkpoint", type=Path, help="start from this network's reading of each pair")
@@ -85,36 +95,51 @@ def main() -> None:
     parser.add_argument("--icp-max-distance", type=float, help="match reach, m (default: the config's)")
     args = parser.parse_args()
     torch.set_num_threads(2)
-    overrides = {k: v for k, v in (("icp_iterations", args.icp_iterations), ("icp_max_distance", args.icp_max_distance))
-                 if v is not None}
+    overrides = {
+        k: v
+        for k, v in (("icp_iterations", args.icp_iterations), ("icp_max_distance", args.icp_max_distance))
+        if v is not None
+    }
     try:
         if args.checkpoint:
             net = load_model(args.checkpoint).train()  # batch statistics, as the losses see the net
             loss = net.config.loss.model_copy(update=overrides)
             sequence = sequence_with_poses(args.data, args.sequence)
-            print(f"sequence {args.sequence}, {args.pairs} pairs, from {args.checkpoint}'s reading, "
-                  f"{loss.icp_iterations} steps, matches within {loss.icp_max_distance} m")
-            print("| pair | true |t| m | net |t| m | target |t| m | target error m (median, max) |\n|---|---|---|---|---|")
+            print(
+                f"sequence {args.sequence}, {args.pairs} pairs, from {args.checkpoint}'s reading, "
+                f"{loss.icp_iterations} steps, matches within {loss.icp_max_distance} m"
+            )
+            print(
+                "| pair | true |t| m | net |t| m | target |t| m | target error m (median, max) |\n|---|---|---|---|---|"
+            )
             for skip in args.skip:
                 rows = net_target_errors(sequence, net, loss, skip, args.pairs)
                 truth, start, target = np.linalg.norm(rows, axis=2).T
                 error = np.linalg.norm(rows[:, 2] - rows[:, 0], axis=1)
-                print(f"| skip {skip} | {np.median(truth):.2f} | {np.median(start):.2f} | {np.median(target):.2f} | "
-                      f"{np.median(error):.3f}, {error.max():.3f} |")
+                print(
+                    f"| skip {skip} | {np.median(truth):.2f} | {np.median(start):.2f} | {np.median(target):.2f} | "
+                    f"{np.median(error):.3f}, {error.max():.3f} |"
+                )
             return
         config = load_config(args.config)
         config = config.model_copy(update={"loss": config.loss.model_copy(update=overrides)})
         sequence = sequence_with_poses(args.data, args.sequence)
-        print(f"sequence {args.sequence}, {args.pairs} pairs, {config.loss.icp_iterations} steps, matches within "
-              f"{config.loss.icp_max_distance} m{', ground left out' if args.no_ground else ''}")
-        print("| pair | start (share of truth) | true |t| m | target |t| m | target error m (median, max) |\n|---|---|---|---|---|")
+        print(
+            f"sequence {args.sequence}, {args.pairs} pairs, {config.loss.icp_iterations} steps, matches within "
+            f"{config.loss.icp_max_distance} m{', ground left out' if args.no_ground else ''}"
+        )
+        print(
+            "| pair | start (share of truth) | true |t| m | target |t| m | target error m (median, max) |\n|---|---|---|---|---|"
+        )
         for skip in args.skip:
             for share in args.start:
                 rows = target_errors(sequence, config, skip, share, args.no_ground, args.pairs)
                 truth, target = np.linalg.norm(rows, axis=2).T
                 error = np.linalg.norm(rows[:, 1] - rows[:, 0], axis=1)
-                print(f"| skip {skip} | {share:.1f} | {np.median(truth):.2f} | {np.median(target):.2f} | "
-                      f"{np.median(error):.3f}, {error.max():.3f} |")
+                print(
+                    f"| skip {skip} | {share:.1f} | {np.median(truth):.2f} | {np.median(target):.2f} | "
+                    f"{np.median(error):.3f}, {error.max():.3f} |"
+                )
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")
 

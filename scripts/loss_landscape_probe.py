@@ -21,6 +21,8 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
+from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
+
 from selfvoxelo.config import load_config  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import inverse_pose, so3_exp  # noqa: E402
@@ -29,7 +31,6 @@ from selfvoxelo.losses.correspondence import nearest_neighbors  # noqa: E402
 from selfvoxelo.losses.spherical_reprojection import euclidean_loss, spherical_reprojection_loss  # noqa: E402
 from selfvoxelo.losses.transformation_residual import icp_residual, rectified_motion  # noqa: E402
 from selfvoxelo.preprocess import preprocess_sweep  # noqa: E402
-from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
 
 SCALES = np.round(np.arange(0.0, 1.41, 0.1), 2)
 
@@ -49,8 +50,13 @@ def landscape(prev: torch.Tensor, curr: torch.Tensor, normals: torch.Tensor, tru
         match = nearest_neighbors(curr, moved)
         residual = icp_residual(moved, curr, normals, iterations=cfg.icp_iterations, max_distance=cfg.icp_max_distance)
         R_star, _ = rectified_motion(R, t, residual)
-        rows.append((float(spherical_reprojection_loss(curr, moved, match)), float(euclidean_loss(curr, moved, match)),
-                     yaw_of(R_star.double().numpy()) / yaw))
+        rows.append(
+            (
+                float(spherical_reprojection_loss(curr, moved, match)),
+                float(euclidean_loss(curr, moved, match)),
+                yaw_of(R_star.double().numpy()) / yaw,
+            )
+        )
     return np.array(rows)
 
 
@@ -71,12 +77,16 @@ def main() -> None:
         chosen = [turning[i] for i in np.linspace(0, len(turning) - 1, min(args.pairs, len(turning))).astype(int)]
         results = []
         for k in chosen:
-            prev, curr = (preprocess_sweep(torch.from_numpy(sequence[i]), config.preprocess).features for i in (k, k + 1))
+            prev, curr = (
+                preprocess_sweep(torch.from_numpy(sequence[i]), config.preprocess).features for i in (k, k + 1)
+            )
             results.append(landscape(prev[:, :3], curr[:, :3], curr[:, 3:6], truths[k], config.loss))
         results = np.array(results)  # [pairs, scales, 3]
         yaws = [abs(np.degrees(yaw_of(truths[k][:3, :3]))) for k in chosen]
-        print(f"sequence {args.sequence}: {len(chosen)} of {len(turning)} pairs turning >= {args.min_yaw} deg "
-              f"(median {np.median(yaws):.2f} deg), the true translation, yaw scaled by s")
+        print(
+            f"sequence {args.sequence}: {len(chosen)} of {len(turning)} pairs turning >= {args.min_yaw} deg "
+            f"(median {np.median(yaws):.2f} deg), the true translation, yaw scaled by s"
+        )
         print("| s | L_sr / L_sr(1) | L_eu / L_eu(1) | ICP target yaw / true (median, 10-90 %) |\n|---|---|---|---|")
         truth_row = int(np.argmin(np.abs(SCALES - 1.0)))
         for i, s in enumerate(SCALES):
@@ -86,8 +96,10 @@ def main() -> None:
             print(f"| {s:.1f} | {sr:.4f} | {eu:.4f} | {mid:.3f} ({lo:.3f}-{hi:.3f}) |")
         for j, name in ((0, "L_sr"), (1, "L_eu")):
             best = SCALES[np.argmin(results[:, :, j], axis=1)]
-            print(f"{name}: argmin s per pair median {np.median(best):.2f}, 10-90 % {np.percentile(best, 10):.2f}-"
-                  f"{np.percentile(best, 90):.2f}")
+            print(
+                f"{name}: argmin s per pair median {np.median(best):.2f}, 10-90 % {np.percentile(best, 10):.2f}-"
+                f"{np.percentile(best, 90):.2f}"
+            )
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")
 

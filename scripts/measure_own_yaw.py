@@ -41,8 +41,9 @@ if __name__ == "__main__":
         own, error = 0.0, 0.0
         if args.pairs:
             pairs = SweepPairs(open_training_sequences(args.data, args.sequences))
-            own, error = own_yaw_deg(read_plainly(load_model(args.checkpoint).eval()), pairs, args.pairs, progress=True,
-                                     plane_y=args.plane_y)
+            own, error = own_yaw_deg(
+                read_plainly(load_model(args.checkpoint).eval()), pairs, args.pairs, progress=True, plane_y=args.plane_y
+            )
         if not args.print_only:
             set_inference(args.checkpoint, own_yaw_bias_deg=round(own, 5))
     except SelfVoxeLOError as error:

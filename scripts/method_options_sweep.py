@@ -49,8 +49,11 @@ def known_options(method: str) -> set[str]:
     names = set()
     for cls in type(make_method(method)).__mro__:
         if "__init__" in vars(cls):
-            names |= {p.name for p in inspect.signature(cls.__init__).parameters.values()
-                      if p.kind is p.KEYWORD_ONLY or p.kind is p.POSITIONAL_OR_KEYWORD}
+            names |= {
+                p.name
+                for p in inspect.signature(cls.__init__).parameters.values()
+                if p.kind is p.KEYWORD_ONLY or p.kind is p.POSITIONAL_OR_KEYWORD
+            }
     return names - {"self"}
 
 
@@ -71,12 +74,22 @@ def main() -> None:
                 raise SelfVoxeLOError(f"variant {text!r}: {args.method} has no option {', '.join(unknown)}")
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")
-    print(f"{'variant':<32}" + "".join(f"{seq + ' t_rel %':>12}{seq + ' ms':>10}" for seq in args.sequences) + f"{'wall s':>8}")
+    print(
+        f"{'variant':<32}"
+        + "".join(f"{seq + ' t_rel %':>12}{seq + ' ms':>10}" for seq in args.sequences)
+        + f"{'wall s':>8}"
+    )
     for text, options in variants.items():
         start = time.perf_counter()
         try:
-            result = run_benchmark(args.data, args.sequences, [args.method], args.out / text.replace(",", "_"),
-                                   method_options=options, progress=False)[args.method]
+            result = run_benchmark(
+                args.data,
+                args.sequences,
+                [args.method],
+                args.out / text.replace(",", "_"),
+                method_options=options,
+                progress=False,
+            )[args.method]
         except SelfVoxeLOError as error:
             sys.exit(f"error: {error}")
         row = f"{text:<32}"

@@ -25,6 +25,7 @@ sys.path.insert(0, str(REPO / "src"))
 
 from error_decomposition import frame_motions, kitti_scores, path_ratio, yaw_fit  # noqa: E402
 from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
+
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.geometry import MIRROR_Y, mean_motion, mirror_y  # noqa: E402
 from selfvoxelo.model import load_model  # noqa: E402
@@ -54,14 +55,21 @@ def main() -> None:
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")
     truth = frame_motions(sequence.poses[:n])
-    estimates = {"as is": np.array(as_is), "mirrored back": np.array(mirror_back),
-                 "average of the two": np.array([mean_motion(a, b) for a, b in zip(as_is, mirror_back)])}
-    print(f"| {sequence.name}, {n} frames | t_rel % | r_rel deg/100 m | yaw slope | yaw offset deg a frame | path / true |")
+    estimates = {
+        "as is": np.array(as_is),
+        "mirrored back": np.array(mirror_back),
+        "average of the two": np.array([mean_motion(a, b) for a, b in zip(as_is, mirror_back)]),
+    }
+    print(
+        f"| {sequence.name}, {n} frames | t_rel % | r_rel deg/100 m | yaw slope | yaw offset deg a frame | path / true |"
+    )
     print("|---|---|---|---|---|---|")
     for name, motions in estimates.items():
         scores, (slope, offset) = kitti_scores(truth, motions), yaw_fit(truth, motions)
-        print(f"| {name} | {scores['t_rel']:.2f} | {scores['r_rel']:.2f} | {slope:.3f} | {offset:+.4f} | "
-              f"{path_ratio(truth, motions):.3f} |")
+        print(
+            f"| {name} | {scores['t_rel']:.2f} | {scores['r_rel']:.2f} | {slope:.3f} | {offset:+.4f} | "
+            f"{path_ratio(truth, motions):.3f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -35,8 +35,9 @@ def main(argv: list[str] | None = None) -> int:
             if not sep or not name or not path:
                 raise SelfVoxeLOError(f"{run}: expected NAME=POSES")
             estimates[name] = seq.read_estimate(path)
-        plot_trajectories(args.out, seq.poses, estimates, title=f"sequence {seq.name} (LiDAR frame, top view)",
-                          plane=LIDAR_PLANE)
+        plot_trajectories(
+            args.out, seq.poses, estimates, title=f"sequence {seq.name} (LiDAR frame, top view)", plane=LIDAR_PLANE
+        )
     except SelfVoxeLOError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -46,7 +46,9 @@ if __name__ == "__main__":
     if keys.get("inference_max_voxels") == 0:
         keys["inference_max_voxels"] = None
     if not keys:
-        parser.error("name --readout, --refine-passes, --encoder-dtype, --weights, --own-yaw-deg, --robust-m, --mirror-average, --reverse-average or --max-voxels")
+        parser.error(
+            "name --readout, --refine-passes, --encoder-dtype, --weights, --own-yaw-deg, --robust-m, --mirror-average, --reverse-average or --max-voxels"
+        )
     try:
         set_inference(args.checkpoint, **keys)
     except SelfVoxeLOError as error:

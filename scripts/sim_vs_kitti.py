@@ -35,8 +35,11 @@ def main() -> None:
     sim = SequenceSimulator(args.seed, 0, args.frame + 51, SimulationConfig(profile=args.profile))
     sweep = sim.sweep(args.frame)
     window = slice(max(args.frame - 50, 0), args.frame + 51)
-    simulated = Panel(sweep.points, f"simulated HDL-64E, {args.profile} (seed {args.seed}, sweep {args.frame}): "
-                      f"{len(sweep.points)} points", inverse_pose(sim.poses[args.frame]) @ sim.poses[window])
+    simulated = Panel(
+        sweep.points,
+        f"simulated HDL-64E, {args.profile} (seed {args.seed}, sweep {args.frame}): {len(sweep.points)} points",
+        inverse_pose(sim.poses[args.frame]) @ sim.poses[window],
+    )
     kitti = open_dataset(args.kitti, "07")
     real = kitti[0]
     trajectory = inverse_pose(kitti.poses[0]) @ kitti.poses if kitti.poses is not None else None

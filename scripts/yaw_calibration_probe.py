@@ -26,6 +26,7 @@ sys.path.insert(0, str(REPO / "src"))
 
 from error_decomposition import frame_motions, kitti_scores, with_yaw, yaw_fit, yaw_of  # noqa: E402
 from probe_inputs import probe_parser, sequence_with_poses  # noqa: E402
+
 from selfvoxelo.datasets import open_dataset  # noqa: E402
 from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
 from selfvoxelo.evaluation.icp_agreement import icp_correction  # noqa: E402
@@ -59,22 +60,31 @@ def main() -> None:
         sequence = sequence_with_poses(args.data, args.sequence)
         truth = frame_motions(sequence.poses)
         estimate = frame_motions(sequence.read_estimate(args.estimate))
-        net, corrected = icp_yaws(calibration, args.checkpoint, range(1, min(len(calibration), args.frames), args.every))
+        net, corrected = icp_yaws(
+            calibration, args.checkpoint, range(1, min(len(calibration), args.frames), args.every)
+        )
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")
     k, b = np.polyfit(net, corrected, 1)
     offset = float(np.mean(corrected - net))
     slope, true_offset = yaw_fit(truth, estimate)
-    print(f"calibration on {calibration.name} ({len(net)} pairs, no ground truth): corrected yaw = {k:.3f} x net "
-          f"{np.degrees(b):+.4f} deg; mean correction {np.degrees(offset):+.4f} deg a frame")
-    print(f"on {sequence.name} against the truth: net yaw = {slope:.3f} x true {true_offset:+.4f} deg a frame "
-          f"(the inverse: {1 / slope:.3f} x net {-true_offset / slope:+.4f})\n")
+    print(
+        f"calibration on {calibration.name} ({len(net)} pairs, no ground truth): corrected yaw = {k:.3f} x net "
+        f"{np.degrees(b):+.4f} deg; mean correction {np.degrees(offset):+.4f} deg a frame"
+    )
+    print(
+        f"on {sequence.name} against the truth: net yaw = {slope:.3f} x true {true_offset:+.4f} deg a frame "
+        f"(the inverse: {1 / slope:.3f} x net {-true_offset / slope:+.4f})\n"
+    )
     yaw = yaw_of(estimate)
     print(f"| {sequence.name}'s motions | t_rel % | r_rel deg/100 m |\n|---|---|---|")
-    for name, motions in [("as estimated", estimate), ("yaw calibrated, k x yaw + b", with_yaw(estimate, k * yaw + b)),
-                          ("the slope alone, k x yaw", with_yaw(estimate, k * yaw)),
-                          ("yaw + the mean correction", with_yaw(estimate, yaw + offset)),
-                          ("true yaw", with_yaw(estimate, yaw_of(truth)))]:
+    for name, motions in [
+        ("as estimated", estimate),
+        ("yaw calibrated, k x yaw + b", with_yaw(estimate, k * yaw + b)),
+        ("the slope alone, k x yaw", with_yaw(estimate, k * yaw)),
+        ("yaw + the mean correction", with_yaw(estimate, yaw + offset)),
+        ("true yaw", with_yaw(estimate, yaw_of(truth))),
+    ]:
         scores = kitti_scores(truth, motions)
         print(f"| {name} | {scores['t_rel']:.2f} | {scores['r_rel']:.2f} |")
 

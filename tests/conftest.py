@@ -13,8 +13,11 @@ torch.set_num_threads(2)
 
 
 def pytest_addoption(parser):
-    parser.addoption("--device", default="cpu",
-                     help="the device tests/test_device.py compares with the CPU (cuda, cuda:N); cpu skips them")
+    parser.addoption(
+        "--device",
+        default="cpu",
+        help="the device tests/test_device.py compares with the CPU (cuda, cuda:N); cpu skips them",
+    )
 
 
 @pytest.fixture(scope="session")

@@ -14,8 +14,9 @@ def test_the_plan_fills_the_remaining_time_at_the_measured_rate():
     # out of time already: the schedule ends with the next step rather than before the current one
     assert budget.steps_that_fit(40, 2000.0, 1.5, 1800.0, cap=5000) == 41
     # a 30 s validation every 100 steps adds 0.3 s to each, and the last one's 30 s come off the end
-    assert budget.steps_that_fit(40, 60.0, 1.5, 1800.0, 5000, validation_s=30.0, validate_every=100) == \
-        40 + int(0.98 * 1710 / 1.8)
+    assert budget.steps_that_fit(40, 60.0, 1.5, 1800.0, 5000, validation_s=30.0, validate_every=100) == 40 + int(
+        0.98 * 1710 / 1.8
+    )
 
 
 def test_plans_come_early_then_at_the_end_of_the_warmup_then_through_the_anneal():

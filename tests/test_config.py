@@ -36,21 +36,35 @@ def test_a_file_without_name_is_named_after_it(tmp_path):
     assert config.name == "tiny" and config.model.fc_channels == 64
 
 
-@pytest.mark.parametrize("content, key", [
-    ({"model": {"encoder_chanels": [8, 16, 32, 32]}}, "model.encoder_chanels: unknown key"),
-    ({"preprocess": {"max_voxels": "many"}}, "preprocess.max_voxels"),
-    ({"training": {}}, "training: unknown key"),
-    ({"preprocess": {"voxel_size": [0.3, 0.1, 0.2]}}, "extent along x"),
-    ({"model": {"flow_stages": [5]}}, "flow_stages"),
-    ({"model": {"bev_correlation": -1}}, "bev_correlation"),
-    ({"model": {"pool_cells": [0, 4]}}, "pool_cells"),
-    ({"loss": {"motion": "flow_fit"}}, "model.motion_readout must be flow_fit"),
-    ({"loss": {"spherical": False, "range_alignment": False, "transformation_residual": False,
-               "flow_supervision": False}}, "every loss term is off"),
-    ({"model": {"flow_stages": [0, 1, 2]}}, "loss.flow_head_weights has 2 weight(s) for 3 flow heads"),
-    ({"model": {"mirror_average": True}, "preprocess": {"extent_min": [-70.4, -30.4, -3.0]}},
-     "y extent (-30.4..38.4 m) is not symmetric"),
-])
+@pytest.mark.parametrize(
+    "content, key",
+    [
+        ({"model": {"encoder_chanels": [8, 16, 32, 32]}}, "model.encoder_chanels: unknown key"),
+        ({"preprocess": {"max_voxels": "many"}}, "preprocess.max_voxels"),
+        ({"training": {}}, "training: unknown key"),
+        ({"preprocess": {"voxel_size": [0.3, 0.1, 0.2]}}, "extent along x"),
+        ({"model": {"flow_stages": [5]}}, "flow_stages"),
+        ({"model": {"bev_correlation": -1}}, "bev_correlation"),
+        ({"model": {"pool_cells": [0, 4]}}, "pool_cells"),
+        ({"loss": {"motion": "flow_fit"}}, "model.motion_readout must be flow_fit"),
+        (
+            {
+                "loss": {
+                    "spherical": False,
+                    "range_alignment": False,
+                    "transformation_residual": False,
+                    "flow_supervision": False,
+                }
+            },
+            "every loss term is off",
+        ),
+        ({"model": {"flow_stages": [0, 1, 2]}}, "loss.flow_head_weights has 2 weight(s) for 3 flow heads"),
+        (
+            {"model": {"mirror_average": True}, "preprocess": {"extent_min": [-70.4, -30.4, -3.0]}},
+            "y extent (-30.4..38.4 m) is not symmetric",
+        ),
+    ],
+)
 def test_bad_keys_give_one_line_naming_file_and_key(tmp_path, content, key):
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump(content))

@@ -31,6 +31,7 @@ def make_kitti(root, rng, n=4, sequence="03", poses=True):
 
 # ---- KITTI ---------------------------------------------------------------------------------
 
+
 def test_real_kitti_07_sweeps(kitti_sweeps):
     seq = open_dataset(kitti_sweeps, "07")
     assert len(seq) == 5
@@ -65,6 +66,7 @@ def test_written_files_take_the_umask_mode(tmp_path, rng):
     """Atomic writes go through a temporary file, which mkstemp makes 0600; the renamed file must
     read as any other file this process writes (a dataset shared with another user, say)."""
     import os
+
     make_kitti(tmp_path, rng)
     plain = tmp_path / "plain.txt"
     plain.write_text("x")
@@ -102,6 +104,7 @@ def test_kitti_root_with_several_sequences_needs_one(tmp_path, rng):
 
 
 # ---- bad input -----------------------------------------------------------------------------
+
 
 def test_truncated_bin(tmp_path, rng):
     make_kitti(tmp_path, rng)
@@ -167,6 +170,7 @@ def test_unreadable_pcd(tmp_path):
 
 # ---- folders of sweep files ----------------------------------------------------------------
 
+
 def write_pcd(path, pts, intensity_scale=1.0):
     import pypcd4
 
@@ -227,6 +231,7 @@ def test_folder_poses_mismatch_and_mixed_types(tmp_path, rng):
 
 # ---- Apollo-SouthBay -----------------------------------------------------------------------
 
+
 def test_apollo_layout(tmp_path, rng):
     seq_dir = tmp_path / "TestData" / "BaylandsToSeafood" / "2018-10-05-11-12-12"
     (seq_dir / "pcds").mkdir(parents=True)
@@ -253,6 +258,7 @@ def test_apollo_layout(tmp_path, rng):
 
 # ---- ROS bags ------------------------------------------------------------------------------
 
+
 def pointcloud2(typestore, pts, stamp_ns, with_intensity=True):
     PointField = typestore.types["sensor_msgs/msg/PointField"]
     PointCloud2 = typestore.types["sensor_msgs/msg/PointCloud2"]
@@ -266,8 +272,17 @@ def pointcloud2(typestore, pts, stamp_ns, with_intensity=True):
     stamp = Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
     ros1 = "seq" in Header.__dataclass_fields__
     header = Header(seq=0, stamp=stamp, frame_id="velodyne") if ros1 else Header(stamp=stamp, frame_id="velodyne")
-    return PointCloud2(header=header, height=1, width=len(pts), fields=fields, is_bigendian=False,
-                       point_step=20, row_step=20 * len(pts), data=data.view(np.uint8).reshape(-1), is_dense=True)
+    return PointCloud2(
+        header=header,
+        height=1,
+        width=len(pts),
+        fields=fields,
+        is_bigendian=False,
+        point_step=20,
+        row_step=20 * len(pts),
+        data=data.view(np.uint8).reshape(-1),
+        is_dense=True,
+    )
 
 
 @pytest.mark.parametrize("version", ["ros1", "ros2"])
@@ -295,7 +310,9 @@ def test_rosbag(tmp_path, rng, version):
         for i, pts in enumerate(sweeps):
             stamp = 1_000_000_000 + i * 100_000_000
             writer.write(lidar, stamp, serialize(pointcloud2(store, pts, stamp), "sensor_msgs/msg/PointCloud2"))
-            writer.write(other, stamp + 1, serialize(pointcloud2(store, pts[:5], stamp, False), "sensor_msgs/msg/PointCloud2"))
+            writer.write(
+                other, stamp + 1, serialize(pointcloud2(store, pts[:5], stamp, False), "sensor_msgs/msg/PointCloud2")
+            )
     with pytest.raises(DataError, match="pass --topic: the bag holds 2 PointCloud2 topics"):
         open_dataset(path)
     seq = open_dataset(path, topic="/velodyne_points")

@@ -72,8 +72,9 @@ def test_sparse_convolutions_forward_and_backward(kitti_sweeps, device):
     batch = voxelize_sweeps([raw], UNCAPPED)
     torch.manual_seed(0)
     features = torch.randn(batch.coords.shape[0], 7)
-    net = SparseSequential(SubMConv3d(7, 16), SparseConv3d(16, 32), SubMConv3d(32, 64), SubMConv3d(64, 64),
-                           SparseInverseConv3d(64, 16))
+    net = SparseSequential(
+        SubMConv3d(7, 16), SparseConv3d(16, 32), SubMConv3d(32, 64), SubMConv3d(64, 64), SparseInverseConv3d(64, 16)
+    )
     results = []
     for on, layers in ((torch.device("cpu"), net), (device, copy.deepcopy(net).to(device))):
         x = features.to(on).requires_grad_(True)
@@ -114,15 +115,18 @@ def test_training_runs_and_resumes(kitti_sweeps, tmp_path, device):
     (root / "sequences").mkdir(parents=True)
     shutil.copytree(kitti_sweeps / "sequences" / "00", root / "sequences" / "00")
     config_path = tmp_path / "tiny.yaml"
-    config_path.write_text("base: small\ntrain:\n  batch_size: 1\n  checkpoint_every: 1\n  validate_every: 0\n"
-                           "  workers: 0\n  own_bias_pairs: 0\n")
+    config_path.write_text(
+        "base: small\ntrain:\n  batch_size: 1\n  checkpoint_every: 1\n  validate_every: 0\n"
+        "  workers: 0\n  own_bias_pairs: 0\n"
+    )
     config = load_config(config_path)
     summary = Trainer(config, root, ["00"], tmp_path / "run", max_steps=2, device=str(device), progress=False).run()
     with open(tmp_path / "run" / "log.csv") as f:
         totals = [float(row["total"]) for row in csv.DictReader(f)]
     assert summary.steps == 2 and len(totals) == 2 and np.isfinite(totals).all()
-    resumed = Trainer(config, root, ["00"], tmp_path / "run", max_steps=2, resume=True, device=str(device),
-                      progress=False)
+    resumed = Trainer(
+        config, root, ["00"], tmp_path / "run", max_steps=2, resume=True, device=str(device), progress=False
+    )
     model, _, optimizer, scheduler = resumed._build()
     resumed._restore(model, optimizer, scheduler)
     assert all(p.device.type == device.type for p in model.parameters())

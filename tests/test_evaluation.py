@@ -4,8 +4,8 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import shared_path
+
 from selfvoxelo import geometry as g
 from selfvoxelo.errors import DataError, SelfVoxeLOError
 from selfvoxelo.evaluation import (
@@ -127,8 +127,17 @@ def test_a_sequence_too_short_for_segments_writes_null_not_nan(tmp_path):
     gt_dir, est_dir = tmp_path / "gt", tmp_path / "est"
     g.write_kitti_poses(gt_dir / "04.txt", straight_line(20))
     g.write_kitti_poses(est_dir / "04.txt", straight_line(20, step=1.01))
-    out = run_cli("evaluate", "--gt-dir", str(gt_dir), "--est-dir", str(est_dir), "--sequences", "04",
-                  "--json", str(tmp_path / "m.json"))
+    out = run_cli(
+        "evaluate",
+        "--gt-dir",
+        str(gt_dir),
+        "--est-dir",
+        str(est_dir),
+        "--sequences",
+        "04",
+        "--json",
+        str(tmp_path / "m.json"),
+    )
     assert out.returncode == 0, out.stderr
 
     def refuse(constant):
@@ -144,8 +153,19 @@ def test_evaluate_cli(tmp_path):
     gt = straight_line(300)
     g.write_kitti_poses(gt_dir / "04.txt", gt)
     g.write_kitti_poses(est_dir / "04.txt", straight_line(300, step=1.01))
-    out = run_cli("evaluate", "--gt-dir", str(gt_dir), "--est-dir", str(est_dir), "--sequences", "04",
-                  "--json", str(tmp_path / "m.json"), "--plots", str(tmp_path / "plots"))
+    out = run_cli(
+        "evaluate",
+        "--gt-dir",
+        str(gt_dir),
+        "--est-dir",
+        str(est_dir),
+        "--sequences",
+        "04",
+        "--json",
+        str(tmp_path / "m.json"),
+        "--plots",
+        str(tmp_path / "plots"),
+    )
     assert out.returncode == 0, out.stderr
     metrics = json.loads((tmp_path / "m.json").read_text())
     expected = np.mean([0.01 * span / L for _, L, span in devkit_segments(300)]) * 100
@@ -165,4 +185,7 @@ def test_cli_bad_dataset_path_one_line(tmp_path):
     (tmp_path / "x.bin").write_bytes(b"\0" * 17)
     out = run_cli("info", str(tmp_path))
     assert out.returncode == 2 and "Traceback" not in out.stderr
-    assert out.stderr.strip() == f"error: {tmp_path / 'x.bin'}: size 17 bytes is not a multiple of 16 (4 float32 per point): truncated or not a KITTI .bin"
+    assert (
+        out.stderr.strip()
+        == f"error: {tmp_path / 'x.bin'}: size 17 bytes is not a multiple of 16 (4 float32 per point): truncated or not a KITTI .bin"
+    )

@@ -98,9 +98,13 @@ def test_motion_from_exact_flows_of_two_heads(rng):
     R_fit, t_fit = motion_from_flows(flows, 1)
     assert torch.allclose(R_fit[0], R, atol=1e-9) and torch.allclose(t_fit[0], t, atol=1e-9)
     # a wrong coarse head moves the fit as much as a wrong fine head of the same error
-    shifted = [Flow(f.centres, f.batch_index, f.flow + torch.tensor([0.2, 0.0, 0.0], dtype=torch.float64)) for f in flows]
-    dx = [float(motion_from_flows([shifted[0], flows[1]], 1)[1][0, 0] - t[0]),
-          float(motion_from_flows([flows[0], shifted[1]], 1)[1][0, 0] - t[0])]
+    shifted = [
+        Flow(f.centres, f.batch_index, f.flow + torch.tensor([0.2, 0.0, 0.0], dtype=torch.float64)) for f in flows
+    ]
+    dx = [
+        float(motion_from_flows([shifted[0], flows[1]], 1)[1][0, 0] - t[0]),
+        float(motion_from_flows([flows[0], shifted[1]], 1)[1][0, 0] - t[0]),
+    ]
     # moved back 0.2 m less on half the weight: about 0.1 m more translation, either way
     assert dx[0] == pytest.approx(0.1, abs=2e-3) and dx[1] == pytest.approx(0.1, abs=2e-3)
 
@@ -108,7 +112,9 @@ def test_motion_from_exact_flows_of_two_heads(rng):
 @pytest.fixture(scope="module")
 def sweeps():
     from conftest import shared_path
+
     from selfvoxelo.datasets import open_dataset
+
     seq = open_dataset(shared_path("kitti_sweeps"), "07")
     return [seq[i] for i in range(2)]
 
@@ -116,9 +122,18 @@ def sweeps():
 def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
     config = load_config("small")
     assert config.model.motion_readout == "flow_fit_planar" and config.loss.motion == "flow_fit"
-    config = config.model_copy(update={"model": config.model.model_copy(update={"motion_readout": "flow_fit", "refine_passes": 1,
-                                                                            "mirror_average": False,
-                                                                            "reverse_average": False})})  # one reading
+    config = config.model_copy(
+        update={
+            "model": config.model.model_copy(
+                update={
+                    "motion_readout": "flow_fit",
+                    "refine_passes": 1,
+                    "mirror_average": False,
+                    "reverse_average": False,
+                }
+            )
+        }
+    )  # one reading
     torch.manual_seed(0)
     net = build_model(config).eval()
     prev = voxelize_sweeps(sweeps[:1], config.preprocess.for_inference())  # as odometry reads them
@@ -136,17 +151,29 @@ def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
     # the readout is not part of the weights: a checkpoint loads under either readout
     path = tmp_path / "net.pt"
     save_checkpoint(path, net)
-    regression = config.model_copy(update={"model": config.model.model_copy(update={"motion_readout": "regression", "refine_passes": 1,
-                                                                                "mirror_average": False,
-                                                                                "reverse_average": False})})
+    regression = config.model_copy(
+        update={
+            "model": config.model.model_copy(
+                update={
+                    "motion_readout": "regression",
+                    "refine_passes": 1,
+                    "mirror_average": False,
+                    "reverse_average": False,
+                }
+            )
+        }
+    )
     other = load_model(path, config=regression).eval()
     with torch.no_grad():
         R2, t2 = other.predict_motion(sweeps[0], sweeps[1])
-    assert np.allclose(R2, out.rotation[0].numpy(), atol=1e-5) and np.allclose(t2, out.translation[0].numpy(), atol=1e-5)
+    assert np.allclose(R2, out.rotation[0].numpy(), atol=1e-5) and np.allclose(
+        t2, out.translation[0].numpy(), atol=1e-5
+    )
 
 
 def test_set_inference_changes_the_stored_config_and_keeps_the_weights(tmp_path):
     from selfvoxelo.model.checkpoint import load_checkpoint, set_inference
+
     config = load_config("paper")
     assert config.model.motion_readout == "regression"
     path = tmp_path / "net.pt"
@@ -158,6 +185,7 @@ def test_set_inference_changes_the_stored_config_and_keeps_the_weights(tmp_path)
     assert all(torch.equal(before["model"][k], after["model"][k]) for k in before["model"])
     assert load_model(path).config.model.motion_readout == "flow_fit"
     from selfvoxelo.errors import ConfigError
+
     with pytest.raises(ConfigError):
         set_inference(path, motion_readout="mean")
     set_inference(path, refine_passes=3)
@@ -189,9 +217,11 @@ def test_set_inference_changes_the_stored_config_and_keeps_the_weights(tmp_path)
 def test_losses_train_the_motion_they_score(sweeps, scored):
     from selfvoxelo.losses import SelfSupervisedLoss
     from selfvoxelo.training.objective_module import SelfSupervisedModel
+
     config = load_config("small")
-    loss_config = config.loss.model_copy(update={"motion": scored, "range_alignment": False,
-                                                 "transformation_residual": False, "flow_supervision": False})
+    loss_config = config.loss.model_copy(
+        update={"motion": scored, "range_alignment": False, "transformation_residual": False, "flow_supervision": False}
+    )
     torch.manual_seed(0)
     model = SelfSupervisedModel(build_model(config), SelfSupervisedLoss(loss_config))
     prev = voxelize_sweeps(sweeps[:1], config.preprocess)
@@ -200,6 +230,7 @@ def test_losses_train_the_motion_they_score(sweeps, scored):
 
     def touched(module):
         return any(p.grad is not None and p.grad.abs().sum() > 0 for p in module.parameters())
+
     assert touched(model.net.flow_heads) == (scored == "flow_fit")
     assert touched(model.net.regressor.head) == (scored == "regression")
     assert touched(model.net.encoder)
@@ -208,6 +239,7 @@ def test_losses_train_the_motion_they_score(sweeps, scored):
 def test_set_inference_refuses_the_regression_head_of_a_net_trained_through_the_fit(tmp_path):
     from selfvoxelo.errors import ConfigError
     from selfvoxelo.model.checkpoint import load_checkpoint, set_inference
+
     config = load_config("small")  # its losses score the flow fit
     path = tmp_path / "net.pt"
     save_checkpoint(path, build_model(config))
@@ -230,7 +262,9 @@ def test_cell_weights_weigh_a_heads_cells_against_one_another(rng):
         weights.append((~off).double())
     R, t = motion_from_flows(flows, 1, planar=True, cell_weights=weights)
     assert torch.allclose(R[0], R_true, atol=1e-9) and torch.allclose(t[0], t_true, atol=1e-9)
-    alike = motion_from_flows(flows, 1, planar=True, cell_weights=[torch.full((len(f.flow),), 7.0).double() for f in flows])
+    alike = motion_from_flows(
+        flows, 1, planar=True, cell_weights=[torch.full((len(f.flow),), 7.0).double() for f in flows]
+    )
     plain = motion_from_flows(flows, 1, planar=True)
     assert all(torch.allclose(a, b, atol=1e-12) for a, b in zip(alike, plain))
     assert (plain[1][0] - t_true).norm() > 0.5

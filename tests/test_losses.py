@@ -117,7 +117,9 @@ def test_every_loss_is_lowest_at_the_true_motion(pair, request):
     truth = values.pop("truth")
     for label, perturbed in values.items():
         for term in truth:
-            assert truth[term] < perturbed[term], f"{term} at truth {truth[term]:.6g} >= at {label} {perturbed[term]:.6g}"
+            assert truth[term] < perturbed[term], (
+                f"{term} at truth {truth[term]:.6g} >= at {label} {perturbed[term]:.6g}"
+            )
 
 
 @pytest.mark.parametrize("pair", ["kitti_pair", "sim_pair"])
@@ -148,12 +150,12 @@ def test_confidence_weights_in_icp_ignore_a_moving_cluster():
     curr = np.concatenate([room, cluster + [1.0, 0.0, 0.0]])
     normals = np.zeros_like(curr)
     for k, (axis, side) in enumerate([(a, s) for a in range(3) for s in (-5.0, 5.0)]):
-        normals[k * 1500:(k + 1) * 1500, axis] = -np.sign(side)
-    normals[len(room):] = rng.normal(size=(3000, 3))
-    normals[len(room):] /= np.linalg.norm(normals[len(room):], axis=1, keepdims=True)
+        normals[k * 1500 : (k + 1) * 1500, axis] = -np.sign(side)
+    normals[len(room) :] = rng.normal(size=(3000, 3))
+    normals[len(room) :] /= np.linalg.norm(normals[len(room) :], axis=1, keepdims=True)
     prev_t, curr_t, n_t = (torch.tensor(a, dtype=torch.float32) for a in (prev, curr, normals))
     conf = torch.ones(len(curr))
-    conf[len(room):] = 1e-3
+    conf[len(room) :] = 1e-3
     weighted = icp_residual(prev_t, curr_t, n_t, conf, conf, max_distance=2.0, epsilon=0.0)
     plain = icp_residual(prev_t, curr_t, n_t, max_distance=2.0)
     assert weighted.translation.norm() < 0.01
@@ -180,11 +182,14 @@ def test_gradients_are_finite_and_reach_the_motion(kitti_pair):
 def test_ablation_switches_choose_the_terms(kitti_pair):
     p0, p1, n1, R, t = kitti_pair
     pair = PairInputs(p0, p1, n1, torch.full((len(p0),), 0.5), torch.full((len(p1),), 0.5), R, t)
-    eu_only = SelfSupervisedLoss(LossConfig(euclidean=True, range_alignment=False, transformation_residual=False,
-                                            flow_supervision=False))([pair])
+    eu_only = SelfSupervisedLoss(
+        LossConfig(euclidean=True, range_alignment=False, transformation_residual=False, flow_supervision=False)
+    )([pair])
     assert "eu" in eu_only and "sr" not in eu_only and "tr" not in eu_only
     assert eu_only["total"].item() == pytest.approx(eu_only["eu"].item())
-    no_conf = SelfSupervisedLoss(LossConfig(confidence=False, transformation_residual=False, flow_supervision=False))([pair])
+    no_conf = SelfSupervisedLoss(LossConfig(confidence=False, transformation_residual=False, flow_supervision=False))(
+        [pair]
+    )
     conf = SelfSupervisedLoss(LossConfig(transformation_residual=False, flow_supervision=False))([pair])
     # With confidence 0.5 everywhere, L_sr is scaled by 0.25 against the unweighted one.
     assert conf["sr"].item() == pytest.approx(0.25 * no_conf["sr"].item(), rel=1e-5)
@@ -218,8 +223,15 @@ def test_range_alignment_lowers_the_confidence_of_a_moving_car(sim_root):
     loss = SelfSupervisedLoss(LossConfig(transformation_residual=False, flow_supervision=False))
     optimiser = torch.optim.Adam([logit_prev, logit_curr], lr=0.1)
     for _ in range(60):
-        pair = PairInputs(prev.features[:, :3], curr.features[:, :3], curr.features[:, 3:6],
-                          torch.sigmoid(logit_prev), torch.sigmoid(logit_curr), R, t)
+        pair = PairInputs(
+            prev.features[:, :3],
+            curr.features[:, :3],
+            curr.features[:, 3:6],
+            torch.sigmoid(logit_prev),
+            torch.sigmoid(logit_curr),
+            R,
+            t,
+        )
         optimiser.zero_grad()
         loss([pair])["total"].backward()
         optimiser.step()
@@ -274,8 +286,10 @@ def test_the_rotation_lever_weighs_a_yaw_error_by_the_displacement_it_makes():
     """With lever L, a yaw error theta costs what it moves two orthogonal points at L metres in the
     horizontal plane: each by the chord 2 L sin(theta / 2)."""
     theta, lever = math.radians(0.06), 20.0
-    R_pred = torch.tensor([[math.cos(theta), -math.sin(theta), 0.0], [math.sin(theta), math.cos(theta), 0.0],
-                           [0.0, 0.0, 1.0]], dtype=torch.float64)
+    R_pred = torch.tensor(
+        [[math.cos(theta), -math.sin(theta), 0.0], [math.sin(theta), math.cos(theta), 0.0], [0.0, 0.0, 1.0]],
+        dtype=torch.float64,
+    )
     eye, t = torch.eye(3, dtype=torch.float64), torch.zeros(3, dtype=torch.float64)
     paper = transformation_residual_loss(R_pred, t, eye, t, UncertaintyWeight(), UncertaintyWeight())
     levered = transformation_residual_loss(R_pred, t, eye, t, UncertaintyWeight(), UncertaintyWeight(), lever)

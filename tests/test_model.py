@@ -20,13 +20,14 @@ from selfvoxelo.preprocess import voxelize_sweeps
 @pytest.fixture(scope="module")
 def sweeps():
     from conftest import shared_path
+
     seq = open_dataset(shared_path("kitti_sweeps"), "07")
     return [seq[i] for i in range(3)]
 
 
 def pair(sweeps, config, batch=1):
     prev = voxelize_sweeps(sweeps[:batch], config.preprocess)
-    curr = voxelize_sweeps(sweeps[1:batch + 1], config.preprocess)
+    curr = voxelize_sweeps(sweeps[1 : batch + 1], config.preprocess)
     return prev, curr
 
 
@@ -63,8 +64,13 @@ def test_random_net_on_real_sweeps_gives_finite_outputs_and_unit_quaternions(swe
 
 def test_grid_pooled_head_with_cost_volume_on_real_sweeps(sweeps):
     small = load_config("small")
-    config = small.model_copy(update={"model": small.model.model_copy(
-        update={"pool_cells": (6, 11), "head_negative_slope": 0.1, "bev_correlation": 2})})
+    config = small.model_copy(
+        update={
+            "model": small.model.model_copy(
+                update={"pool_cells": (6, 11), "head_negative_slope": 0.1, "bev_correlation": 2}
+            )
+        }
+    )
     torch.manual_seed(0)
     net = build_model(config).train()
     prev, curr = pair(sweeps, config, batch=2)
@@ -81,8 +87,13 @@ def test_batch_of_two_pairs_in_training_mode(sweeps):
     out = net(prev, curr)
     assert_valid_output(out, prev, curr, 2)
     # a stand-in loss on every output reaches every parameter
-    loss = (out.translation.square().sum() + (1 - out.quaternion[:, 0]).sum() + out.confidence_prev.mean()
-            + out.confidence_curr.mean() + sum(f.flow.square().mean() for f in out.flows))
+    loss = (
+        out.translation.square().sum()
+        + (1 - out.quaternion[:, 0]).sum()
+        + out.confidence_prev.mean()
+        + out.confidence_curr.mean()
+        + sum(f.flow.square().mean() for f in out.flows)
+    )
     loss.backward()
     missing = [n for n, p in net.named_parameters() if p.grad is None or not torch.isfinite(p.grad).all()]
     assert not missing
@@ -119,8 +130,13 @@ def test_shuffling_the_points_does_not_change_the_output(sweeps, name, rng):
 
 def test_cached_encoding_gives_the_pair_result(sweeps):
     config = load_config("small")
-    config = config.model_copy(update={"model": config.model.model_copy(update={"refine_passes": 1, "mirror_average": False,
-                                                                            "reverse_average": False})})  # one reading
+    config = config.model_copy(
+        update={
+            "model": config.model.model_copy(
+                update={"refine_passes": 1, "mirror_average": False, "reverse_average": False}
+            )
+        }
+    )  # one reading
     net = build_model(config).eval()
     # odometry reads sweeps with the inference voxel cap (preprocess.inference_max_voxels)
     prev, curr = pair(sweeps, config.model_copy(update={"preprocess": config.preprocess.for_inference()}))
@@ -153,12 +169,17 @@ def test_flow_centres_sit_on_the_current_sweeps_points(sweeps):
     z, counts = curr.points.numpy()[:, 2], curr.counts.numpy()
     for flow, stage in zip(out.flows, config.model.flow_stages):
         stride = 8 * 2 ** (stage + 1)
-        cell = np.floor((yx + stride // 2) / stride).astype(np.int64)               # (y, x) per voxel
+        cell = np.floor((yx + stride // 2) / stride).astype(np.int64)  # (y, x) per voxel
         cells, inverse = np.unique(cell, axis=0, return_inverse=True)
         inverse = inverse.ravel()
         mean_z = np.bincount(inverse, z * counts) / np.bincount(inverse, counts)
-        expected = np.column_stack([origin[0] + (cells[:, 1] * stride + 0.5) * size[0],
-                                    origin[1] + (cells[:, 0] * stride + 0.5) * size[1], mean_z])
+        expected = np.column_stack(
+            [
+                origin[0] + (cells[:, 1] * stride + 0.5) * size[0],
+                origin[1] + (cells[:, 0] * stride + 0.5) * size[1],
+                mean_z,
+            ]
+        )
         assert np.allclose(flow.centres.numpy(), expected, atol=1e-4)
 
 
@@ -214,9 +235,18 @@ def test_outputs_feed_the_self_supervised_losses(sweeps):
     net = build_model(config).train()
     prev, curr = pair(sweeps, config, batch=2)
     out = net(prev, curr)
-    pairs = [PairInputs(prev.points[p], curr.points[c], curr.normals[c], out.confidence_prev[p],
-                        out.confidence_curr[c], out.rotation[i], out.translation[i])
-             for i, (p, c) in enumerate(zip(prev.sweep_slices(), curr.sweep_slices()))]
+    pairs = [
+        PairInputs(
+            prev.points[p],
+            curr.points[c],
+            curr.normals[c],
+            out.confidence_prev[p],
+            out.confidence_curr[c],
+            out.rotation[i],
+            out.translation[i],
+        )
+        for i, (p, c) in enumerate(zip(prev.sweep_slices(), curr.sweep_slices()))
+    ]
     terms = SelfSupervisedLoss(LossConfig(icp_iterations=3))(pairs, out.flows)
     assert {"sr", "ra", "tr", "fs", "total"} <= set(terms) and torch.isfinite(terms["total"])
     terms["total"].backward()
@@ -238,8 +268,13 @@ def test_refinement_passes_shrink_a_shortfall_geometrically():
 
     def read(a, b, _voxels_b, _voxels_a):  # b = R a + t on known correspondences, then a share of it
         n = a.shape[0]
-        R, t = rigid_fit(a[:, :3].double(), b[:, :3].double(), torch.full((n,), 1.0 / n, dtype=torch.float64),
-                         torch.zeros(n, dtype=torch.long), 1)
+        R, t = rigid_fit(
+            a[:, :3].double(),
+            b[:, :3].double(),
+            torch.full((n,), 1.0 / n, dtype=torch.float64),
+            torch.zeros(n, dtype=torch.long),
+            1,
+        )
         return so3_exp(share * so3_log(R[0].numpy())), share * t[0].numpy()
 
     rng = np.random.default_rng(0)
@@ -263,13 +298,22 @@ def test_bfloat16_encoder_reads_nearly_the_float32_motion_and_training_stays_flo
     fit's reweighting and further passes carry the rounding on, to 7 mm through the shipped
     reading), a motion within a millimetre on real sweeps; in training mode the key is not read."""
     import shutil
+
     from conftest import REPO
+
     from selfvoxelo.model.checkpoint import set_inference
+
     paths = {dtype: tmp_path / f"{dtype}.pt" for dtype in ("float32", "bfloat16")}
     for dtype, path in paths.items():
         shutil.copy(REPO / "models" / "selfvoxelo-small-sim.pt", path)
-        set_inference(path, encoder_dtype=dtype, flow_fit_robust_m=0.0, mirror_average=False,
-                      reverse_average=False, refine_passes=1)
+        set_inference(
+            path,
+            encoder_dtype=dtype,
+            flow_fit_robust_m=0.0,
+            mirror_average=False,
+            reverse_average=False,
+            refine_passes=1,
+        )
     net32, net16 = load_model(paths["float32"]).eval(), load_model(paths["bfloat16"]).eval()
     assert net16.encoder.inference_dtype == torch.bfloat16
     _, curr = pair(sweeps, net32.config)

@@ -54,9 +54,17 @@ def test_every_method_writes_a_trajectory_the_evaluator_reads(kitti_sweeps, tmp_
     # The devkit-style evaluator reads the folder against KITTI's ground-truth files.
     score = score_directories(kitti_sweeps / "poses", tmp_path, ["00"])[0]
     assert score.to_dict()["frames"] == 11
-    assert json.loads((tmp_path / "metrics.json").read_text())["sequences"]["00"]["ate"] == pytest.approx(score.ate, abs=1e-5)
+    assert json.loads((tmp_path / "metrics.json").read_text())["sequences"]["00"]["ate"] == pytest.approx(
+        score.ate, abs=1e-5
+    )
     timing = json.loads((tmp_path / "timing.json").read_text())
-    assert timing["frames"] == 11 and set(timing["ms_per_frame"]) >= {"total", "voxelize", "features", "regression", "mapping"}
+    assert timing["frames"] == 11 and set(timing["ms_per_frame"]) >= {
+        "total",
+        "voxelize",
+        "features",
+        "regression",
+        "mapping",
+    }
     assert timing["threads"] >= 1 and timing["device"] == "cpu"
     steps = np.linalg.norm(np.diff(result.poses[:, :3, 3], axis=0), axis=1)
     if method == "constant-velocity":
@@ -104,8 +112,11 @@ def test_frames_with_a_step_run_at_a_lower_rate(kitti_sweeps, tmp_path):
     write_results(tmp_path, result)
     stamps, _ = g.read_tum_poses(tmp_path / "00_tum.txt")
     assert np.allclose(stamps, times[[1, 4, 7, 10]])
-    for bad, message in (("::0", "positive whole number"), ("::-2", "positive whole number"),
-                         ("1:2:3:4", "expected A:B or A:B:S")):
+    for bad, message in (
+        ("::0", "positive whole number"),
+        ("::-2", "positive whole number"),
+        ("1:2:3:4", "expected A:B or A:B:S"),
+    ):
         with pytest.raises(ConfigError, match=message):
             parse_frames(bad, len(seq))
 
@@ -222,21 +233,57 @@ def run_cli(*args):
 
 
 def test_odometry_cli_and_its_errors(kitti_sweeps, tmp_path):
-    out = run_cli("odometry", "--data", str(kitti_sweeps), "--sequence", "07", "--method", "icp-po2pl",
-                  "--out", str(tmp_path / "run"), "--quiet")
+    out = run_cli(
+        "odometry",
+        "--data",
+        str(kitti_sweeps),
+        "--sequence",
+        "07",
+        "--method",
+        "icp-po2pl",
+        "--out",
+        str(tmp_path / "run"),
+        "--quiet",
+    )
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "run" / "07.txt").is_file() and "icp-po2pl on 07: 5 frames" in out.stdout
-    out = run_cli("odometry", "--data", str(kitti_sweeps), "--sequence", "07", "--method", "nope", "--out", str(tmp_path))
-    assert out.returncode == 2 and out.stderr.startswith("error: unknown method 'nope'") and "Traceback" not in out.stderr
+    out = run_cli(
+        "odometry", "--data", str(kitti_sweeps), "--sequence", "07", "--method", "nope", "--out", str(tmp_path)
+    )
+    assert (
+        out.returncode == 2 and out.stderr.startswith("error: unknown method 'nope'") and "Traceback" not in out.stderr
+    )
     empty = tmp_path / "empty_root" / "sequences" / "04" / "velodyne"
     empty.mkdir(parents=True)
-    out = run_cli("odometry", "--data", str(tmp_path / "empty_root"), "--sequence", "04", "--method", "gicp", "--out", str(tmp_path))
+    out = run_cli(
+        "odometry",
+        "--data",
+        str(tmp_path / "empty_root"),
+        "--sequence",
+        "04",
+        "--method",
+        "gicp",
+        "--out",
+        str(tmp_path),
+    )
     assert out.returncode == 2 and "holds no .bin sweeps" in out.stderr and "Traceback" not in out.stderr
 
 
 def test_benchmark_cli_writes_tables_and_plots(kitti_sweeps, tmp_path):
-    out = run_cli("benchmark", "--data", str(kitti_sweeps), "--sequences", "07", "00", "--methods", "gicp", "kiss-icp",
-                  "--out", str(tmp_path), "--quiet")
+    out = run_cli(
+        "benchmark",
+        "--data",
+        str(kitti_sweeps),
+        "--sequences",
+        "07",
+        "00",
+        "--methods",
+        "gicp",
+        "kiss-icp",
+        "--out",
+        str(tmp_path),
+        "--quiet",
+    )
     assert out.returncode == 0, out.stderr
     table = (tmp_path / "table.md").read_text()
     assert "| gicp |" in table and "| kiss-icp |" in table and "07 t_rel" in table and "00 t_rel" in table
@@ -329,8 +376,13 @@ def test_odometry_keeps_as_many_voxels_of_a_sweep_as_the_inference_cap_says(kitt
     cells = preprocess_sweep(as_tensor(points, "cpu"), small.preprocess.model_copy(update={"max_voxels": 10**6}))
     assert cells.features.shape[0] > 15000  # the caps below bite
     for inference_cap, kept in ((12000, 12000), (None, 9000), (10**6, cells.features.shape[0])):
-        config = small.model_copy(update={"preprocess": small.preprocess.model_copy(
-            update={"max_voxels": 9000, "inference_max_voxels": inference_cap})})
+        config = small.model_copy(
+            update={
+                "preprocess": small.preprocess.model_copy(
+                    update={"max_voxels": 9000, "inference_max_voxels": inference_cap}
+                )
+            }
+        )
         _, views = NetworkOdometry(model=build_model(config)).encode(points, StageTimer())
         assert views.sweep(0).features.shape[0] == kept
         assert preprocess_sweep(as_tensor(points, "cpu"), config.preprocess).features.shape[0] == 9000  # training's
@@ -378,7 +430,9 @@ def test_mirror_average_reads_a_mirrored_pair_as_the_mirror_of_its_motion(kitti_
         def read(a, b):
             views_a, views_b = model.views(a), model.views(b)
             with torch.no_grad():
-                return g.make_pose(*model.motion_from_bev(model.encode(views_a).bev, model.encode(views_b).bev, views_b))
+                return g.make_pose(
+                    *model.motion_from_bev(model.encode(views_a).bev, model.encode(views_b).bev, views_b)
+                )
 
         exact[mirrored] = np.abs(MIRROR_Y @ read(a.mirrored_y(), b.mirrored_y()) @ MIRROR_Y - read(a, b)).max()
         net = NetworkOdometry(model=model)
@@ -514,12 +568,15 @@ def test_the_maps_bounds_are_rates_over_the_time_between_sweeps(kitti_sweeps):
 ONLY_THE_SEEDS_START = {"second_start_m": float("inf"), "second_start_deg": float("inf")}
 
 
-@pytest.mark.parametrize("seed_inliers, last_inliers, margin, kept", [
-    (1000, 985, 0.02, "last motion"),  # within 2 % of the 1000-point sweep: a tie, which the last motion takes
-    (1000, 975, 0.02, "seed"),         # the seed's fit keeps 2.5 % more: it wins
-    (900, 950, 0.02, "last motion"),
-    (1000, 985, 0.0, "seed"),          # no margin: plain "more inliers"
-])
+@pytest.mark.parametrize(
+    "seed_inliers, last_inliers, margin, kept",
+    [
+        (1000, 985, 0.02, "last motion"),  # within 2 % of the 1000-point sweep: a tie, which the last motion takes
+        (1000, 975, 0.02, "seed"),  # the seed's fit keeps 2.5 % more: it wins
+        (900, 950, 0.02, "last motion"),
+        (1000, 985, 0.0, "seed"),  # no margin: plain "more inliers"
+    ],
+)
 def test_two_starts_ties_go_to_the_last_motion(monkeypatch, seed_inliers, last_inliers, margin, kept):
     """Of the fits from the seed and from the last motion, the one with more inliers is kept, and
     one within `last_motion_margin` of the sweep's points counts as a tie, which the last motion
@@ -595,8 +652,15 @@ def test_the_map_at_a_third_of_kittis_rate(kitti_sweeps, method):
     sweeps = [seq[i][:, :3].astype(np.float64) for i in frames]
     assert len(motions) == 3
     for k, truth in enumerate(g.relative_poses(result.ground_truth)):
-        reference = small_gicp.align(sweeps[k], sweeps[k + 1], init_T_target_source=truth, registration_type="GICP",
-                                     downsampling_resolution=0.25, max_correspondence_distance=1.0, num_threads=2)
+        reference = small_gicp.align(
+            sweeps[k],
+            sweeps[k + 1],
+            init_T_target_source=truth,
+            registration_type="GICP",
+            downsampling_resolution=0.25,
+            max_correspondence_distance=1.0,
+            num_threads=2,
+        )
         error = g.inverse_pose(reference.T_target_source) @ motions[k]
         assert g.translation_norm(error) < 0.03 and np.degrees(g.rotation_angle(error[:3, :3])) < 0.1, (k, error)
         assert 2.0 < g.translation_norm(motions[k]) < 2.5
@@ -659,6 +723,7 @@ def test_device_names_are_checked_in_one_line():
     import torch
 
     from selfvoxelo.devices import torch_device
+
     assert torch_device("cpu") == torch.device("cpu")
     with pytest.raises(ConfigError, match="--device gpu: not a device"):
         torch_device("gpu")

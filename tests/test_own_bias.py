@@ -51,7 +51,10 @@ def test_the_measured_own_yaw_is_the_yaw_a_net_adds_whatever_the_scene(own_deg, 
     mean, error = own_yaw_deg(KabschNet(own_deg), pairs, count=10, plane_y=plane_y)
     # the scenes turn by up to 3 deg a frame and are not their own mirror image, yet only the added yaw is left
     assert mean == pytest.approx(own_deg, abs=1e-6) and error < 1e-6
-    turns = [yaw_deg(KabschNet(0.0).refined_motion(None, a[:, :3], b[:, :3], None)[0]) for a, b in (pairs[k] for k in range(5))]
+    turns = [
+        yaw_deg(KabschNet(0.0).refined_motion(None, a[:, :3], b[:, :3], None)[0])
+        for a, b in (pairs[k] for k in range(5))
+    ]
     assert max(abs(x) for x in turns) > 0.5
 
 
@@ -60,9 +63,13 @@ def test_the_stored_own_yaw_is_taken_off_the_whole_reading_once(sim_root, passes
     from selfvoxelo.datasets import open_dataset
 
     config = load_config("small")
-    config = config.model_copy(update={"model": config.model.model_copy(update={"refine_passes": passes,
-                                                                                "mirror_average": False,
-                                                                                "reverse_average": False})})
+    config = config.model_copy(
+        update={
+            "model": config.model.model_copy(
+                update={"refine_passes": passes, "mirror_average": False, "reverse_average": False}
+            )
+        }
+    )
     torch.manual_seed(0)
     net = build_model(config).eval()
     sweeps = open_dataset(sim_root, "00")
@@ -79,8 +86,9 @@ def test_the_stored_own_yaw_is_taken_off_the_whole_reading_once(sim_root, passes
     for switch in ("mirror_average", "reverse_average"):
         readings = []
         for yaw in (0.0, 0.25):
-            net.config = config.model_copy(update={"model": config.model.model_copy(
-                update={switch: True, "own_yaw_bias_deg": yaw})})
+            net.config = config.model_copy(
+                update={"model": config.model.model_copy(update={switch: True, "own_yaw_bias_deg": yaw})}
+            )
             readings.append(net.predict_motion(sweeps[0], sweeps[1])[0])
         np.testing.assert_allclose(readings[1], readings[0], atol=1e-12)
         assert abs(yaw_deg(readings[0]) - yaw_deg(R0)) > 1e-6  # and it is another reading

@@ -154,8 +154,12 @@ def test_mirrored_voxels_are_the_voxels_of_the_mirrored_sweep(kitti_sweeps):
         assert one.batch_size == 1 and torch.all(keys[1:] > keys[:-1])
         assert torch.equal(batch.sweep(index).features, own.features)
         flip = torch.tensor([1.0, -1.0, 1.0])
-        reference = voxelize(points * torch.tensor([1.0, -1.0, 1.0, 1.0]), point_normals(points[:, :3], cfg) * flip,
-                             grid_of(cfg), cfg.max_voxels)
+        reference = voxelize(
+            points * torch.tensor([1.0, -1.0, 1.0, 1.0]),
+            point_normals(points[:, :3], cfg) * flip,
+            grid_of(cfg),
+            cfg.max_voxels,
+        )
         ref_keys = _keys(reference.coords)
         assert torch.equal(keys, ref_keys) and torch.equal(one.counts, reference.counts) and len(keys) > 40000
         assert torch.allclose(one.features, reference.features, atol=1e-5)

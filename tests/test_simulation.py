@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import small_gicp
-
 from conftest import REPO
+
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.geometry import inverse_pose, se3_log
 from selfvoxelo.simulation import PROFILES, SensorConfig, SequenceSimulator, SimulationConfig
@@ -68,7 +68,11 @@ def test_a_sequence_is_its_own_world_and_longer_runs_start_the_same():
     """World, drive, agents and noise of a sequence are fixed by (seed, sequence): a longer run
     starts with the same sweeps, moving agents and their labels included."""
     config = SimulationConfig(sensor=COARSE)
-    short, long, other = SequenceSimulator(7, 4, 30, config), SequenceSimulator(7, 4, 400, config), SequenceSimulator(7, 5, 30, config)
+    short, long, other = (
+        SequenceSimulator(7, 4, 30, config),
+        SequenceSimulator(7, 4, 400, config),
+        SequenceSimulator(7, 5, 30, config),
+    )
     np.testing.assert_array_equal(short.poses, long.poses[:30])
     a, b = short.sweep(29), long.sweep(29)
     np.testing.assert_array_equal(a.points, b.points)
@@ -125,8 +129,15 @@ def test_icp_between_sweeps_recovers_the_ground_truth():
     for a, b in [(30, 31), (31, 32), (32, 33), (60, 61)]:
         truth = inverse_pose(sim.poses[a]) @ sim.poses[b]
         assert np.linalg.norm(truth[:3, 3]) > 0.3  # the car is moving
-        result = small_gicp.align(sweeps[a], sweeps[b], registration_type="PLANE_ICP", downsampling_resolution=0.25,
-                                  max_correspondence_distance=1.0, num_threads=2, max_iterations=50)
+        result = small_gicp.align(
+            sweeps[a],
+            sweeps[b],
+            registration_type="PLANE_ICP",
+            downsampling_resolution=0.25,
+            max_correspondence_distance=1.0,
+            num_threads=2,
+            max_iterations=50,
+        )
         error = inverse_pose(truth) @ result.T_target_source
         assert result.converged
         assert np.linalg.norm(error[:3, 3]) < 0.03, (a, b)
@@ -144,15 +155,21 @@ def test_points_per_sweep_in_town(urban_sweeps):
 def test_range_distribution_like_real_kitti(urban_sweeps, kitti_sweeps):
     """Median range, share beyond 40 m and share within 10 m of simulated town sweeps against the
     16 real KITTI sweeps (00 and 07): inside the real spread widened by a stated tolerance."""
-    real = np.array([range_statistics(np.fromfile(f, np.float32).reshape(-1, 4))
-                     for f in sorted(glob.glob(str(kitti_sweeps / "sequences/*/velodyne/*.bin")))])
+    real = np.array(
+        [
+            range_statistics(np.fromfile(f, np.float32).reshape(-1, 4))
+            for f in sorted(glob.glob(str(kitti_sweeps / "sequences/*/velodyne/*.bin")))
+        ]
+    )
     sim = np.array([range_statistics(s.points) for s in urban_sweeps.values()]).mean(0)
     low = real.min(0) * np.array([0.8, 0.5, 1.0]) - np.array([0, 0, 0.08])
     high = real.max(0) * np.array([1.2, 2.0, 1.0]) + np.array([0, 0, 0.08])
     print("\n                    median m   >40 m    <10 m")
     print(f"KITTI (mean of {len(real)})   {real[:, 0].mean():7.2f}  {real[:, 1].mean():7.3f}  {real[:, 2].mean():7.3f}")
-    print(f"KITTI min..max      {real[:, 0].min():5.2f}..{real[:, 0].max():5.2f} {real[:, 1].min():.3f}..{real[:, 1].max():.3f} "
-          f"{real[:, 2].min():.3f}..{real[:, 2].max():.3f}")
+    print(
+        f"KITTI min..max      {real[:, 0].min():5.2f}..{real[:, 0].max():5.2f} {real[:, 1].min():.3f}..{real[:, 1].max():.3f} "
+        f"{real[:, 2].min():.3f}..{real[:, 2].max():.3f}"
+    )
     print(f"simulated (mean of 3) {sim[0]:5.2f}  {sim[1]:7.3f}  {sim[2]:7.3f}")
     print(f"tolerance           {low[0]:5.2f}..{high[0]:5.2f} {low[1]:.3f}..{high[1]:.3f} {low[2]:.3f}..{high[2]:.3f}")
     assert np.all(sim >= low) and np.all(sim <= high)
@@ -198,7 +215,9 @@ def test_rolling_sweeps_keep_per_point_times_and_the_distortion(tmp_path):
     """Points of a rolling sweep, moved into the reference frame with the trajectory at each
     point's firing time, lie on the world's surfaces as seen from the reference pose; left raw,
     those behind the car (fired up to 50 ms off the reference time) are off by the distance driven."""
-    sim = SequenceSimulator(7, 0, 120, SimulationConfig(agents=0.0, sensor=SensorConfig(azimuth_step_deg=0.5, rolling=True)))
+    sim = SequenceSimulator(
+        7, 0, 120, SimulationConfig(agents=0.0, sensor=SensorConfig(azimuth_step_deg=0.5, rolling=True))
+    )
     frame = 110
     assert sim.trajectory.speed(sim.times[frame]) > 5.0
     raw = sim.sweep(frame)
@@ -216,6 +235,7 @@ def test_rolling_sweeps_keep_per_point_times_and_the_distortion(tmp_path):
         world_direction = points @ reference[:3, :3].T / distance[:, None]
         surface, _, _ = sim.world.scene.cast(reference[:3, 3], world_direction)
         return np.median(np.abs(surface - distance))
+
     assert residual(deskewed[behind]) < 0.03  # range noise
     assert residual(raw.points[behind, :3].astype(np.float64)) > 0.15
 
@@ -282,6 +302,7 @@ def test_highway_has_little_beside_the_road():
         sim = SequenceSimulator(7, 0, 300, SimulationConfig(profile=profile, agents=0.0, sensor=COARSE))
         labels = np.concatenate([sim.sweep(i).labels & 0xFFFF for i in (100, 200, 299)])
         return np.isin(labels, GROUND_LABELS, invert=True).mean()
+
     highway, urban = structure_share("highway"), structure_share("urban")
     assert highway < 0.5 * urban
 
@@ -289,12 +310,14 @@ def test_highway_has_little_beside_the_road():
 def test_highway_verges_carry_marker_posts_every_50_m():
     """Delineators, the white 1 m posts of German roads (KITTI's), stand along every highway block
     side at the profile's spacing, and nowhere in a town or the countryside."""
+
     def posts(profile):
         sim = SequenceSimulator(7, 0, 10, SimulationConfig(profile=profile, sensor=COARSE))
         block = build_block(sim.grid, 0, 0)
         boxes = block.boxes
         tall = (boxes["material"] == Material.SIGN) & np.isclose(boxes["height"], 1.05)
         return np.stack([boxes["u"][tall], boxes["v"][tall]], axis=1), block.rect
+
     points, (u0, u1, v0, v1) = posts("highway")
     perimeter = 2 * (u1 - u0) + 2 * (v1 - v0)
     assert abs(len(points) - perimeter / DISTRICTS["highway"].delineator_spacing) <= 4
@@ -330,7 +353,9 @@ def test_the_scene_holds_everything_within_range(profile):
     x, y = sim.world_poses[0, :2, 3]
     kept = set(world.needed_tiles(x, y))
     u, v = sim.grid.to_grid(x, y)
-    ring = [(i, j) for i in range(int(u // 64) - 6, int(u // 64) + 7) for j in range(int(v // 64) - 6, int(v // 64) + 7)]
+    ring = [
+        (i, j) for i in range(int(u // 64) - 6, int(u // 64) + 7) for j in range(int(v // 64) - 6, int(v // 64) + 7)
+    ]
     left_out = [k for k in ring if k not in kept]
     assert len(left_out) > 20
     vertices = np.concatenate([world.builder.tile(*k).vertices[:, :2] for k in left_out])
@@ -341,18 +366,22 @@ def test_the_scene_holds_everything_within_range(profile):
 
 def test_agent_plans_are_reproducible():
     sim = SequenceSimulator(7, 0, 100, SimulationConfig(sensor=COARSE))
-    again = AgentSet(sim.grid, sim.terrain, sim.route, sim.trajectory, sim.profile.agents, 1.0, 7, 0,
-                     sim.planned_duration)
+    again = AgentSet(
+        sim.grid, sim.terrain, sim.route, sim.trajectory, sim.profile.agents, 1.0, 7, 0, sim.planned_duration
+    )
     np.testing.assert_array_equal(sim.agents.plans.along0, again.plans.along0)
 
 
 # --- the command line --------------------------------------------------------------------------
-@pytest.mark.parametrize("args, message", [
-    (["--profile", "rural"], "--profile: unknown profile 'rural'"),
-    (["--frames", "1"], "--frames: a sequence needs at least 2 sweeps"),
-    (["--seed", "7.5"], "--seed: '7.5' is not an integer"),
-    (["--sequences", "x1"], "--sequences: 'x1' is not a sequence number"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--profile", "rural"], "--profile: unknown profile 'rural'"),
+        (["--frames", "1"], "--frames: a sequence needs at least 2 sweeps"),
+        (["--seed", "7.5"], "--seed: '7.5' is not an integer"),
+        (["--sequences", "x1"], "--sequences: 'x1' is not a sequence number"),
+    ],
+)
 def test_bad_input_is_one_clear_line(tmp_path, args, message):
     result = run_cli("simulate", str(tmp_path / "out"), *args)
     assert result.returncode == 2

@@ -9,13 +9,19 @@ import torch
 import torch.nn.functional as F
 
 from selfvoxelo.model.sparse import (
-    SparseConv3d, SparseInverseConv3d, SparseSequential, SparseTensor, SubMConv3d, spconv_available,
+    SparseConv3d,
+    SparseInverseConv3d,
+    SparseSequential,
+    SparseTensor,
+    SubMConv3d,
+    spconv_available,
 )
 
 
 @pytest.fixture(params=["gather", "pairs"], autouse=True)
 def conv_path(request, monkeypatch):
     from selfvoxelo.model.sparse import functional
+
     if request.param == "gather":
         monkeypatch.setattr(functional, "GATHER_EVERY_MAP", (torch.float32, torch.float64, torch.bfloat16))
         if "kitti_sweeps" not in request.fixturenames:  # a real sweep spans many blocks of the default size
@@ -78,7 +84,7 @@ def test_inverse_conv_restores_coords_and_equals_conv_transpose3d(rng):
     y = down(x)
     z = up(y)
     assert torch.equal(z.coords, x.coords) and z.spatial_shape == x.spatial_shape and z.history == ()
-    weight_t = up.weight.detach().view(3, 3, 3, 4, 2).permute(3, 4, 0, 1, 2)   # [C_in, C_out, k, k, k]
+    weight_t = up.weight.detach().view(3, 3, 3, 4, 2).permute(3, 4, 0, 1, 2)  # [C_in, C_out, k, k, k]
     out_pad = tuple(s - (o - 1) * 2 + 2 - 3 for s, o in zip(x.spatial_shape, y.spatial_shape))
     expected = F.conv_transpose3d(y.dense(), weight_t, stride=2, padding=1, output_padding=out_pad)
     assert tuple(expected.shape[2:]) == x.spatial_shape
@@ -105,6 +111,7 @@ def test_int64_keys_give_the_maps_of_int32_keys(rng):
     """A batch whose grids hold more cells than int32 keys reach (batch index 500 of the paper grid)
     builds its maps with int64 keys: the same pairs as the same voxels in batch 0."""
     from selfvoxelo.model.sparse.kernel_map import key_dtype, strided_map, submanifold_map
+
     shape = (40, 768, 1408)
     cells = rng.integers(0, [40, 768, 1408], size=(3000, 3))
     cells[1500:] = cells[:1500] + rng.integers(-1, 2, size=(1500, 3))  # neighbours to find
@@ -164,6 +171,7 @@ def test_gradients_equal_dense_autograd(rng):
 
 def test_gradcheck_float64(rng):
     from selfvoxelo.model.sparse.functional import sparse_conv
+
     x = random_sparse(rng, shape=(5, 4, 5), density=0.3, channels=2)
     for kmap in (x.submanifold_map((3, 3, 3)), x.strided_map((3, 3, 3), (2, 2, 2), (1, 1, 1))[0]):
         for m in (kmap, kmap.transposed):
@@ -187,26 +195,37 @@ def test_input_order_does_not_matter(rng):
 @pytest.mark.skipif(not spconv_available("cuda"), reason="needs CUDA and spconv")
 def test_spconv_backend_equals_torch_backend(rng):
     from selfvoxelo.model.sparse import set_backend
+
     x = random_sparse(rng, shape=(20, 24, 28), batch=2, density=0.1, channels=4, dtype=torch.float32)
     x = SparseTensor(x.features.cuda(), x.coords.cuda(), x.spatial_shape, x.batch_size)
     net = SparseSequential(SubMConv3d(4, 8), SparseConv3d(8, 8), SubMConv3d(8, 8), SparseInverseConv3d(8, 4)).cuda()
     reference = net(x)
     set_backend(net, "spconv")
     out = net(SparseTensor(x.features, x.coords, x.spatial_shape, x.batch_size))
-    order_ref = torch.argsort(reference.coords[:, 0].long() * 10**9 + reference.coords[:, 1].long() * 10**6
-                              + reference.coords[:, 2].long() * 10**3 + reference.coords[:, 3].long())
-    order_out = torch.argsort(out.coords[:, 0].long() * 10**9 + out.coords[:, 1].long() * 10**6
-                              + out.coords[:, 2].long() * 10**3 + out.coords[:, 3].long())
+    order_ref = torch.argsort(
+        reference.coords[:, 0].long() * 10**9
+        + reference.coords[:, 1].long() * 10**6
+        + reference.coords[:, 2].long() * 10**3
+        + reference.coords[:, 3].long()
+    )
+    order_out = torch.argsort(
+        out.coords[:, 0].long() * 10**9
+        + out.coords[:, 1].long() * 10**6
+        + out.coords[:, 2].long() * 10**3
+        + out.coords[:, 3].long()
+    )
     assert torch.equal(reference.coords[order_ref], out.coords[order_out])
     assert torch.allclose(reference.features[order_ref], out.features[order_out], atol=1e-4)
 
 
 # --- a real sweep at 2 threads against a brute-force neighbour gather (scipy KD-tree + sparse matrices)
 
+
 def brute_force_pairs(out_centres: np.ndarray, in_coords: np.ndarray):
     """(out row, in row, offset) of every input within one cell (Chebyshev) of an output centre,
     offset = (in - centre + 1) in the order of a conv3d weight's kernel axes."""
     from scipy.spatial import cKDTree
+
     tree = cKDTree(in_coords)
     neighbours = tree.query_ball_point(out_centres, r=1.0, p=np.inf)
     out_rows = np.repeat(np.arange(len(out_centres)), [len(n) for n in neighbours])
@@ -219,6 +238,7 @@ def reference_conv(x: np.ndarray, weight: np.ndarray, grad: np.ndarray, pairs, n
     """out = sum_k S_k x W_k with S_k the [n_out, n_in] pair matrix of offset k; and the gradients
     of <out, grad> with respect to x and W."""
     import scipy.sparse as sp
+
     out_rows, in_rows, offsets = pairs
     out = np.zeros((n_out, weight.shape[2]))
     grad_x = np.zeros_like(x)
@@ -256,8 +276,13 @@ def test_real_sweep_equals_brute_force_gather_at_two_threads(kitti_sweeps, rng):
     def check(layer, x_in, out_pairs, n_out):
         grad = torch.from_numpy(rng.normal(size=(n_out, layer.out_channels))).float()
         y, grad_x, grad_w = run_layer(layer, x_in, grad)
-        ref, ref_gx, ref_gw = reference_conv(x_in.features.double().numpy(), layer.weight.detach().double().numpy(),
-                                             grad.double().numpy(), out_pairs, n_out)
+        ref, ref_gx, ref_gw = reference_conv(
+            x_in.features.double().numpy(),
+            layer.weight.detach().double().numpy(),
+            grad.double().numpy(),
+            out_pairs,
+            n_out,
+        )
         ref = ref + layer.bias.detach().double().numpy()
         scale = np.abs(ref).max()
         assert np.abs(y.features.detach().numpy() - ref).max() < 1e-5 * scale
@@ -276,6 +301,7 @@ def test_real_sweep_equals_brute_force_gather_at_two_threads(kitti_sweeps, rng):
     candidates = np.unique(np.floor((cells[:, None, :] + shifts) / 2).reshape(-1, 3), axis=0)
     candidates = candidates[np.all((candidates >= 0) & (candidates < np.array(y.spatial_shape)), axis=1)]
     from scipy.spatial import cKDTree
+
     reached = np.array([len(n) > 0 for n in cKDTree(cells).query_ball_point(2 * candidates, r=1.0, p=np.inf)])
     assert np.array_equal(out_cells, candidates[reached])
     down_pairs = brute_force_pairs(2 * out_cells, cells)
@@ -283,8 +309,9 @@ def test_real_sweep_equals_brute_force_gather_at_two_threads(kitti_sweeps, rng):
 
     # inverse: the strided pairs read backwards, back onto exactly the input voxels
     up = SparseInverseConv3d(24, 8)
-    coarse = SparseTensor(torch.from_numpy(rng.normal(size=(len(out_cells), 24))).float(), y.coords, y.spatial_shape, 1,
-                          history=y.history)
+    coarse = SparseTensor(
+        torch.from_numpy(rng.normal(size=(len(out_cells), 24))).float(), y.coords, y.spatial_shape, 1, history=y.history
+    )
     out_rows, in_rows, offsets = down_pairs
     z = check(up, coarse, (in_rows, out_rows, offsets), len(cells))
     assert torch.equal(z.coords, coords)

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
 from conftest import REPO, shared_path
+
 from selfvoxelo.config import load_config
 from selfvoxelo.errors import ConfigError, DataError, SelfVoxeLOError
 from selfvoxelo.model.checkpoint import load_checkpoint, load_model, set_inference
@@ -74,7 +74,10 @@ def config_file(tmp_path, workers=0, ema_decay=0.0):
 
 def losses(run: Path) -> list[dict]:
     with open(run / "log.csv") as f:
-        return [{k: float(v) for k, v in row.items() if k in ("step", "total", "sr", "ra", "tr", "fs", "s_alpha", "s_beta")} for row in csv.DictReader(f)]
+        return [
+            {k: float(v) for k, v in row.items() if k in ("step", "total", "sr", "ra", "tr", "fs", "s_alpha", "s_beta")}
+            for row in csv.DictReader(f)
+        ]
 
 
 def assert_same_curve(a: list[dict], b: list[dict]) -> None:
@@ -120,8 +123,11 @@ def test_resume_gives_the_same_loss_curve(kitti_copy, tmp_path, monkeypatch):
         torch.testing.assert_close(states[1]["average"]["weights"][key], value, rtol=1e-5, atol=1e-7)
     last = tmp_path / "straight" / "checkpoints" / "last.pt"
     read = load_model(last).state_dict()
-    averaged = [k for k, v in states[0]["average"]["weights"].items()
-                if v.is_floating_point() and not torch.equal(v, states[0]["model"][k])]
+    averaged = [
+        k
+        for k, v in states[0]["average"]["weights"].items()
+        if v.is_floating_point() and not torch.equal(v, states[0]["model"][k])
+    ]
     assert averaged and all(torch.equal(read[k], states[0]["average"]["weights"][k]) for k in averaged)
     set_inference(last, inference_weights="last")
     assert all(torch.equal(load_model(last).state_dict()[k], states[0]["model"][k]) for k in averaged)
@@ -133,6 +139,7 @@ def test_resume_gives_the_same_loss_curve(kitti_copy, tmp_path, monkeypatch):
 def one_second_steps(monkeypatch):
     """A clock that moves 1 s each time the trainer reads it: a step then takes 1 s, whatever the
     machine; the budget times its rate from step 1 and first re-plans at step 4."""
+
     class Clock:
         now = 0.0
 
@@ -162,8 +169,9 @@ def test_a_time_budget_replans_the_schedule_from_the_runs_own_rate(kitti_copy, t
     assert rates[-2] < 1e-3 * config.train.lr
 
 
-def test_a_machine_that_speeds_up_mid_run_gets_the_steps_its_budget_holds(kitti_copy, tmp_path, one_second_steps,
-                                                                         monkeypatch, caplog):
+def test_a_machine_that_speeds_up_mid_run_gets_the_steps_its_budget_holds(
+    kitti_copy, tmp_path, one_second_steps, monkeypatch, caplog
+):
     # The run of the first budget test, on a clock whose steps take half a second from 9 s on: the
     # plan at the end of the warm-up (step 7, still 1 s a step) holds 16 steps; the plans within the
     # anneal see the faster rate and give the run more, without a jump in the rate.
@@ -202,7 +210,9 @@ def test_a_time_budget_leaves_room_for_validations(kitti_copy, tmp_path, one_sec
     # A validation every 4 steps on a held-out copy of the sequence: one at the start times it, and
     # the plan at the end of the warm-up leaves the validations to come their time.
     config = config_file(tmp_path)
-    config = config.model_copy(update={"train": config.train.model_copy(update={"pct_start": 0.5, "validate_every": 4})})
+    config = config.model_copy(
+        update={"train": config.train.model_copy(update={"pct_start": 0.5, "validate_every": 4})}
+    )
     root = shutil.copytree(kitti_copy, tmp_path / "two", symlinks=True)
     shutil.copytree(root / "sequences" / "00", root / "sequences" / "01", symlinks=True)
     with caplog.at_level("INFO", logger="selfvoxelo"):
@@ -226,9 +236,14 @@ def test_validation_without_ground_truth_scores_the_loss(kitti_copy, tmp_path):
     from selfvoxelo.model import build_model
     from selfvoxelo.training.objective_module import SelfSupervisedModel
     from selfvoxelo.training.validation import Validator
+
     config = config_file(tmp_path)
-    config = config.model_copy(update={"loss": config.loss.model_copy(update={"motion": "flow_fit"}),
-                                       "train": config.train.model_copy(update={"validation_score": "loss"})})
+    config = config.model_copy(
+        update={
+            "loss": config.loss.model_copy(update={"motion": "flow_fit"}),
+            "train": config.train.model_copy(update={"validation_score": "loss"}),
+        }
+    )
     no_poses = without_poses(kitti_copy, tmp_path / "no_poses")
     torch.manual_seed(0)
     model = SelfSupervisedModel(build_model(config), SelfSupervisedLoss(config.loss)).eval()
@@ -249,6 +264,7 @@ def erred(motion, yaw_deg: float = 0.0, forward_m: float = 0.0):
     """A pose-graph motion followed by an error: a further yaw and a step forward in the current sensor's frame."""
     from selfvoxelo.geometry import make_pose
     from selfvoxelo.geometry.rotations import so3_exp
+
     return motion @ make_pose(so3_exp(np.array([0.0, 0.0, math.radians(yaw_deg)])), np.array([forward_m, 0.0, 0.0]))
 
 
@@ -256,6 +272,7 @@ def test_icp_correction_is_the_estimates_error(sim_root):
     from selfvoxelo.datasets import open_dataset
     from selfvoxelo.evaluation.icp_agreement import icp_correction
     from selfvoxelo.preprocess import voxelize_sweeps
+
     # simulated: real KITTI sweeps are not deskewed, and there scan-to-scan ICP and the poses
     # disagree by ~0.1 deg a frame (KITTI 00, frames 4-5: -0.12 deg, 13 cm)
     sequence = open_dataset(sim_root, "00")
@@ -281,6 +298,7 @@ def test_validation_by_icp_drift_reads_no_poses_and_sees_a_bias(kitti_copy, sim_
     from selfvoxelo.odometry.network import NetworkOdometry
     from selfvoxelo.training.objective_module import SelfSupervisedModel
     from selfvoxelo.training.validation import Validator
+
     config = config_file(tmp_path)
     model = SelfSupervisedModel(build_model(config), SelfSupervisedLoss(config.loss)).eval()
     with_truth = Validator(kitti_copy, "00", config, torch.device("cpu"))  # auto with poses: the KITTI metric
@@ -289,8 +307,9 @@ def test_validation_by_icp_drift_reads_no_poses_and_sees_a_bias(kitti_copy, sim_
     # simulated (real sweeps are not deskewed: test_icp_correction_is_the_estimates_error), 4 pairs over 60 frames
     no_poses = linked_root(sim_root, tmp_path / "no_poses", poses=False)
     truth = open_dataset(sim_root, "00").poses
-    config = config.model_copy(update={"train": config.train.model_copy(update={"validation_frames": 60,
-                                                                                "validation_pairs": 4})})
+    config = config.model_copy(
+        update={"train": config.train.model_copy(update={"validation_frames": 60, "validation_pairs": 4})}
+    )
     validator = Validator(no_poses, "00", config, torch.device("cpu"))  # auto without: icp_drift
     assert validator.kind == "icp_drift" and validator.sequence.poses is None
     assert validator.pair_ends == [1, 20, 39, 59]
@@ -322,9 +341,27 @@ def test_trained_net_runs_as_odometry_method(kitti_copy, tmp_path):
     with pytest.raises(ConfigError, match="--val-sequence 0: sequence 00 is also trained on"):
         Trainer(config, root, ["00"], run, max_steps=2, validation="0", progress=False)
     Trainer(config, root, ["00"], run, max_steps=2, validation="1", progress=False).run()
-    out = subprocess.run([sys.executable, "-m", "selfvoxelo", "odometry", "--data", str(kitti_copy), "--sequence", "00",
-                          "--method", "net", "--checkpoint", str(run / "checkpoints" / "best.pt"), "--out",
-                          str(tmp_path / "odo"), "--quiet"], capture_output=True, text=True)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "selfvoxelo",
+            "odometry",
+            "--data",
+            str(kitti_copy),
+            "--sequence",
+            "00",
+            "--method",
+            "net",
+            "--checkpoint",
+            str(run / "checkpoints" / "best.pt"),
+            "--out",
+            str(tmp_path / "odo"),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert out.returncode == 0, out.stderr
     import json
 
@@ -337,7 +374,9 @@ def test_trained_net_runs_as_odometry_method(kitti_copy, tmp_path):
     for name in ("last.pt", "best.pt"):
         path = run / "checkpoints" / name
         stored = load_checkpoint(path)["config"]["model"]["own_yaw_bias_deg"]
-        measured, _ = own_yaw_deg(read_plainly(load_model(path).eval()), SweepPairs(open_training_sequences(root, ["00"])), 3)
+        measured, _ = own_yaw_deg(
+            read_plainly(load_model(path).eval()), SweepPairs(open_training_sequences(root, ["00"])), 3
+        )
         assert stored != 0.0 and stored == pytest.approx(measured, abs=1e-5)
 
 
@@ -369,7 +408,10 @@ def test_bad_input(kitti_copy, tmp_path, monkeypatch):
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(torch, "save", no_space)
-    with pytest.raises(SelfVoxeLOError, match="last.pt: could not save the checkpoint \\(No space left on device\\); the previous one is intact"):
+    with pytest.raises(
+        SelfVoxeLOError,
+        match="last.pt: could not save the checkpoint \\(No space left on device\\); the previous one is intact",
+    ):
         Trainer(config, kitti_copy, ["00"], run, resume=True, progress=False).run()
     assert (run / "checkpoints" / "last.pt").read_bytes() == before
     assert not [p for p in (run / "checkpoints").iterdir() if p.name.endswith(".tmp")]
@@ -378,6 +420,7 @@ def test_bad_input(kitti_copy, tmp_path, monkeypatch):
 @pytest.mark.filterwarnings("ignore:Detected call of `lr_scheduler.step\\(\\)` before `optimizer.step\\(\\)`")
 def test_a_non_finite_gradient_skips_the_update_and_many_stop_the_run(kitti_copy, tmp_path, monkeypatch, caplog):
     from selfvoxelo.training.objective_module import SelfSupervisedModel
+
     forward = SelfSupervisedModel.forward
 
     def poisoned(self, prev, curr):  # the loss of the steps in poisoned.steps made NaN
@@ -410,7 +453,7 @@ def test_a_bad_sweep_read_by_a_worker_is_one_line(kitti_copy, tmp_path):
     for name in ("000000.bin", "000001.bin"):
         shutil.copy(kitti_copy / "sequences" / "00" / "velodyne" / name, velodyne)
     bad = velodyne / "000001.bin"
-    bad.write_bytes(bad.read_bytes()[:1000 * 16 + 6])
+    bad.write_bytes(bad.read_bytes()[: 1000 * 16 + 6])
     with pytest.raises(DataError, match="000001.bin: .*not a multiple of 16"):
         Trainer(config_file(tmp_path, workers=1), root, ["00"], tmp_path / "run", max_steps=2, progress=False).run()
 
@@ -419,6 +462,7 @@ def test_every_rank_gets_as_many_pairs():
     """Ranks that trained on different numbers of batches would wait on each other's collectives
     at an epoch's end for ever: the last size % world items are left out instead."""
     from selfvoxelo.training.sampler import ResumableSampler
+
     shares = [list(ResumableSampler(11, seed=3, rank=r, world_size=3)) for r in range(3)]
     assert [len(s) for s in shares] == [3, 3, 3]
     items = [k for share in shares for _, k in share]
@@ -427,8 +471,24 @@ def test_every_rank_gets_as_many_pairs():
 
 
 def test_cli_unknown_config_is_one_line(kitti_copy, tmp_path):
-    out = subprocess.run([sys.executable, "-m", "selfvoxelo", "train", "--config", "huge", "--data", str(kitti_copy),
-                          "--sequences", "00", "--out", str(tmp_path / "r")], capture_output=True, text=True)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "selfvoxelo",
+            "train",
+            "--config",
+            "huge",
+            "--data",
+            str(kitti_copy),
+            "--sequences",
+            "00",
+            "--out",
+            str(tmp_path / "r"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert out.stderr.strip() == "error: huge: not a config file, nor a built-in config (paper, small)"
 
@@ -438,9 +498,25 @@ def test_two_gloo_ranks_hold_identical_weights(kitti_copy, tmp_path):
     config.write_text(TEST_CONFIG.format(workers=0, ema_decay=0.9))
     worker = Path(__file__).with_name("ddp_worker.py")
     env = {**os.environ, "PYTHONPATH": str(REPO / "src"), "OMP_NUM_THREADS": "1"}
-    out = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",
-                          str(worker), str(config), str(kitti_copy), str(tmp_path / "ddp")],
-                         capture_output=True, text=True, env=env, timeout=600)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--nproc_per_node",
+            "2",
+            "--master_port",
+            "29533",
+            str(worker),
+            str(config),
+            str(kitti_copy),
+            str(tmp_path / "ddp"),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     rank0 = torch.load(tmp_path / "ddp" / "rank0.pt")
     rank1 = torch.load(tmp_path / "ddp" / "rank1.pt")
@@ -460,16 +536,31 @@ def test_ablation_trains_each_variant_and_writes_the_table(kitti_copy, tmp_path)
     from selfvoxelo.training.ablation import run_ablation
 
     full = "L_sr, L_ra, L_tr, L_fs"
-    results = run_ablation(config_file(tmp_path), kitti_copy, ["00"], ["00"], tmp_path / "abl", minutes=None,
-                           epsilons=(0.1, 1.0), eval_frames="0:4", progress=False, max_steps=1,
-                           variants=("L_sr", full))
+    results = run_ablation(
+        config_file(tmp_path),
+        kitti_copy,
+        ["00"],
+        ["00"],
+        tmp_path / "abl",
+        minutes=None,
+        epsilons=(0.1, 1.0),
+        eval_frames="0:4",
+        progress=False,
+        max_steps=1,
+        variants=("L_sr", full),
+    )
     assert list(results) == ["L_sr", full, "epsilon=0.1", "epsilon=1"]
     assert all(r["steps"] == 1 for r in results.values())
     assert results["epsilon=0.1"] is results[full]  # the config's own epsilon is not trained twice
     runs = tmp_path / "abl" / "runs"
     lone = yaml.safe_load((runs / "variants" / "sr" / "config.yaml").read_text())["loss"]
-    assert (lone["spherical"], lone["range_alignment"], lone["transformation_residual"], lone["flow_supervision"],
-            lone["confidence"]) == (True, False, False, False, False)
+    assert (
+        lone["spherical"],
+        lone["range_alignment"],
+        lone["transformation_residual"],
+        lone["flow_supervision"],
+        lone["confidence"],
+    ) == (True, False, False, False, False)
     assert yaml.safe_load((runs / "epsilon" / "1" / "config.yaml").read_text())["loss"]["epsilon"] == 1.0
     assert not (runs / "epsilon" / "0.1").exists()
     scored = json.loads((tmp_path / "abl" / "results.json").read_text())["L_sr"]["test"]["sequences"]["00"]
@@ -517,8 +608,9 @@ def test_augmentation_keeps_the_pair_rigid_and_reverses_about_half():
     # +-3 degrees, and leaves the translation's length (it turns the sweep about the sensor).
     yaws = []
     for seed in range(200):
-        a, b = augment_pair(prev, curr, np.random.default_rng(seed),
-                            augmentation(max_yaw_deg=5.0, relative_yaw_deg=3.0))
+        a, b = augment_pair(
+            prev, curr, np.random.default_rng(seed), augmentation(max_yaw_deg=5.0, relative_yaw_deg=3.0)
+        )
         found = fitted(a[:, :3].astype(np.float64), b[:, :3].astype(np.float64))
         yaws.append(np.degrees(np.arctan2(found[1, 0], found[0, 0])))
         assert np.degrees(g.rotation_angle(found[:3, :3])) == pytest.approx(abs(yaws[-1]), abs=1e-3)
@@ -560,7 +652,7 @@ def test_the_weight_average_follows_a_step_change_geometrically():
         net.num_batches_tracked.fill_(7)
     for k in range(1, 4):
         average.update(net)
-        assert float(average.average["weight"]) == pytest.approx(0.5 ** k)
+        assert float(average.average["weight"]) == pytest.approx(0.5**k)
     assert int(average.average["num_batches_tracked"]) == 7  # integer buffers are copied
     with average.swapped_into(net):
         assert float(net.weight.detach()) == pytest.approx(0.125)
@@ -591,6 +683,9 @@ def test_a_fine_tune_starts_from_another_runs_weights(kitti_copy, tmp_path):
         Trainer(config, kitti_copy, ["00"], tmp_path / "first", resume=True, init_from=start, progress=False)
     other = tmp_path / "paper.pt"
     torch.save({"config": load_config("paper").to_dict(), "model": {}}, other)
-    with pytest.raises(ConfigError, match="--init-from .*paper.pt: trained with config 'paper', which differs from "
-                                          "config 'test-small' in preprocess.voxel_size"):
+    with pytest.raises(
+        ConfigError,
+        match="--init-from .*paper.pt: trained with config 'paper', which differs from "
+        "config 'test-small' in preprocess.voxel_size",
+    ):
         Trainer(config, kitti_copy, ["00"], tmp_path / "r3", max_steps=1, init_from=other, progress=False).run()

@@ -9,14 +9,17 @@ from __future__ import annotations
 import logging
 import os
 import sys
-from typing import List, Optional
 
 import typer
 
 from .errors import SelfVoxeLOError
 
-app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, no_args_is_help=True,
-                  help="Self-supervised LiDAR odometry with voxel-based sparse 3D networks.")
+app = typer.Typer(
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    no_args_is_help=True,
+    help="Self-supervised LiDAR odometry with voxel-based sparse 3D networks.",
+)
 
 
 class _OneLine(logging.Formatter):
@@ -38,7 +41,7 @@ def default_threads() -> int:
     return max(1, min(os.cpu_count() or 1, 8))
 
 
-def split_values(values: Optional[List[str]]) -> Optional[List[str]]:
+def split_values(values: list[str] | None) -> list[str] | None:
     """Accept `--sequences 00 01` (typer gives one per flag) as well as `--sequences 00,01`."""
     if not values:
         return None

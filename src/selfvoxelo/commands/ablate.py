@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 
@@ -13,14 +12,16 @@ from ..cli import app, default_threads, split_values
 @app.command()
 def ablate(
     data: Path = typer.Option(..., "--data", help="KITTI-layout root"),
-    train: List[str] = typer.Option(..., "--train", help="training sequences (poses never read)"),
-    test: List[str] = typer.Option(..., "--test", help="held-out sequences, scored with the KITTI metric"),
+    train: list[str] = typer.Option(..., "--train", help="training sequences (poses never read)"),
+    test: list[str] = typer.Option(..., "--test", help="held-out sequences, scored with the KITTI metric"),
     out: Path = typer.Option(..., "--out", help="output folder: table.md, results.json, epsilon.png, runs/"),
     minutes: float = typer.Option(3.0, "--minutes", help="training time of each variant"),
-    max_steps: Optional[int] = typer.Option(None, "--max-steps", help="train each variant this many steps instead"),
+    max_steps: int | None = typer.Option(None, "--max-steps", help="train each variant this many steps instead"),
     config: str = typer.Option("small", "--config", help="config every variant starts from"),
-    epsilons: Optional[List[str]] = typer.Option(None, "--epsilons", help="epsilon values of the sweep (default 0 0.1 0.5 1)"),
-    eval_frames: Optional[str] = typer.Option(None, "--eval-frames", help="score only frames A:B of each sequence"),
+    epsilons: list[str] | None = typer.Option(
+        None, "--epsilons", help="epsilon values of the sweep (default 0 0.1 0.5 1)"
+    ),
+    eval_frames: str | None = typer.Option(None, "--eval-frames", help="score only frames A:B of each sequence"),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
     threads: int = typer.Option(default_threads(), "--threads", help="CPU threads"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bars"),
@@ -33,6 +34,17 @@ def ablate(
 
     torch.set_num_threads(threads)
     values = tuple(float(e) for e in split_values(epsilons)) if epsilons else EPSILONS
-    run_ablation(load_config(config), data, split_values(train), split_values(test), out,
-                 None if max_steps else minutes, values, device, eval_frames, progress=not quiet, max_steps=max_steps)
+    run_ablation(
+        load_config(config),
+        data,
+        split_values(train),
+        split_values(test),
+        out,
+        None if max_steps else minutes,
+        values,
+        device,
+        eval_frames,
+        progress=not quiet,
+        max_steps=max_steps,
+    )
     typer.echo((out / "table.md").read_text())

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 
@@ -13,12 +12,22 @@ from ..cli import app, default_threads, split_values
 @app.command()
 def benchmark(
     data: Path = typer.Option(..., "--data", help="KITTI-layout root (or any layout `odometry` reads)"),
-    sequences: Optional[List[str]] = typer.Option(None, "--sequences", help="sequences to run (default: all under --data)"),
-    methods: Optional[List[str]] = typer.Option(None, "--methods", help="methods to compare (default: every classic baseline)"),
+    sequences: list[str] | None = typer.Option(
+        None, "--sequences", help="sequences to run (default: all under --data)"
+    ),
+    methods: list[str] | None = typer.Option(
+        None, "--methods", help="methods to compare (default: every classic baseline)"
+    ),
     out: Path = typer.Option(..., "--out", help="output folder: table.md, results.json, plots/, runs/"),
-    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="network checkpoint (net, net+mapping)"),
-    frames: Optional[str] = typer.Option(None, "--frames", help="run a slice A:B of every sequence; a step (0:1200:3, ::3) runs every third sweep, as at a lower rate"),
-    init: str = typer.Option("identity", "--init", help="initial guess of the ICP baselines: identity or constant-velocity"),
+    checkpoint: Path | None = typer.Option(None, "--checkpoint", help="network checkpoint (net, net+mapping)"),
+    frames: str | None = typer.Option(
+        None,
+        "--frames",
+        help="run a slice A:B of every sequence; a step (0:1200:3, ::3) runs every third sweep, as at a lower rate",
+    ),
+    init: str = typer.Option(
+        "identity", "--init", help="initial guess of the ICP baselines: identity or constant-velocity"
+    ),
     threads: int = typer.Option(default_threads(), "--threads", help="CPU threads"),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda (network methods)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bars"),

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 
@@ -14,9 +13,13 @@ from ..cli import app, split_values
 def evaluate(
     gt_dir: Path = typer.Option(..., "--gt-dir", help="ground-truth poses folder (NN.txt, KITTI format)"),
     est_dir: Path = typer.Option(..., "--est-dir", help="estimated trajectories (NN.txt, KITTI format)"),
-    sequences: Optional[List[str]] = typer.Option(None, "--sequences", help="sequences to score (default: every NN.txt in --est-dir with a ground truth)"),
-    json_path: Optional[Path] = typer.Option(None, "--json", help="write the metrics JSON here"),
-    plots: Optional[Path] = typer.Option(None, "--plots", help="write trajectory and error-by-length PNGs into this folder"),
+    sequences: list[str] | None = typer.Option(
+        None, "--sequences", help="sequences to score (default: every NN.txt in --est-dir with a ground truth)"
+    ),
+    json_path: Path | None = typer.Option(None, "--json", help="write the metrics JSON here"),
+    plots: Path | None = typer.Option(
+        None, "--plots", help="write trajectory and error-by-length PNGs into this folder"
+    ),
 ):
     """Score trajectories with the KITTI odometry metric, exactly as the official devkit."""
     from .. import atomic
@@ -31,6 +34,11 @@ def evaluate(
         atomic.write_json(json_path, metrics)
     if plots:
         for s in scores:
-            plot_trajectories(plots / f"{s.name}_trajectory.png", s.gt, {est_dir.name: s.est}, title=f"sequence {s.name}")
-            plot_errors_by_length(plots / f"{s.name}_errors_by_length.png", {est_dir.name: s.segments.by_length()},
-                                  title=f"sequence {s.name}")
+            plot_trajectories(
+                plots / f"{s.name}_trajectory.png", s.gt, {est_dir.name: s.est}, title=f"sequence {s.name}"
+            )
+            plot_errors_by_length(
+                plots / f"{s.name}_errors_by_length.png",
+                {est_dir.name: s.segments.by_length()},
+                title=f"sequence {s.name}",
+            )

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -13,8 +12,8 @@ from ..cli import app
 @app.command()
 def info(
     path: Path = typer.Argument(..., help="a dataset root, sequence folder, sweep folder or bag"),
-    sequence: Optional[str] = typer.Option(None, "--sequence", help="sequence within a KITTI or Apollo root"),
-    topic: Optional[str] = typer.Option(None, "--topic", help="PointCloud2 topic of a bag"),
+    sequence: str | None = typer.Option(None, "--sequence", help="sequence within a KITTI or Apollo root"),
+    topic: str | None = typer.Option(None, "--topic", help="PointCloud2 topic of a bag"),
 ):
     """Say what layout a path holds: its sequences, sweeps, points per sweep and ground truth."""
     import numpy as np
@@ -29,5 +28,7 @@ def info(
         if seq.poses is not None:
             length = np.linalg.norm(np.diff(seq.poses[:, :3, 3], axis=0), axis=1).sum()
             travelled = f", path {length:.1f} m"
-        typer.echo(f"{type(seq).__name__:>16} {seq.name:>10}: {len(seq):6d} sweeps, {len(first):7d} points in the first, "
-                   f"ground truth: {'yes' if seq.poses is not None else 'no'}{travelled}")
+        typer.echo(
+            f"{type(seq).__name__:>16} {seq.name:>10}: {len(seq):6d} sweeps, {len(first):7d} points in the first, "
+            f"ground truth: {'yes' if seq.poses is not None else 'no'}{travelled}"
+        )

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -13,13 +12,15 @@ from ..errors import ConfigError
 
 @app.command()
 def show(
-    path: Path = typer.Argument(..., help="a dataset root, sequence folder, sweep folder or bag (anything `info` reads)"),
-    sequence: Optional[str] = typer.Option(None, "--sequence", help="sequence within a KITTI or Apollo root"),
+    path: Path = typer.Argument(
+        ..., help="a dataset root, sequence folder, sweep folder or bag (anything `info` reads)"
+    ),
+    sequence: str | None = typer.Option(None, "--sequence", help="sequence within a KITTI or Apollo root"),
     frame: int = typer.Option(0, "--frame", help="index of the sweep to draw"),
     color: str = typer.Option("height", "--color", help="height or reflectance"),
-    out: Optional[Path] = typer.Option(None, "--out", help="PNG to write (default: show_<sequence>_<frame>.png here)"),
+    out: Path | None = typer.Option(None, "--out", help="PNG to write (default: show_<sequence>_<frame>.png here)"),
     extent: float = typer.Option(50.0, "--extent", metavar="M", help="half-width of the picture in metres"),
-    topic: Optional[str] = typer.Option(None, "--topic", help="PointCloud2 topic of a bag"),
+    topic: str | None = typer.Option(None, "--topic", help="PointCloud2 topic of a bag"),
 ):
     """Draw one sweep from above, coloured by height or reflectance, with the ground-truth trajectory if there is one."""
     from ..datasets import open_dataset
@@ -39,6 +40,7 @@ def show(
     name = seq.name or Path(path).name
     out = out or Path(f"show_{name}_{frame:06d}.png")
     points = seq[frame]
-    render(out, [Panel(points, f"{name} sweep {frame}: {len(points)} points", trajectory)], colour_by=color,
-           extent=extent)
+    render(
+        out, [Panel(points, f"{name} sweep {frame}: {len(points)} points", trajectory)], colour_by=color, extent=extent
+    )
     typer.echo(f"wrote {out}")

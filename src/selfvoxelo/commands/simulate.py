@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 
 from ..cli import app, split_values
 from ..errors import ConfigError
 
-PROFILE_HELP = "urban (facades, parked cars, trees, poles), suburban (houses and yards), " \
-               "highway (little beside the road, like KITTI 01) or mixed (changes along the route)"
+PROFILE_HELP = (
+    "urban (facades, parked cars, trees, poles), suburban (houses and yards), "
+    "highway (little beside the road, like KITTI 01) or mixed (changes along the route)"
+)
 
 
 def parse_number(text: str, option: str, kind: type, minimum: float | None = None):
@@ -25,7 +26,7 @@ def parse_number(text: str, option: str, kind: type, minimum: float | None = Non
     return value
 
 
-def sequence_names(values: Optional[List[str]]) -> list[str]:
+def sequence_names(values: list[str] | None) -> list[str]:
     names = []
     for value in split_values(values) or ["00"]:
         if not value.isdigit():
@@ -38,18 +39,46 @@ def sequence_names(values: Optional[List[str]]) -> list[str]:
 
 @app.command()
 def simulate(
-    out: Path = typer.Argument(..., help="output root: OUT/sequences/NN/{velodyne,calib.txt,times.txt}, OUT/poses/NN.txt"),
-    sequences: Optional[List[str]] = typer.Option(None, "--sequences", help="sequence numbers to make (default 00); each has its own world"),
-    frames: str = typer.Option("800", "--frames", metavar="N",
-                               help="sweeps per sequence at 10 Hz (>= 2); a longer run starts with the same sweeps"),
-    seed: str = typer.Option("7", "--seed", metavar="INT", help="the world of a sequence depends on (seed, sequence) only"),
+    out: Path = typer.Argument(
+        ..., help="output root: OUT/sequences/NN/{velodyne,calib.txt,times.txt}, OUT/poses/NN.txt"
+    ),
+    sequences: list[str] | None = typer.Option(
+        None, "--sequences", help="sequence numbers to make (default 00); each has its own world"
+    ),
+    frames: str = typer.Option(
+        "800",
+        "--frames",
+        metavar="N",
+        help="sweeps per sequence at 10 Hz (>= 2); a longer run starts with the same sweeps",
+    ),
+    seed: str = typer.Option(
+        "7", "--seed", metavar="INT", help="the world of a sequence depends on (seed, sequence) only"
+    ),
     profile: str = typer.Option("urban", "--profile", help=PROFILE_HELP),
-    agents: str = typer.Option("1.0", "--agents", metavar="DENSITY", help="density of moving cars, cyclists and pedestrians (0: a static world)"),
-    azimuth_step: str = typer.Option("0.172", "--azimuth-step", metavar="DEG", help="degrees between beam columns (0.172: ~120k points a sweep, as KITTI)"),
+    agents: str = typer.Option(
+        "1.0",
+        "--agents",
+        metavar="DENSITY",
+        help="density of moving cars, cyclists and pedestrians (0: a static world)",
+    ),
+    azimuth_step: str = typer.Option(
+        "0.172",
+        "--azimuth-step",
+        metavar="DEG",
+        help="degrees between beam columns (0.172: ~120k points a sweep, as KITTI)",
+    ),
     noise: str = typer.Option("0.02", "--noise", metavar="M", help="range noise sigma in metres"),
-    rolling: bool = typer.Option(False, "--rolling", help="keep the rolling-sweep distortion (no motion compensation) and write per-point "
-                                 "firing times to sequences/NN/point_times/NNNNNN.npy (float32, seconds from the sweep's time in times.txt)"),
-    labels: bool = typer.Option(False, "--labels", help="write SemanticKITTI-style labels to sequences/NN/labels/NNNNNN.label (moving agents: 252-258)"),
+    rolling: bool = typer.Option(
+        False,
+        "--rolling",
+        help="keep the rolling-sweep distortion (no motion compensation) and write per-point "
+        "firing times to sequences/NN/point_times/NNNNNN.npy (float32, seconds from the sweep's time in times.txt)",
+    ),
+    labels: bool = typer.Option(
+        False,
+        "--labels",
+        help="write SemanticKITTI-style labels to sequences/NN/labels/NNNNNN.label (moving agents: 252-258)",
+    ),
     flat: bool = typer.Option(False, "--flat", help="flat ground and no suspension motion"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace sequences that OUT already holds"),
 ):
@@ -70,15 +99,26 @@ def simulate(
     seed_value = parse_number(seed, "--seed", int)
     if profile not in PROFILES:
         raise ConfigError(f"--profile: unknown profile '{profile}' (choose from {', '.join(PROFILES)})")
-    sensor = SensorConfig(azimuth_step_deg=parse_number(azimuth_step, "--azimuth-step", float),
-                          range_noise=parse_number(noise, "--noise", float, 0.0), rolling=rolling)
-    config = SimulationConfig(profile=profile, agents=parse_number(agents, "--agents", float, 0.0), sensor=sensor,
-                              terrain=not flat, suspension=not flat)
+    sensor = SensorConfig(
+        azimuth_step_deg=parse_number(azimuth_step, "--azimuth-step", float),
+        range_noise=parse_number(noise, "--noise", float, 0.0),
+        rolling=rolling,
+    )
+    config = SimulationConfig(
+        profile=profile,
+        agents=parse_number(agents, "--agents", float, 0.0),
+        sensor=sensor,
+        terrain=not flat,
+        suspension=not flat,
+    )
     refuse_existing(out, names, overwrite)
     for name in names:
         with tqdm(total=n_frames, desc=f"sequence {name}", unit="sweep", disable=None, leave=False) as bar:
-            summary = write_sequence(out, name, n_frames, seed_value, config, overwrite=overwrite, labels=labels,
-                                     progress=bar.update)
-        typer.echo(f"sequence {name}: {summary.frames} sweeps, {summary.mean_points / 1000:.1f}k points a sweep, "
-                   f"{summary.path_length:.0f} m driven, {summary.frames / summary.seconds:.1f} sweeps/s "
-                   f"-> {out / 'sequences' / name}")
+            summary = write_sequence(
+                out, name, n_frames, seed_value, config, overwrite=overwrite, labels=labels, progress=bar.update
+            )
+        typer.echo(
+            f"sequence {name}: {summary.frames} sweeps, {summary.mean_points / 1000:.1f}k points a sweep, "
+            f"{summary.path_length:.0f} m driven, {summary.frames / summary.seconds:.1f} sweeps/s "
+            f"-> {out / 'sequences' / name}"
+        )

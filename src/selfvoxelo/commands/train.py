@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 
@@ -14,14 +13,24 @@ from ..cli import app, default_threads, split_values
 def train(
     config: str = typer.Option(..., "--config", help="built-in config (paper, small) or a YAML file"),
     data: Path = typer.Option(..., "--data", help="KITTI-layout root (or any layout `odometry` reads)"),
-    sequences: Optional[List[str]] = typer.Option(None, "--sequences", help="training sequences (poses are never read)"),
+    sequences: list[str] | None = typer.Option(
+        None, "--sequences", help="training sequences (poses are never read)"
+    ),
     out: Path = typer.Option(..., "--out", help="run folder: config.yaml, checkpoints/, log.csv, tb/"),
-    max_steps: Optional[int] = typer.Option(None, "--max-steps", help="optimiser steps (default: the config's train.max_steps)"),
-    minutes: Optional[float] = typer.Option(None, "--minutes", help="stop after this much training time"),
+    max_steps: int | None = typer.Option(
+        None, "--max-steps", help="optimiser steps (default: the config's train.max_steps)"
+    ),
+    minutes: float | None = typer.Option(None, "--minutes", help="stop after this much training time"),
     resume: bool = typer.Option(False, "--resume", help="continue from RUN/checkpoints/last.pt"),
-    init_from: Optional[Path] = typer.Option(None, "--init-from", help="fine-tune: a new run that starts from this "
-                                             "checkpoint's weights (same architecture and grid; the voxel cap may differ)"),
-    validation: Optional[str] = typer.Option(None, "--val-sequence", help="held-out sequence under --data for validation"),
+    init_from: Path | None = typer.Option(
+        None,
+        "--init-from",
+        help="fine-tune: a new run that starts from this "
+        "checkpoint's weights (same architecture and grid; the voxel cap may differ)",
+    ),
+    validation: str | None = typer.Option(
+        None, "--val-sequence", help="held-out sequence under --data for validation"
+    ),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
     threads: int = typer.Option(default_threads(), "--threads", help="CPU threads of the training process"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
@@ -37,10 +46,23 @@ def train(
     cfg = load_config(config)
     held_out = sequence_name(validation) if validation else None
     names = split_values(sequences) or [s for s in list_sequences(data) if s != held_out] or [None]
-    summary = Trainer(cfg, data, names, out, max_steps=max_steps, minutes=minutes, resume=resume, device=device,
-                      validation=validation, progress=not quiet, init_from=init_from).run()
+    summary = Trainer(
+        cfg,
+        data,
+        names,
+        out,
+        max_steps=max_steps,
+        minutes=minutes,
+        resume=resume,
+        device=device,
+        validation=validation,
+        progress=not quiet,
+        init_from=init_from,
+    ).run()
     state = "interrupted" if summary.interrupted else "done"
     best = f", best validation score {summary.best_score:.4g}" if summary.best_score is not None else ""
-    typer.echo(f"{state}: {summary.steps} steps in {summary.elapsed_s / 60:.1f} min{best}; checkpoints in {summary.last.parent}")
+    typer.echo(
+        f"{state}: {summary.steps} steps in {summary.elapsed_s / 60:.1f} min{best}; checkpoints in {summary.last.parent}"
+    )
     if summary.interrupted:
         raise typer.Exit(130)

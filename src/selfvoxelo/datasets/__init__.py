@@ -17,22 +17,40 @@ from .rosbag import RosBag, is_bag
 from .sequence import LidarSequence, Scan
 
 __all__ = [
-    "ApolloSouthBay", "KittiOdometry", "KittiWriter", "LidarSequence", "PointCloudFolder", "RosBag", "Scan",
-    "list_sequences", "open_dataset", "sequence_name",
+    "ApolloSouthBay",
+    "KittiOdometry",
+    "KittiWriter",
+    "LidarSequence",
+    "PointCloudFolder",
+    "RosBag",
+    "Scan",
+    "list_sequences",
+    "open_dataset",
+    "sequence_name",
 ]
 
-LAYOUTS = "a KITTI root (sequences/NN/velodyne), an Apollo-SouthBay root or sequence (pcds/), " \
-          "a folder of .bin/.pcd/.ply/.npy sweeps, or a ROS bag"
+LAYOUTS = (
+    "a KITTI root (sequences/NN/velodyne), an Apollo-SouthBay root or sequence (pcds/), "
+    "a folder of .bin/.pcd/.ply/.npy sweeps, or a ROS bag"
+)
 
 
 def _only(choices: list[str], path: Path, what: str) -> str:
     if len(choices) != 1:
-        raise DataError(path, f"holds {len(choices)} {what} sequences ({', '.join(choices) or 'none'}); choose one with --sequence")
+        raise DataError(
+            path, f"holds {len(choices)} {what} sequences ({', '.join(choices) or 'none'}); choose one with --sequence"
+        )
     return choices[0]
 
 
-def open_dataset(path: str | Path, sequence: str | int | None = None, *, topic: str | None = None,
-                 poses_file: str | Path | None = None, ground_truth: bool = True) -> LidarSequence:
+def open_dataset(
+    path: str | Path,
+    sequence: str | int | None = None,
+    *,
+    topic: str | None = None,
+    poses_file: str | Path | None = None,
+    ground_truth: bool = True,
+) -> LidarSequence:
     """Open one sequence of whatever layout `path` holds.
 
     `sequence` names a KITTI sequence ("07" or 7) or an Apollo route/date path; it may be left out

@@ -24,7 +24,9 @@ def is_apollo_root(path: Path) -> bool:
 def apollo_sequences(root: str | Path) -> list[str]:
     """Every `<split>/<route>/<date>` below ROOT that holds a pcds folder."""
     root = Path(root)
-    return sorted(str(p.parent.relative_to(root)) for split in SPLITS for p in (root / split).glob("*/*/pcds") if p.is_dir())
+    return sorted(
+        str(p.parent.relative_to(root)) for split in SPLITS for p in (root / split).glob("*/*/pcds") if p.is_dir()
+    )
 
 
 def read_apollo_poses(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -35,7 +37,9 @@ def read_apollo_poses(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if not fields:
             continue
         if len(fields) != 9:
-            raise DataError(path, f"line {number} has {len(fields)} numbers, expected 9 (index timestamp x y z qx qy qz qw)")
+            raise DataError(
+                path, f"line {number} has {len(fields)} numbers, expected 9 (index timestamp x y z qx qy qz qw)"
+            )
         try:
             rows.append([float(v) for v in fields])
         except ValueError:

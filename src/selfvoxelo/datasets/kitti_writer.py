@@ -14,8 +14,14 @@ from .kitti_calib import write_calib
 
 
 class KittiWriter:
-    def __init__(self, root: str | Path, sequence: str, Tr: np.ndarray, projections: dict[str, np.ndarray],
-                 overwrite: bool = False):
+    def __init__(
+        self,
+        root: str | Path,
+        sequence: str,
+        Tr: np.ndarray,
+        projections: dict[str, np.ndarray],
+        overwrite: bool = False,
+    ):
         self.root = Path(root)
         self.sequence = sequence
         self.folder = self.root / "sequences" / sequence
@@ -48,5 +54,6 @@ class KittiWriter:
         if self.poses_lidar:
             if len(self.poses_lidar) != len(self.times):
                 raise ValueError("give a pose for every sweep or for none")
-            write_kitti_poses(self.root / "poses" / f"{self.sequence}.txt",
-                              lidar_to_camera(np.stack(self.poses_lidar), self.Tr))
+            write_kitti_poses(
+                self.root / "poses" / f"{self.sequence}.txt", lidar_to_camera(np.stack(self.poses_lidar), self.Tr)
+            )

@@ -36,7 +36,9 @@ def stack_fields(x, y, z, intensity=None) -> np.ndarray:
 def read_bin(path: Path) -> np.ndarray:
     size = os.path.getsize(path)
     if size % 16:
-        raise DataError(path, f"size {size} bytes is not a multiple of 16 (4 float32 per point): truncated or not a KITTI .bin")
+        raise DataError(
+            path, f"size {size} bytes is not a multiple of 16 (4 float32 per point): truncated or not a KITTI .bin"
+        )
     return np.fromfile(path, dtype=np.float32).reshape(-1, 4)
 
 

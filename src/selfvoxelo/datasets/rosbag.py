@@ -63,7 +63,9 @@ class RosBag(LidarSequence):
                 raise DataError(self.path, f"pass --topic: the bag holds {len(clouds)} PointCloud2 topics ({found})")
             topic = clouds[0]
         elif topic not in clouds:
-            raise DataError(self.path, f"no PointCloud2 topic {topic!r} (PointCloud2 topics: {', '.join(clouds) or 'none'})")
+            raise DataError(
+                self.path, f"no PointCloud2 topic {topic!r} (PointCloud2 topics: {', '.join(clouds) or 'none'})"
+            )
         self.topic = topic
         self._connections = [c for c in self._reader.connections if c.topic == topic]
         # One pass over the index (not the payloads) for the bag timestamps of every message.
@@ -83,7 +85,9 @@ class RosBag(LidarSequence):
         stamp = int(self._stamps[index])
         # Several messages can share one bag timestamp: take the k-th of that stamp.
         rank = int(index - np.searchsorted(self._stamps, stamp))
-        for k, (connection, _, raw) in enumerate(self._reader.messages(connections=self._connections, start=stamp, stop=stamp + 1)):
+        for k, (connection, _, raw) in enumerate(
+            self._reader.messages(connections=self._connections, start=stamp, stop=stamp + 1)
+        ):
             if k == rank:
                 return pointcloud2_to_array(self._reader.deserialize(raw, connection.msgtype), self._source(index))
         raise DataError(self.path, f"message {index} of {self.topic} vanished while reading")

@@ -20,8 +20,10 @@ from .. import atomic  # noqa: E402
 from ..errors import ConfigError  # noqa: E402
 
 SENSOR_HEIGHT = 1.73  # KITTI's: heights are drawn above the ground under the sensor
-COLOURINGS = {"height": ("viridis", (-0.5, 4.5), "height above the ground (z + 1.73 m) [m]"),
-              "reflectance": ("inferno", (0.0, 0.7), "reflectance")}
+COLOURINGS = {
+    "height": ("viridis", (-0.5, 4.5), "height above the ground (z + 1.73 m) [m]"),
+    "reflectance": ("inferno", (0.0, 0.7), "reflectance"),
+}
 
 
 @dataclass
@@ -48,8 +50,14 @@ def raster(points: np.ndarray, extent: float, resolution: float, colour_by: str)
     return image
 
 
-def render(path: str | Path, panels: list[Panel], colour_by: str = "height", extent: float = 50.0,
-           resolution: float = 0.1, dpi: int = 100) -> None:
+def render(
+    path: str | Path,
+    panels: list[Panel],
+    colour_by: str = "height",
+    extent: float = 50.0,
+    resolution: float = 0.1,
+    dpi: int = 100,
+) -> None:
     """Write a PNG with one bird's-eye panel per sweep, all at the same scale and colours."""
     cmap_name, limits, label = COLOURINGS.get(colour_by, (None, None, None))
     if cmap_name is None:
@@ -62,8 +70,14 @@ def render(path: str | Path, panels: list[Panel], colour_by: str = "height", ext
     image = None
     for ax, panel in zip(axes[0], panels):
         grid = raster(panel.points, extent, resolution, colour_by)
-        image = ax.imshow(grid, cmap=cmap, vmin=limits[0], vmax=limits[1], interpolation="nearest",
-                          extent=(extent, -extent, -extent, extent))
+        image = ax.imshow(
+            grid,
+            cmap=cmap,
+            vmin=limits[0],
+            vmax=limits[1],
+            interpolation="nearest",
+            extent=(extent, -extent, -extent, extent),
+        )
         if panel.trajectory is not None and len(panel.trajectory):
             ax.plot(panel.trajectory[:, 1, 3], panel.trajectory[:, 0, 3], color="red", lw=1.0, label="trajectory")
             ax.plot(0, 0, marker="^", color="red", ms=5)

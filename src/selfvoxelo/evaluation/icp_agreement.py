@@ -27,20 +27,21 @@ from ..losses.transformation_residual import icp_residual
 ITERATIONS = 10
 MAX_DISTANCE_M = 1.5
 SEGMENT_M = 450.0  # the mean of the KITTI metric's segment lengths, 100-800 m
-MIN_STEP_M = 0.1   # below this the car stands, and a relative drift means nothing
+MIN_STEP_M = 0.1  # below this the car stands, and a relative drift means nothing
 
 
 @dataclass(frozen=True)
 class IcpCorrection:
-    displacement_m: float                    # mean |dR p + dt - p| over the moved points
-    yaw_deg: float                           # heading of dR, counter-clockwise positive
+    displacement_m: float  # mean |dR p + dt - p| over the moved points
+    yaw_deg: float  # heading of dR, counter-clockwise positive
     translation: tuple[float, float, float]  # dt, in the current sensor's frame
-    step_m: float                            # the corrected motion's length: ICP's reading of the step
+    step_m: float  # the corrected motion's length: ICP's reading of the step
 
 
 @torch.no_grad()
-def icp_correction(prev_points: torch.Tensor, curr_points: torch.Tensor, curr_normals: torch.Tensor,
-                   motion: np.ndarray) -> IcpCorrection:
+def icp_correction(
+    prev_points: torch.Tensor, curr_points: torch.Tensor, curr_normals: torch.Tensor, motion: np.ndarray
+) -> IcpCorrection:
     """ICP's remaining correction of `prev_points` [N, 3] moved by the pose-graph `motion`
     (inv(T_{t-1}) T_t, so the points move by its inverse) onto `curr_points` with their normals."""
     to_curr = torch.as_tensor(np.linalg.inv(motion), dtype=torch.float32, device=prev_points.device)
@@ -53,8 +54,12 @@ def icp_correction(prev_points: torch.Tensor, curr_points: torch.Tensor, curr_no
     correction[:3, :3] = residual.rotation.cpu().numpy()  # one 4 x 4 to the host a pair
     correction[:3, 3] = residual.translation.cpu().numpy()
     corrected_motion = motion @ np.linalg.inv(correction)
-    return IcpCorrection(float(displacement), yaw_deg(correction),
-                         tuple(float(v) for v in correction[:3, 3]), float(np.linalg.norm(corrected_motion[:3, 3])))
+    return IcpCorrection(
+        float(displacement),
+        yaw_deg(correction),
+        tuple(float(v) for v in correction[:3, 3]),
+        float(np.linalg.norm(corrected_motion[:3, 3])),
+    )
 
 
 def systematic_drift(corrections: list[IcpCorrection], segment_m: float = SEGMENT_M) -> float:

@@ -35,9 +35,13 @@ class SegmentErrors:
         return len(self.t_err)
 
     @staticmethod
-    def concatenate(parts: list["SegmentErrors"]) -> "SegmentErrors":
-        return SegmentErrors(*(np.concatenate([getattr(p, f) for p in parts]) if parts else np.zeros(0)
-                               for f in ("first_frame", "length", "t_err", "r_err")))
+    def concatenate(parts: list[SegmentErrors]) -> SegmentErrors:
+        return SegmentErrors(
+            *(
+                np.concatenate([getattr(p, f) for p in parts]) if parts else np.zeros(0)
+                for f in ("first_frame", "length", "t_err", "r_err")
+            )
+        )
 
     def summary(self) -> dict:
         """t_rel in %, r_rel in deg/100 m, and the segment count (NaN figures when no segment fits)."""
@@ -54,9 +58,11 @@ class SegmentErrors:
         for L in SEGMENT_LENGTHS:
             mask = self.length == L
             if mask.any():
-                out[L] = {"t_rel": float(self.t_err[mask].mean() * 100.0),
-                          "r_rel": float(np.degrees(self.r_err[mask].mean()) * 100.0),
-                          "segments": int(mask.sum())}
+                out[L] = {
+                    "t_rel": float(self.t_err[mask].mean() * 100.0),
+                    "r_rel": float(np.degrees(self.r_err[mask].mean()) * 100.0),
+                    "segments": int(mask.sum()),
+                }
         return out
 
 

@@ -22,8 +22,13 @@ def _save(fig, path: Path) -> None:
     plt.close(fig)
 
 
-def plot_trajectories(path: str | Path, gt: np.ndarray | None, estimates: dict[str, np.ndarray], title: str = "",
-                      plane: tuple[int, int] = CAMERA_PLANE) -> None:
+def plot_trajectories(
+    path: str | Path,
+    gt: np.ndarray | None,
+    estimates: dict[str, np.ndarray],
+    title: str = "",
+    plane: tuple[int, int] = CAMERA_PLANE,
+) -> None:
     """Top-down view of every estimate (name -> [N, 4, 4]) over the ground truth."""
     a, b = plane
     fig, ax = plt.subplots(figsize=(6.5, 6.5))

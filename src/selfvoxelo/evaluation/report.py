@@ -54,7 +54,9 @@ def find_sequences(est_dir: Path) -> list[str]:
     return sorted(p.stem for p in Path(est_dir).glob("*.txt") if p.stem.isdigit())
 
 
-def score_directories(gt_dir: str | Path, est_dir: str | Path, sequences: list[str] | None = None) -> list[SequenceScore]:
+def score_directories(
+    gt_dir: str | Path, est_dir: str | Path, sequences: list[str] | None = None
+) -> list[SequenceScore]:
     """Score `est_dir/NN.txt` against `gt_dir/NN.txt` (KITTI format) for each sequence."""
     gt_dir, est_dir = Path(gt_dir), Path(est_dir)
     for folder in (gt_dir, est_dir):
@@ -87,9 +89,13 @@ def format_table(metrics: dict) -> str:
     header = f"{'seq':>6} {'frames':>7} {'t_rel %':>9} {'r_rel deg/100m':>15} {'segments':>9} {'ATE m':>9} {'RPE m':>8} {'RPE deg':>8}"
     lines = [header, "-" * len(header)]
     for name, m in metrics["sequences"].items():
-        lines.append(f"{name:>6} {m['frames']:>7d} {format_figure(m['t_rel']):>9} {format_figure(m['r_rel']):>15} {m['segments']:>9d} "
-                     f"{format_figure(m['ate'], 3):>9} {format_figure(m['rpe_m']):>8} {format_figure(m['rpe_deg']):>8}")
+        lines.append(
+            f"{name:>6} {m['frames']:>7d} {format_figure(m['t_rel']):>9} {format_figure(m['r_rel']):>15} {m['segments']:>9d} "
+            f"{format_figure(m['ate'], 3):>9} {format_figure(m['rpe_m']):>8} {format_figure(m['rpe_deg']):>8}"
+        )
     a = metrics["all"]
     lines.append("-" * len(header))
-    lines.append(f"{'all':>6} {'':>7} {format_figure(a['t_rel']):>9} {format_figure(a['r_rel']):>15} {a['segments']:>9d}")
+    lines.append(
+        f"{'all':>6} {'':>7} {format_figure(a['t_rel']):>9} {format_figure(a['r_rel']):>15} {a['segments']:>9d}"
+    )
     return "\n".join(lines)

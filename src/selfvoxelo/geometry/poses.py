@@ -108,8 +108,9 @@ def se3_log(T: np.ndarray) -> np.ndarray:
     small = theta < 1e-5
     safe = np.where(small, 1.0, theta)
     # V^-1 = I - K/2 + d K^2 with d -> 1/12 as theta -> 0
-    d = np.where(small, 1.0 / 12.0 + theta**2 / 720.0,
-                 (1.0 - safe * np.sin(safe) / (2.0 * (1.0 - np.cos(safe)))) / safe**2)
+    d = np.where(
+        small, 1.0 / 12.0 + theta**2 / 720.0, (1.0 - safe * np.sin(safe) / (2.0 * (1.0 - np.cos(safe)))) / safe**2
+    )
     V_inv = np.eye(3) - 0.5 * K + d * (K @ K)
     rho = (V_inv @ T[..., :3, 3:4])[..., 0]
     return np.concatenate([rho, phi], axis=-1)

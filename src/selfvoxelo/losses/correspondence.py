@@ -35,8 +35,9 @@ class NeighborIndex:
         if reference.is_cuda if brute_force is None else brute_force:
             self.reference = reference.detach().float()
         else:
-            self.tree = small_gicp.KdTree(np.asarray(reference.detach().cpu(), dtype=np.float64),
-                                          num_threads=torch.get_num_threads())
+            self.tree = small_gicp.KdTree(
+                np.asarray(reference.detach().cpu(), dtype=np.float64), num_threads=torch.get_num_threads()
+            )
 
     @torch.no_grad()
     def query(self, points: torch.Tensor, within: float = np.inf) -> tuple[torch.Tensor, torch.Tensor]:
@@ -50,20 +51,24 @@ class NeighborIndex:
             distance = torch.empty(len(points), dtype=torch.float32, device=self.device)
             queries = max(1, _CUDA_BLOCK // self.size)  # per block
             for start in range(0, len(points), queries):
-                block = points[start:start + queries].detach().float()
+                block = points[start : start + queries].detach().float()
                 # cdist's fast form, |a|^2 + |b|^2 - 2ab, rounds by ~1e-3 m^2 in float32 at 70 m,
                 # enough to reorder neighbours centimetres apart (its exact form is hundreds of
                 # times slower on CUDA): it picks candidates, and exact differences choose among them.
-                candidates = torch.cdist(block, self.reference).topk(min(_CANDIDATES, len(self.reference)), dim=1,
-                                                                      largest=False).indices
+                candidates = (
+                    torch.cdist(block, self.reference)
+                    .topk(min(_CANDIDATES, len(self.reference)), dim=1, largest=False)
+                    .indices
+                )
                 exact = (block[:, None, :] - self.reference[candidates]).square().sum(dim=2)
                 best, pick = exact.min(dim=1)
                 rows = slice(start, start + len(block))
                 distance[rows], index[rows] = best.sqrt(), candidates.gather(1, pick[:, None]).squeeze(1)
             found = distance < within
             return torch.where(found, index, 0), found
-        index, squared = self.tree.batch_knn_search(np.asarray(points.detach().cpu(), dtype=np.float64), 1,
-                                                    num_threads=torch.get_num_threads())
+        index, squared = self.tree.batch_knn_search(
+            np.asarray(points.detach().cpu(), dtype=np.float64), 1, num_threads=torch.get_num_threads()
+        )
         found = squared[:, 0] < within * within  # NaN (a non-finite query) compares False: not found
         index = np.where(found, index[:, 0].astype(np.int64), 0)
         return torch.from_numpy(index).to(self.device), torch.from_numpy(found).to(self.device)

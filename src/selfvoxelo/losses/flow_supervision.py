@@ -16,15 +16,20 @@ def ego_motion_flow(centres: torch.Tensor, R_star: torch.Tensor, t_star: torch.T
     """F* of row points [M, 3] under one motion (R* [3, 3], t* [3]) or one per point ([M, 3, 3], [M, 3]).
 
     In row form (I - R*)^T x + R*^T t* is x - x R* + t* R*."""
+
     def times_R(v: torch.Tensor) -> torch.Tensor:
         return (v.unsqueeze(-2) @ R_star).squeeze(-2)
 
     return centres - times_R(centres) + times_R(t_star)
 
 
-def deep_flow_supervision_loss(flows: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
-                               R_star: torch.Tensor, t_star: torch.Tensor, head_weights: list[float],
-                               u_alpha: UncertaintyWeight) -> torch.Tensor:
+def deep_flow_supervision_loss(
+    flows: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
+    R_star: torch.Tensor,
+    t_star: torch.Tensor,
+    head_weights: list[float],
+    u_alpha: UncertaintyWeight,
+) -> torch.Tensor:
     """sum_h w_h u_alpha(mean_i |F_pred - F*|^2).
 
     `flows`: per head (centres [M, 3], batch index [M], predicted flow [M, 3]); R* [B, 3, 3], t* [B, 3].

@@ -26,13 +26,13 @@ class PairInputs:
     """One training pair as the losses see it: voxel means (the paper's P_{t-1}, P_t), the normals of
     P_t, the confidences of both sweeps' voxels, and the predicted motion x_t = R x_{t-1} + t."""
 
-    points_prev: torch.Tensor      # [M, 3]
-    points_curr: torch.Tensor      # [N, 3]
-    normals_curr: torch.Tensor     # [N, 3]
+    points_prev: torch.Tensor  # [M, 3]
+    points_curr: torch.Tensor  # [N, 3]
+    normals_curr: torch.Tensor  # [N, 3]
     confidence_prev: torch.Tensor  # [M] in (0, 1)
     confidence_curr: torch.Tensor  # [N] in (0, 1)
-    rotation: torch.Tensor         # [3, 3]
-    translation: torch.Tensor      # [3]
+    rotation: torch.Tensor  # [3, 3]
+    translation: torch.Tensor  # [3]
 
 
 class SelfSupervisedLoss(nn.Module):
@@ -40,7 +40,7 @@ class SelfSupervisedLoss(nn.Module):
         super().__init__()
         self.config = config or LossConfig()
         self.u_alpha = UncertaintyWeight()  # translation residual and flow (the paper shares alpha)
-        self.u_beta = UncertaintyWeight()   # rotation residual
+        self.u_beta = UncertaintyWeight()  # rotation residual
 
     def rectified(self, pair: PairInputs, moved: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """(R*, t*): the pair's predicted motion corrected by point-to-plane ICP from where it puts
@@ -48,11 +48,16 @@ class SelfSupervisedLoss(nn.Module):
         cfg = self.config
         if moved is None:
             moved = transform_points(pair.rotation, pair.translation, pair.points_prev)
-        residual = icp_residual(moved, pair.points_curr, pair.normals_curr,
-                                pair.confidence_prev if cfg.confidence else None,
-                                pair.confidence_curr if cfg.confidence else None,
-                                iterations=cfg.icp_iterations, max_distance=cfg.icp_max_distance,
-                                epsilon=cfg.epsilon)
+        residual = icp_residual(
+            moved,
+            pair.points_curr,
+            pair.normals_curr,
+            pair.confidence_prev if cfg.confidence else None,
+            pair.confidence_curr if cfg.confidence else None,
+            iterations=cfg.icp_iterations,
+            max_distance=cfg.icp_max_distance,
+            epsilon=cfg.epsilon,
+        )
         return rectified_motion(pair.rotation, pair.translation, residual)
 
     def forward(self, pairs: list[PairInputs], flows: list | None = None) -> dict[str, torch.Tensor]:
@@ -81,15 +86,24 @@ class SelfSupervisedLoss(nn.Module):
                 R_stars.append(R_star)
                 t_stars.append(t_star)
                 if cfg.transformation_residual:
-                    terms.setdefault("tr", []).append(transformation_residual_loss(
-                        pair.rotation, pair.translation, R_star, t_star, self.u_alpha, self.u_beta,
-                        cfg.rotation_lever_m))
+                    terms.setdefault("tr", []).append(
+                        transformation_residual_loss(
+                            pair.rotation,
+                            pair.translation,
+                            R_star,
+                            t_star,
+                            self.u_alpha,
+                            self.u_beta,
+                            cfg.rotation_lever_m,
+                        )
+                    )
         out = {name: torch.stack(values).mean() for name, values in terms.items()}
         if R_stars:
             out["rectified_rotation"], out["rectified_translation"] = torch.stack(R_stars), torch.stack(t_stars)
         if cfg.flow_supervision and flows and R_stars:
-            out["fs"] = deep_flow_supervision_loss(flows, out["rectified_rotation"], out["rectified_translation"],
-                                                   cfg.flow_head_weights, self.u_alpha)
+            out["fs"] = deep_flow_supervision_loss(
+                flows, out["rectified_rotation"], out["rectified_translation"], cfg.flow_head_weights, self.u_alpha
+            )
         weight = {"sr": cfg.w_sr, "eu": cfg.w_sr, "ra": cfg.w_ra, "tr": cfg.w_tr, "fs": cfg.w_fs}
         out["total"] = sum(weight[k] * v for k, v in out.items() if k in weight)
         # cloned: a detached parameter shares its storage, and the optimiser steps before the log reads it

@@ -10,7 +10,8 @@ from __future__ import annotations
 import torch
 
 
-def range_alignment_loss(points: torch.Tensor, moved: torch.Tensor, match: torch.Tensor,
-                         weights: torch.Tensor, gamma: float) -> torch.Tensor:
+def range_alignment_loss(
+    points: torch.Tensor, moved: torch.Tensor, match: torch.Tensor, weights: torch.Tensor, gamma: float
+) -> torch.Tensor:
     residual = points.norm(dim=1) - moved[match].norm(dim=1)
     return (weights * residual.square() - gamma * torch.log(weights.clamp_min(1e-6))).mean()

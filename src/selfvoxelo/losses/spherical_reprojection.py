@@ -17,8 +17,9 @@ from __future__ import annotations
 import torch
 
 
-def spherical_reprojection_loss(points: torch.Tensor, moved: torch.Tensor, match: torch.Tensor,
-                                weights: torch.Tensor | None = None) -> torch.Tensor:
+def spherical_reprojection_loss(
+    points: torch.Tensor, moved: torch.Tensor, match: torch.Tensor, weights: torch.Tensor | None = None
+) -> torch.Tensor:
     """mean_i M_ij (1 - cos(x_t^i, x'_t^j)), cos of the angle between the two rays from the sensor.
 
     points [N, 3] = P_t; moved [M, 3] = P'_t; match [N] = j for each i; weights [N] = M_ij or None.
@@ -32,8 +33,9 @@ def spherical_reprojection_loss(points: torch.Tensor, moved: torch.Tensor, match
     return distance.mean()
 
 
-def euclidean_loss(points: torch.Tensor, moved: torch.Tensor, match: torch.Tensor,
-                   weights: torch.Tensor | None = None) -> torch.Tensor:
+def euclidean_loss(
+    points: torch.Tensor, moved: torch.Tensor, match: torch.Tensor, weights: torch.Tensor | None = None
+) -> torch.Tensor:
     """mean_i M_ij |x_t^i - x'_t^j|: the nearest-neighbour distance, for the L_eu ablation."""
     distance = (points - moved[match]).norm(dim=1)
     if weights is not None:

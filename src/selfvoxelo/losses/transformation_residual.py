@@ -21,16 +21,23 @@ from .uncertainty import UncertaintyWeight
 
 @dataclass
 class IcpResidual:
-    rotation: torch.Tensor     # dR [3, 3]
+    rotation: torch.Tensor  # dR [3, 3]
     translation: torch.Tensor  # dt [3]
     inliers: int
 
 
 @torch.no_grad()
-def icp_residual(moved: torch.Tensor, target: torch.Tensor, target_normals: torch.Tensor,
-                 confidence_moved: torch.Tensor | None = None, confidence_target: torch.Tensor | None = None,
-                 iterations: int = 5, max_distance: float = 1.0, epsilon: float = 0.1,
-                 damping: float = 1e-6) -> IcpResidual:
+def icp_residual(
+    moved: torch.Tensor,
+    target: torch.Tensor,
+    target_normals: torch.Tensor,
+    confidence_moved: torch.Tensor | None = None,
+    confidence_target: torch.Tensor | None = None,
+    iterations: int = 5,
+    max_distance: float = 1.0,
+    epsilon: float = 0.1,
+    damping: float = 1e-6,
+) -> IcpResidual:
     """Residual (dR, dt) with target ~ dR moved + dt, by weighted point-to-plane Gauss-Newton.
 
     moved [M, 3] = P'_t with confidences m'; target [N, 3] = P_t with unit normals (zero rows are
@@ -69,15 +76,23 @@ def icp_residual(moved: torch.Tensor, target: torch.Tensor, target_normals: torc
     return IcpResidual(R.to(moved.dtype), t.to(moved.dtype), inliers)
 
 
-def rectified_motion(R_pred: torch.Tensor, t_pred: torch.Tensor, residual: IcpResidual) -> tuple[torch.Tensor, torch.Tensor]:
+def rectified_motion(
+    R_pred: torch.Tensor, t_pred: torch.Tensor, residual: IcpResidual
+) -> tuple[torch.Tensor, torch.Tensor]:
     """(R*, t*) = (dR R_pred, dR t_pred + dt), detached: they are targets (paper Eq. 3)."""
     dR, dt = residual.rotation.to(R_pred), residual.translation.to(t_pred)
     return (dR @ R_pred).detach(), (dR @ t_pred + dt).detach()
 
 
-def transformation_residual_loss(R_pred: torch.Tensor, t_pred: torch.Tensor, R_star: torch.Tensor, t_star: torch.Tensor,
-                                 u_alpha: UncertaintyWeight, u_beta: UncertaintyWeight,
-                                 rotation_lever_m: float = 0.0) -> torch.Tensor:
+def transformation_residual_loss(
+    R_pred: torch.Tensor,
+    t_pred: torch.Tensor,
+    R_star: torch.Tensor,
+    t_star: torch.Tensor,
+    u_alpha: UncertaintyWeight,
+    u_beta: UncertaintyWeight,
+    rotation_lever_m: float = 0.0,
+) -> torch.Tensor:
     """u_alpha(|t* - t_pred|^2) + u_beta(|R* - R_pred|_F^2), batched over leading dimensions and averaged;
     with a lever L > 0 the rotation residual is L^2 |R* - R_pred|_F^2, the squared displacement the
     rotation error makes at L metres (summed over the axes)."""

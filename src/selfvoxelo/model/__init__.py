@@ -6,5 +6,16 @@ from .flow import Flow
 from .network import NetOutput, SelfVoxeLONet, stack_pair
 from .regression import Motion
 
-__all__ = ["Encoding", "Flow", "Motion", "NetOutput", "SelfVoxeLONet", "VoxelEncoder", "build_model",
-           "load_checkpoint", "load_model", "save_checkpoint", "stack_pair"]
+__all__ = [
+    "Encoding",
+    "Flow",
+    "Motion",
+    "NetOutput",
+    "SelfVoxeLONet",
+    "VoxelEncoder",
+    "build_model",
+    "load_checkpoint",
+    "load_model",
+    "save_checkpoint",
+    "stack_pair",
+]

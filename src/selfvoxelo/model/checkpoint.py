@@ -22,8 +22,13 @@ from .network import SelfVoxeLONet
 def code_version() -> str:
     """selfvoxelo's version, plus the git commit of the source tree when it is a checkout."""
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).parent,
-                                capture_output=True, text=True, timeout=5).stdout.strip()
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            cwd=Path(__file__).parent,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         commit = ""
     return f"{__version__}+{commit}" if commit else __version__
@@ -54,8 +59,9 @@ def load_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dic
     return state
 
 
-def load_model(path: str | Path, config: Config | str | Path | None = None,
-               device: torch.device | str = "cpu") -> SelfVoxeLONet:
+def load_model(
+    path: str | Path, config: Config | str | Path | None = None, device: torch.device | str = "cpu"
+) -> SelfVoxeLONet:
     """The model stored at `path`, built from its own config. Passing `config` checks that the
     checkpoint was made with it (same sizes), and refuses it in one line otherwise."""
     state = load_checkpoint(path, device)
@@ -64,8 +70,10 @@ def load_model(path: str | Path, config: Config | str | Path | None = None,
         wanted = config if isinstance(config, Config) else load_config(config)
         differing = config_differences(stored, wanted)
         if differing:
-            raise ConfigError(f"{path}: checkpoint was trained with config {stored.name!r}, which differs "
-                              f"from config {wanted.name!r} in {summarise(differing)}")
+            raise ConfigError(
+                f"{path}: checkpoint was trained with config {stored.name!r}, which differs "
+                f"from config {wanted.name!r} in {summarise(differing)}"
+            )
         stored = wanted
     model = SelfVoxeLONet(stored).to(device)
     model.load_state_dict(inference_weights(state, stored))
@@ -81,10 +89,19 @@ def inference_weights(state: dict, config: Config) -> dict:
 
 
 # Read at inference only: a checkpoint's weights serve any of their values.
-INFERENCE_ONLY = {"model": {"motion_readout", "refine_passes", "encoder_dtype", "inference_weights",
-                            "own_yaw_bias_deg", "flow_fit_robust_m", "mirror_average",
-                            "reverse_average"},
-                  "preprocess": {"inference_max_voxels"}}
+INFERENCE_ONLY = {
+    "model": {
+        "motion_readout",
+        "refine_passes",
+        "encoder_dtype",
+        "inference_weights",
+        "own_yaw_bias_deg",
+        "flow_fit_robust_m",
+        "mirror_average",
+        "reverse_average",
+    },
+    "preprocess": {"inference_max_voxels"},
+}
 SECTION_OF = {key: section for section, keys in INFERENCE_ONLY.items() for key in keys}
 
 
@@ -101,13 +118,18 @@ def set_inference(path: str | Path, **keys) -> None:
     state = load_checkpoint(path)
     stored = state["config"]["model"]
     # the own yaw is measured on the whole reading, so it belongs to its passes and its fit
-    reading = {"refine_passes": stored.get("refine_passes", 1), "flow_fit_robust_m": stored.get("flow_fit_robust_m", 0.0)}
+    reading = {
+        "refine_passes": stored.get("refine_passes", 1),
+        "flow_fit_robust_m": stored.get("flow_fit_robust_m", 0.0),
+    }
     changed = [key for key, value in reading.items() if keys.get(key, value) != value]
     if changed and stored.get("own_yaw_bias_deg") and "own_yaw_bias_deg" not in keys:
-        raise ConfigError(f"{path}: its own yaw ({stored['own_yaw_bias_deg']:+g} deg) was measured with "
-                          f"{reading['refine_passes']} pass(es) and flow_fit_robust_m {reading['flow_fit_robust_m']:g}; "
-                          f"changing {', '.join(changed)}, name own_yaw_bias_deg too (0, then "
-                          "scripts/measure_own_yaw.py measures it for the new reading)")
+        raise ConfigError(
+            f"{path}: its own yaw ({stored['own_yaw_bias_deg']:+g} deg) was measured with "
+            f"{reading['refine_passes']} pass(es) and flow_fit_robust_m {reading['flow_fit_robust_m']:g}; "
+            f"changing {', '.join(changed)}, name own_yaw_bias_deg too (0, then "
+            "scripts/measure_own_yaw.py measures it for the new reading)"
+        )
     config = dict(state["config"])
     for section in INFERENCE_ONLY:
         config[section] = dict(config.get(section, {}), **{k: v for k, v in keys.items() if SECTION_OF[k] == section})
@@ -119,9 +141,12 @@ def config_differences(a: Config, b: Config, weights_only: bool = True) -> list[
     """The preprocess and model keys in which a and b differ; with `weights_only`, leaving out those
     read at inference only (a checkpoint's weights serve either value)."""
     da, db = a.to_dict(), b.to_dict()
-    return [f"{section}.{key}" for section in ("preprocess", "model") for key in da[section]
-            if da[section][key] != db[section][key]
-            and not (weights_only and key in INFERENCE_ONLY.get(section, ()))]
+    return [
+        f"{section}.{key}"
+        for section in ("preprocess", "model")
+        for key in da[section]
+        if da[section][key] != db[section][key] and not (weights_only and key in INFERENCE_ONLY.get(section, ()))
+    ]
 
 
 def summarise(keys: list[str]) -> str:

@@ -19,10 +19,14 @@ class ConfidenceDecoder(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         c = cfg.encoder_channels
-        self.up = nn.ModuleList([
-            SparseSequential(SparseInverseConv3d(c_in, c_out, 3, bias=False), nn.BatchNorm1d(c_out), nn.ReLU(inplace=True))
-            for c_in, c_out in zip(c[::-1][:-1], c[::-1][1:])
-        ])
+        self.up = nn.ModuleList(
+            [
+                SparseSequential(
+                    SparseInverseConv3d(c_in, c_out, 3, bias=False), nn.BatchNorm1d(c_out), nn.ReLU(inplace=True)
+                )
+                for c_in, c_out in zip(c[::-1][:-1], c[::-1][1:])
+            ]
+        )
         self.out = nn.Linear(c[0], 1)
 
     def forward(self, levels: list[SparseTensor]) -> torch.Tensor:

@@ -45,7 +45,7 @@ class BEVProjection(nn.Module):
         super().__init__()
         self.depth, self.c_in, self.c_out = depth, c_in, c_out
         self.weight = nn.Parameter(torch.empty(depth, c_in, c_out))
-        nn.init.uniform_(self.weight, -(3.0 / (depth * c_in)) ** 0.5, (3.0 / (depth * c_in)) ** 0.5)
+        nn.init.uniform_(self.weight, -((3.0 / (depth * c_in)) ** 0.5), (3.0 / (depth * c_in)) ** 0.5)
 
     def forward(self, x: SparseTensor) -> torch.Tensor:
         D, H, W = x.spatial_shape
@@ -64,8 +64,8 @@ class BEVProjection(nn.Module):
 
 @dataclass
 class Encoding:
-    levels: list[SparseTensor]   # voxel features at strides 1, 2, 4, 8
-    bev: torch.Tensor            # [B, bev_channels, H/8, W/8]
+    levels: list[SparseTensor]  # voxel features at strides 1, 2, 4, 8
+    bev: torch.Tensor  # [B, bev_channels, H/8, W/8]
 
 
 class VoxelEncoder(nn.Module):

@@ -21,9 +21,9 @@ from ..preprocess import VoxelBatch
 
 
 class Flow(NamedTuple):
-    centres: torch.Tensor      # [M, 3] metres, LiDAR frame of sweep t
+    centres: torch.Tensor  # [M, 3] metres, LiDAR frame of sweep t
     batch_index: torch.Tensor  # [M] int64
-    flow: torch.Tensor         # [M, 3] predicted x_t - x_{t-1}, metres
+    flow: torch.Tensor  # [M, 3] predicted x_t - x_{t-1}, metres
 
 
 def occupied_cells(curr: VoxelBatch, stride: int, H: int, W: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -37,8 +37,12 @@ def occupied_cells(curr: VoxelBatch, stride: int, H: int, W: int) -> tuple[torch
 
 def head_body(c_in: int, hidden: int, c_out: int) -> nn.Sequential:
     """A head's layers on a BEV stage map: 3x3 conv, BN, ReLU, 1x1 conv to `c_out` channels a cell."""
-    return nn.Sequential(nn.Conv2d(c_in, hidden, 3, 1, 1, bias=False), nn.BatchNorm2d(hidden),
-                         nn.ReLU(inplace=True), nn.Conv2d(hidden, c_out, 1))
+    return nn.Sequential(
+        nn.Conv2d(c_in, hidden, 3, 1, 1, bias=False),
+        nn.BatchNorm2d(hidden),
+        nn.ReLU(inplace=True),
+        nn.Conv2d(hidden, c_out, 1),
+    )
 
 
 class FlowHead(nn.Module):
@@ -47,7 +51,7 @@ class FlowHead(nn.Module):
         self.body = head_body(c_in, hidden, 3)
 
     def forward(self, stage_map: torch.Tensor, curr: VoxelBatch, stride: int) -> Flow:
-        flow_map = self.body(stage_map)                                            # [B, 3, H, W]
+        flow_map = self.body(stage_map)  # [B, 3, H, W]
         H, W = flow_map.shape[2:]
         cells, inverse = occupied_cells(curr, stride, H, W)
         weight = curr.counts.to(curr.features.dtype)  # a voxel mean stands for `count` points
@@ -55,7 +59,8 @@ class FlowHead(nn.Module):
         n_sum = weight.new_zeros(cells.shape[0]).index_add_(0, inverse, weight)
         b, y, x = cells // (H * W), (cells // W) % H, cells % W
         size, origin = curr.grid.voxel_size, curr.grid.extent_min
-        centres = torch.stack([origin[0] + (x * stride + 0.5) * size[0],
-                               origin[1] + (y * stride + 0.5) * size[1], z_sum / n_sum], dim=1).to(weight.dtype)
+        centres = torch.stack(
+            [origin[0] + (x * stride + 0.5) * size[0], origin[1] + (y * stride + 0.5) * size[1], z_sum / n_sum], dim=1
+        ).to(weight.dtype)
         flow = flow_map.permute(0, 2, 3, 1).reshape(-1, 3)[cells]
         return Flow(centres, b, flow)

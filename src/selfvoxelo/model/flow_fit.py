@@ -29,10 +29,12 @@ import torch
 from .flow import Flow
 
 
-def _moments(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, batch_index: torch.Tensor,
-             batch_size: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _moments(
+    source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, batch_index: torch.Tensor, batch_size: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Per batch item: the weighted means of source and target [B, 3] and the weighted
     cross-covariance sum w a b^T [B, 3, 3] of the centred points a, b."""
+
     def weighted_sum(values: torch.Tensor) -> torch.Tensor:
         out = values.new_zeros((batch_size,) + values.shape[1:])
         return out.index_add_(0, batch_index, values * weight.view(-1, *([1] * (values.dim() - 1))))
@@ -42,8 +44,9 @@ def _moments(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, b
     return source_mean, target_mean, weighted_sum(a.unsqueeze(2) * b.unsqueeze(1))
 
 
-def rigid_fit(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, batch_index: torch.Tensor,
-              batch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
+def rigid_fit(
+    source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, batch_index: torch.Tensor, batch_size: int
+) -> tuple[torch.Tensor, torch.Tensor]:
     """(R [B, 3, 3], t [B, 3]) minimising sum w |R source + t - target|^2 per batch item; the weights
     of an item must sum to 1 (each item needs at least 3 non-collinear points)."""
     source_mean, target_mean, cross = _moments(source, target, weight, batch_index, batch_size)
@@ -57,8 +60,9 @@ def rigid_fit(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, 
     return R, t
 
 
-def planar_fit(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, batch_index: torch.Tensor,
-               batch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
+def planar_fit(
+    source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, batch_index: torch.Tensor, batch_size: int
+) -> tuple[torch.Tensor, torch.Tensor]:
     """As `rigid_fit`, with R a rotation about z: the 2D Kabsch angle of the centred x, y
     (atan2 of sum w (a_x b_y - a_y b_x) over sum w (a_x b_x + a_y b_y)), and the translation that
     maps the weighted mean onto the target's (z included)."""
@@ -70,9 +74,14 @@ def planar_fit(source: torch.Tensor, target: torch.Tensor, weight: torch.Tensor,
     return R, t
 
 
-def motion_from_flows(flows: list[Flow], batch_size: int, planar: bool = False, robust_m: float = 0.0,
-                      reweightings: int = 3, cell_weights: list[torch.Tensor] | None = None
-                      ) -> tuple[torch.Tensor, torch.Tensor]:
+def motion_from_flows(
+    flows: list[Flow],
+    batch_size: int,
+    planar: bool = False,
+    robust_m: float = 0.0,
+    reweightings: int = 3,
+    cell_weights: list[torch.Tensor] | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """(R [B, 3, 3], t [B, 3]), x_t = R x_{t-1} + t, fitted to the cells of all flow heads (with
     `planar`, a yaw and a translation only; with `robust_m` > 0, `reweightings` Cauchy refits).
     `cell_weights`, one [M] tensor per head, weigh its cells relative to one another (alike by

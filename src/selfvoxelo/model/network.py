@@ -34,12 +34,12 @@ ENCODER_STRIDE = 8
 
 @dataclass
 class NetOutput:
-    quaternion: torch.Tensor        # [B, 4] unit (w, x, y, z), w >= 0
-    translation: torch.Tensor       # [B, 3] metres: x_t = R x_{t-1} + t
-    rotation: torch.Tensor          # [B, 3, 3]
-    confidence_prev: torch.Tensor   # [V_prev] in (0, 1), aligned with prev's voxels
-    confidence_curr: torch.Tensor   # [V_curr] in (0, 1), aligned with curr's voxels
-    flows: list[Flow]               # one per flow head, at the cells curr occupies
+    quaternion: torch.Tensor  # [B, 4] unit (w, x, y, z), w >= 0
+    translation: torch.Tensor  # [B, 3] metres: x_t = R x_{t-1} + t
+    rotation: torch.Tensor  # [B, 3, 3]
+    confidence_prev: torch.Tensor  # [V_prev] in (0, 1), aligned with prev's voxels
+    confidence_curr: torch.Tensor  # [V_curr] in (0, 1), aligned with curr's voxels
+    flows: list[Flow]  # one per flow head, at the cells curr occupies
 
 
 def stack_pair(prev: VoxelBatch, curr: VoxelBatch) -> VoxelBatch:
@@ -48,8 +48,13 @@ def stack_pair(prev: VoxelBatch, curr: VoxelBatch) -> VoxelBatch:
         raise ValueError("prev and curr must hold the same number of sweeps on the same grid")
     shifted = curr.coords.clone()
     shifted[:, 0] += prev.batch_size
-    return VoxelBatch(torch.cat([prev.features, curr.features]), torch.cat([prev.coords, shifted]),
-                      torch.cat([prev.counts, curr.counts]), 2 * prev.batch_size, prev.grid)
+    return VoxelBatch(
+        torch.cat([prev.features, curr.features]),
+        torch.cat([prev.coords, shifted]),
+        torch.cat([prev.counts, curr.counts]),
+        2 * prev.batch_size,
+        prev.grid,
+    )
 
 
 class SelfVoxeLONet(nn.Module):
@@ -61,7 +66,9 @@ class SelfVoxeLONet(nn.Module):
         self.regressor = MotionRegressor(cfg)
         self.decoder = ConfidenceDecoder(cfg)
         self.flow_stages = tuple(cfg.flow_stages)
-        self.flow_heads = nn.ModuleList([FlowHead(cfg.trunk_channels[s], cfg.flow_head_channels) for s in self.flow_stages])
+        self.flow_heads = nn.ModuleList(
+            [FlowHead(cfg.trunk_channels[s], cfg.flow_head_channels) for s in self.flow_stages]
+        )
         set_backend(self, cfg.sparse_backend)
 
     @property
@@ -81,12 +88,15 @@ class SelfVoxeLONet(nn.Module):
         confidence = self.decoder(both.levels)
         n_prev = prev.features.shape[0]
         flows = self.flows(motion, curr)
-        return NetOutput(motion.quaternion, motion.translation, motion.rotation,
-                         confidence[:n_prev], confidence[n_prev:], flows)
+        return NetOutput(
+            motion.quaternion, motion.translation, motion.rotation, confidence[:n_prev], confidence[n_prev:], flows
+        )
 
     def flows(self, motion: Motion, curr: VoxelBatch) -> list[Flow]:
-        return [head(motion.stage_maps[s], curr, ENCODER_STRIDE * 2 ** (s + 1))
-                for head, s in zip(self.flow_heads, self.flow_stages)]
+        return [
+            head(motion.stage_maps[s], curr, ENCODER_STRIDE * 2 ** (s + 1))
+            for head, s in zip(self.flow_heads, self.flow_stages)
+        ]
 
     def read_motion(self, motion: Motion, curr: VoxelBatch | None) -> tuple[torch.Tensor, torch.Tensor]:
         """(R [B, 3, 3], t [B, 3]) as `model.motion_readout` says: the regression head's output, or
@@ -96,8 +106,12 @@ class SelfVoxeLONet(nn.Module):
             return motion.rotation, motion.translation
         if curr is None:
             raise ValueError(f"motion_readout {readout} reads the flows at the current sweep's voxels: pass them")
-        return motion_from_flows(self.flows(motion, curr), curr.batch_size, planar=readout == "flow_fit_planar",
-                                 robust_m=self.config.model.flow_fit_robust_m)
+        return motion_from_flows(
+            self.flows(motion, curr),
+            curr.batch_size,
+            planar=readout == "flow_fit_planar",
+            robust_m=self.config.model.flow_fit_robust_m,
+        )
 
     def views(self, sweep: VoxelBatch) -> VoxelBatch:
         """What inference encodes of one sweep's voxels: the sweep, and with `model.mirror_average`
@@ -117,8 +131,13 @@ class SelfVoxeLONet(nn.Module):
         return self.encode(views).bev, views
 
     @torch.no_grad()
-    def motion_from_bev(self, bev_prev: torch.Tensor, bev_curr: torch.Tensor,
-                        curr: VoxelBatch | None = None, prev: VoxelBatch | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def motion_from_bev(
+        self,
+        bev_prev: torch.Tensor,
+        bev_curr: torch.Tensor,
+        curr: VoxelBatch | None = None,
+        prev: VoxelBatch | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(R [3, 3], t [3]) float64 with x_curr = R x_prev + t, one pass as the net reads it (the own
         yaw is `refined_motion`'s to take off) from the BEVs of the sweeps' views (`encode_points`);
         `curr`, the current sweep's views' voxels, is needed by the flow-fit readout only. R is made
@@ -145,9 +164,17 @@ class SelfVoxeLONet(nn.Module):
         return motion[:3, :3], motion[:3, 3]
 
     @torch.no_grad()
-    def refined_motion(self, points_prev, bev_prev: torch.Tensor, bev_curr: torch.Tensor, curr: VoxelBatch,
-                       encode=None, read=None, own_bias: bool = True,
-                       prev: VoxelBatch | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def refined_motion(
+        self,
+        points_prev,
+        bev_prev: torch.Tensor,
+        bev_curr: torch.Tensor,
+        curr: VoxelBatch,
+        encode=None,
+        read=None,
+        own_bias: bool = True,
+        prev: VoxelBatch | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """`motion_from_bev`, then `model.refine_passes - 1` more passes: the previous raw sweep
         moved by the motion so far (into the current sweep's frame, as training's shifted sweeps
         are made) is encoded again and the motion the net finds between it and the current sweep is

@@ -38,8 +38,11 @@ def bev_cost_volume(prev: torch.Tensor, curr: torch.Tensor, radius: int) -> torc
     """[B, (2r+1)^2, H, W]: channel mean of prev[y, x] * curr[y + dy, x + dx] (zero outside)."""
     h, w = prev.shape[-2:]
     padded = nn.functional.pad(curr, (radius, radius, radius, radius))
-    shifts = [(prev * padded[..., dy:dy + h, dx:dx + w]).mean(dim=1)
-              for dy in range(2 * radius + 1) for dx in range(2 * radius + 1)]
+    shifts = [
+        (prev * padded[..., dy : dy + h, dx : dx + w]).mean(dim=1)
+        for dy in range(2 * radius + 1)
+        for dx in range(2 * radius + 1)
+    ]
     return torch.stack(shifts, dim=1)
 
 
@@ -49,10 +52,17 @@ class BasicBlock(nn.Module):
     def __init__(self, c_in: int, c_out: int, stride: int):
         super().__init__()
         self.body = nn.Sequential(
-            nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True),
-            nn.Conv2d(c_out, c_out, 3, 1, 1, bias=False), nn.BatchNorm2d(c_out))
-        self.shortcut = nn.Identity() if stride == 1 and c_in == c_out else nn.Sequential(
-            nn.Conv2d(c_in, c_out, 1, stride, bias=False), nn.BatchNorm2d(c_out))
+            nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False),
+            nn.BatchNorm2d(c_out),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(c_out, c_out, 3, 1, 1, bias=False),
+            nn.BatchNorm2d(c_out),
+        )
+        self.shortcut = (
+            nn.Identity()
+            if stride == 1 and c_in == c_out
+            else nn.Sequential(nn.Conv2d(c_in, c_out, 1, stride, bias=False), nn.BatchNorm2d(c_out))
+        )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.relu(self.body(x) + self.shortcut(x))
@@ -60,10 +70,10 @@ class BasicBlock(nn.Module):
 
 @dataclass
 class Motion:
-    quaternion: torch.Tensor         # [B, 4] unit, (w, x, y, z), w >= 0
-    translation: torch.Tensor        # [B, 3] metres
-    rotation: torch.Tensor           # [B, 3, 3]
-    stage_maps: list[torch.Tensor]   # trunk feature maps, one per stage
+    quaternion: torch.Tensor  # [B, 4] unit, (w, x, y, z), w >= 0
+    translation: torch.Tensor  # [B, 3] metres
+    rotation: torch.Tensor  # [B, 3, 3]
+    stage_maps: list[torch.Tensor]  # trunk feature maps, one per stage
 
 
 class MotionRegressor(nn.Module):
@@ -80,9 +90,11 @@ class MotionRegressor(nn.Module):
         self.stages = nn.ModuleList(stages)
         self.pool = nn.AdaptiveAvgPool2d(tuple(cfg.pool_cells))
         cells = cfg.pool_cells[0] * cfg.pool_cells[1]
-        self.head = nn.Sequential(nn.Linear(c_in * cells, cfg.fc_channels),
-                                  nn.LeakyReLU(cfg.head_negative_slope, inplace=True),  # slope 0: a ReLU
-                                  nn.Linear(cfg.fc_channels, 7))
+        self.head = nn.Sequential(
+            nn.Linear(c_in * cells, cfg.fc_channels),
+            nn.LeakyReLU(cfg.head_negative_slope, inplace=True),  # slope 0: a ReLU
+            nn.Linear(cfg.fc_channels, 7),
+        )
         last = self.head[-1]
         nn.init.normal_(last.weight, std=1e-3)
         with torch.no_grad():

@@ -7,6 +7,14 @@ from .results import write_results
 from .timing import StageTimer
 
 __all__ = [
-    "MotionGuard", "OdometryMethod", "OdometryPipeline", "OdometryResult", "RegistrationFailed", "StageTimer",
-    "available_methods", "make_method", "parse_frames", "write_results",
+    "MotionGuard",
+    "OdometryMethod",
+    "OdometryPipeline",
+    "OdometryResult",
+    "RegistrationFailed",
+    "StageTimer",
+    "available_methods",
+    "make_method",
+    "parse_frames",
+    "write_results",
 ]

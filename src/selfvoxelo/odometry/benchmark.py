@@ -19,18 +19,27 @@ from ..evaluation.plots import LIDAR_PLANE, plot_errors_by_length, plot_trajecto
 from ..evaluation.report import format_figure
 from .method import make_method
 from .pipeline import OdometryPipeline, parse_frames
-from .results import file_stem, timing as timing_json, write_results
+from .results import file_stem, write_results
+from .results import timing as timing_json
 
 
 @dataclass
 class MethodRuns:
-    metrics: dict = field(default_factory=dict)   # sequence -> metrics of that sequence
-    timing: dict = field(default_factory=dict)    # sequence -> timing.json
+    metrics: dict = field(default_factory=dict)  # sequence -> metrics of that sequence
+    timing: dict = field(default_factory=dict)  # sequence -> timing.json
 
 
-def run_benchmark(data: str | Path, sequences: list[str | None], methods: list[str], out: str | Path,
-                  method_options: dict | None = None, frames: str | None = None, device: str = "cpu",
-                  threads: int = 2, progress: bool = True) -> dict:
+def run_benchmark(
+    data: str | Path,
+    sequences: list[str | None],
+    methods: list[str],
+    out: str | Path,
+    method_options: dict | None = None,
+    frames: str | None = None,
+    device: str = "cpu",
+    threads: int = 2,
+    progress: bool = True,
+) -> dict:
     out = Path(out)
     runs = {m: MethodRuns() for m in methods}
     for name in sequences:
@@ -47,13 +56,20 @@ def run_benchmark(data: str | Path, sequences: list[str | None], methods: list[s
                 runs[method].metrics[seq.name] = metrics["sequences"][seq.name]
             trajectories[method] = result.poses
             gt = result.ground_truth
-        plot_trajectories(out / "plots" / f"trajectories_{file_stem(seq.name)}.png", gt, trajectories,
-                          title=f"sequence {seq.name} (LiDAR frame, top view)", plane=LIDAR_PLANE)
+        plot_trajectories(
+            out / "plots" / f"trajectories_{file_stem(seq.name)}.png",
+            gt,
+            trajectories,
+            title=f"sequence {seq.name} (LiDAR frame, top view)",
+            plane=LIDAR_PLANE,
+        )
     results = {m: _method_json(r) for m, r in runs.items()}
     atomic.write_json(out / "results.json", results)
     by_length = {m: r["all"].get("by_length", {}) for m, r in results.items() if r["all"]["segments"]}
     if by_length:
-        plot_errors_by_length(out / "plots" / "errors_by_length.png", by_length, title="error against segment length, all sequences")
+        plot_errors_by_length(
+            out / "plots" / "errors_by_length.png", by_length, title="error against segment length, all sequences"
+        )
     atomic.write_text(out / "table.md", format_benchmark(results, [s for s in runs[methods[0]].timing]))
     return results
 
@@ -64,7 +80,9 @@ def _method_json(runs: MethodRuns) -> dict:
     seqs = runs.metrics
     total = sum(m["segments"] for m in seqs.values())
     if total:
-        pooled = {k: sum(m[k] * m["segments"] for m in seqs.values() if m["segments"]) / total for k in ("t_rel", "r_rel")}
+        pooled = {
+            k: sum(m[k] * m["segments"] for m in seqs.values() if m["segments"]) / total for k in ("t_rel", "r_rel")
+        }
         pooled["segments"] = total
         pooled["by_length"] = {}
         for L in SEGMENT_LENGTHS:
@@ -72,7 +90,9 @@ def _method_json(runs: MethodRuns) -> dict:
             rows = [m["by_length"][key] for m in seqs.values() if key in m.get("by_length", {})]
             count = sum(r["segments"] for r in rows)
             if count:
-                pooled["by_length"][key] = {k: sum(r[k] * r["segments"] for r in rows) / count for k in ("t_rel", "r_rel")}
+                pooled["by_length"][key] = {
+                    k: sum(r[k] * r["segments"] for r in rows) / count for k in ("t_rel", "r_rel")
+                }
                 pooled["by_length"][key]["segments"] = count
     return {"sequences": seqs, "all": pooled, "timing": runs.timing}
 
@@ -93,10 +113,16 @@ def format_benchmark(results: dict, sequences: list[str]) -> str:
                 r_all.append(rr)
         avg = (format_figure(np.mean(t_all), 2), format_figure(np.mean(r_all), 2)) if t_all else ("-", "-")
         lines.append(f"| {method} | " + " | ".join(cells) + f" | {avg[0]} | {avg[1]} |")
-    lines += ["", "avg: mean of the sequences' figures, as the paper's table; results.json `all` pools every segment (devkit stats.txt).", ""]
+    lines += [
+        "",
+        "avg: mean of the sequences' figures, as the paper's table; results.json `all` pools every segment (devkit stats.txt).",
+        "",
+    ]
     lines += ["## Runtime per frame (ms; median of the per-frame totals, mean of each stage)", ""]
-    lines += ["| method | points/sweep | total (median) | voxelize | features | regression | mapping | frames/s | fallbacks |",
-              "|---|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "| method | points/sweep | total (median) | voxelize | features | regression | mapping | frames/s | fallbacks |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     all_timings = [t for r in results.values() for t in r["timing"].values()]
     for method, r in results.items():
         timings = list(r["timing"].values())
@@ -109,8 +135,11 @@ def format_benchmark(results: dict, sequences: list[str]) -> str:
         median = mean_of("median_total_ms")
         stages = [mean_of("ms_per_frame", s) for s in ("voxelize", "features", "regression", "mapping")]
         fallbacks = sum(len(t["fallback_frames"]) for t in timings)
-        lines.append(f"| {method} | {mean_of('points_per_sweep'):.0f} | {median:.1f} | " + " | ".join(f"{v:.1f}" for v in stages)
-                     + f" | {1000.0 / median if median > 0 else float('inf'):.1f} | {fallbacks} |")
+        lines.append(
+            f"| {method} | {mean_of('points_per_sweep'):.0f} | {median:.1f} | "
+            + " | ".join(f"{v:.1f}" for v in stages)
+            + f" | {1000.0 / median if median > 0 else float('inf'):.1f} | {fallbacks} |"
+        )
     device, threads = all_timings[0]["device"], all_timings[0]["threads"]
     lines += ["", f"device: {device}, threads: {threads}; per-sequence medians are averaged weighted by frames.", ""]
     return "\n".join(lines)

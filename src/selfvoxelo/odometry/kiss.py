@@ -27,7 +27,9 @@ class KissIcpMethod(OdometryMethod):
 
         config = load_config(None)
         if self.max_range is not None:
-            config = KISSConfig(**{**config.model_dump(), "data": {**config.data.model_dump(), "max_range": self.max_range}})
+            config = KISSConfig(
+                **{**config.model_dump(), "data": {**config.data.model_dump(), "max_range": self.max_range}}
+            )
             config.mapping.voxel_size = float(self.max_range / 100.0)
         config.registration.max_num_threads = self.threads
         return config
@@ -43,8 +45,13 @@ class KissIcpMethod(OdometryMethod):
         self._odometry = KissICP(self._config())
         self._seen = False
 
-    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None,
-                 interval_s: float = NOMINAL_INTERVAL_S) -> np.ndarray | None:
+    def register(
+        self,
+        points: np.ndarray,
+        timer: StageTimer,
+        prior: np.ndarray | None = None,
+        interval_s: float = NOMINAL_INTERVAL_S,
+    ) -> np.ndarray | None:
         before = self._odometry.last_pose.copy()
         with timer.stage("regression"):
             self._odometry.register_frame(points[:, :3].astype(np.float64), np.empty(0))

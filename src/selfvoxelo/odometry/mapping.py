@@ -67,13 +67,30 @@ class ScanToMap(OdometryMethod):
     about twice as fast, but put a real KITTI 07 frame 12 mm off where 0.25 m keeps every frame
     within 1 cm (README, "Odometry on held-out simulated towns")."""
 
-    def __init__(self, seed: OdometryMethod, threads: int = 2,
-                 downsampling: float = 0.25, neighbors: int = 10, map_voxel: float = 1.0, window: int = 30,
-                 keyframe_m: float = 1.0, keyframe_deg: float = 5.0, max_correspondence_distance: float = 1.0,
-                 max_iterations: int = 30, coarse_voxel: float = 4.0, coarse_iterations: int = 10,
-                 retry_inlier_ratio: float = 0.8, second_start_m: float = 0.5, second_start_deg: float = 1.0,
-                 last_motion_margin: float = 0.02, min_inliers: int = 200, min_inlier_ratio: float = 0.3,
-                 max_disagreement_mps: float = 15.0, max_disagreement_dps: float = 80.0, **_ignored):
+    def __init__(
+        self,
+        seed: OdometryMethod,
+        threads: int = 2,
+        downsampling: float = 0.25,
+        neighbors: int = 10,
+        map_voxel: float = 1.0,
+        window: int = 30,
+        keyframe_m: float = 1.0,
+        keyframe_deg: float = 5.0,
+        max_correspondence_distance: float = 1.0,
+        max_iterations: int = 30,
+        coarse_voxel: float = 4.0,
+        coarse_iterations: int = 10,
+        retry_inlier_ratio: float = 0.8,
+        second_start_m: float = 0.5,
+        second_start_deg: float = 1.0,
+        last_motion_margin: float = 0.02,
+        min_inliers: int = 200,
+        min_inlier_ratio: float = 0.3,
+        max_disagreement_mps: float = 15.0,
+        max_disagreement_dps: float = 80.0,
+        **_ignored,
+    ):
         self.seed = seed
         self.threads = threads
         self.downsampling = downsampling
@@ -100,16 +117,23 @@ class ScanToMap(OdometryMethod):
         return {
             "seed": {"method": self.seed.name, **self.seed.settings()},
             "registration": "VGICP scan-to-map (small_gicp GaussianVoxelMap)",
-            "downsampling_m": self.downsampling, "neighbors": self.neighbors, "map_voxel_m": self.map_voxel,
-            "window_keyframes": self.window, "keyframe_m": self.keyframe_m, "keyframe_deg": self.keyframe_deg,
+            "downsampling_m": self.downsampling,
+            "neighbors": self.neighbors,
+            "map_voxel_m": self.map_voxel,
+            "window_keyframes": self.window,
+            "keyframe_m": self.keyframe_m,
+            "keyframe_deg": self.keyframe_deg,
             "max_correspondence_distance_m": self.max_correspondence_distance,
             "max_iterations": self.max_iterations,
-            "coarse_voxel_m": self.coarse_voxel, "coarse_iterations": self.coarse_iterations,
+            "coarse_voxel_m": self.coarse_voxel,
+            "coarse_iterations": self.coarse_iterations,
             "retry_below_inlier_ratio": self.retry_inlier_ratio,
             "second_start_beyond": {"m": self.second_start_m, "deg": self.second_start_deg},
             "last_motion_margin": self.last_motion_margin,
-            "min_inliers": self.min_inliers, "min_inlier_ratio": self.min_inlier_ratio,
-            "max_disagreement_mps": self.bounds.max_speed_mps, "max_disagreement_dps": self.bounds.max_turn_rate_dps,
+            "min_inliers": self.min_inliers,
+            "min_inlier_ratio": self.min_inlier_ratio,
+            "max_disagreement_mps": self.bounds.max_speed_mps,
+            "max_disagreement_dps": self.bounds.max_turn_rate_dps,
             "trusted_within_bounds_of": "the prediction or the last trusted motion",
             "threads": self.threads,
         }
@@ -123,15 +147,20 @@ class ScanToMap(OdometryMethod):
         self.second_starts = 0  # registrations also started from the last motion, the seed's being far from it
         self.second_starts_kept = 0
         self._new_map()
-        self.pose = np.eye(4)          # refined pose of the last sweep in the map frame
-        self._origin = np.eye(4)       # refined pose of the sweep before this one
-        self._last_cloud = None        # the last sweep, downsampled (None where it failed before that)
-        self._last_trusted = None      # the last frame's motion where its registration was trusted
+        self.pose = np.eye(4)  # refined pose of the last sweep in the map frame
+        self._origin = np.eye(4)  # refined pose of the sweep before this one
+        self._last_cloud = None  # the last sweep, downsampled (None where it failed before that)
+        self._last_trusted = None  # the last frame's motion where its registration was trusted
 
     def counts(self) -> dict[str, int]:
-        return {"untrusted": self.untrusted, "vouched": self.vouched, "retried": self.retried,
-                "retries_kept": self.retries_kept, "second_starts": self.second_starts,
-                "second_starts_kept": self.second_starts_kept}
+        return {
+            "untrusted": self.untrusted,
+            "vouched": self.vouched,
+            "retried": self.retried,
+            "retries_kept": self.retries_kept,
+            "second_starts": self.second_starts,
+            "second_starts_kept": self.second_starts_kept,
+        }
 
     def _new_map(self) -> None:
         self.local_map = small_gicp.GaussianVoxelMap(self.map_voxel)
@@ -140,7 +169,7 @@ class ScanToMap(OdometryMethod):
         if self.coarse_voxel > 0:
             self.coarse_map = small_gicp.GaussianVoxelMap(self.coarse_voxel)
             self.coarse_map.set_lru(horizon=self.window, clear_cycle=1)
-        self.keyframe = None           # pose of the last keyframe
+        self.keyframe = None  # pose of the last keyframe
 
     def _cloud(self, points: np.ndarray, timer: StageTimer):
         with timer.stage("mapping"):
@@ -160,8 +189,13 @@ class ScanToMap(OdometryMethod):
             self.coarse_map.insert(cloud, pose)
         self.keyframe = pose.copy()
 
-    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None,
-                 interval_s: float = NOMINAL_INTERVAL_S) -> np.ndarray | None:
+    def register(
+        self,
+        points: np.ndarray,
+        timer: StageTimer,
+        prior: np.ndarray | None = None,
+        interval_s: float = NOMINAL_INTERVAL_S,
+    ) -> np.ndarray | None:
         self._origin = self.pose
         self._last_cloud = None
         predicted = self.seed.register(points, timer, prior, interval_s)
@@ -185,16 +219,26 @@ class ScanToMap(OdometryMethod):
         refined = np.asarray(result.T_target_source)
         step, turn = self._disagreement(guess, refined)
         inliers = result.num_inliers / max(cloud.size(), 1)
-        converged = result.num_inliers >= self.min_inliers and inliers >= self.min_inlier_ratio \
+        converged = (
+            result.num_inliers >= self.min_inliers
+            and inliers >= self.min_inlier_ratio
             and bool(np.all(np.isfinite(refined)))
+        )
         agrees = self._agrees(guess, refined, interval_s)
         if converged and not agrees and self._last_trusted is not None:
             agrees = self._agrees(self.pose @ self._last_trusted, refined, interval_s)
             self.vouched += int(agrees)
         if not (converged and agrees):
-            log.warning("%s: registration not trusted (%d inliers, %.0f%% of the sweep; %.2f m / %.2f deg from "
-                        "the prediction); keeping the seed's motion (%s)", self.name, result.num_inliers, 100 * inliers, step,
-                        turn, self.seed.name)
+            log.warning(
+                "%s: registration not trusted (%d inliers, %.0f%% of the sweep; %.2f m / %.2f deg from "
+                "the prediction); keeping the seed's motion (%s)",
+                self.name,
+                result.num_inliers,
+                100 * inliers,
+                step,
+                turn,
+                self.seed.name,
+            )
             self.untrusted += 1
             refined = guess
             self._new_map()
@@ -232,8 +276,14 @@ class ScanToMap(OdometryMethod):
         size = max(cloud.size(), 1)
 
         def fine(start):
-            return small_gicp.align(self.local_map, cloud, start, max_correspondence_distance=self.max_correspondence_distance,
-                                    num_threads=self.threads, max_iterations=self.max_iterations)
+            return small_gicp.align(
+                self.local_map,
+                cloud,
+                start,
+                max_correspondence_distance=self.max_correspondence_distance,
+                num_threads=self.threads,
+                max_iterations=self.max_iterations,
+            )
 
         best, best_start = fine(starts[0]), starts[0]
         for start in starts[1:]:
@@ -246,8 +296,14 @@ class ScanToMap(OdometryMethod):
         if self.coarse_map is None or not doubtful:
             return best
         self.retried += 1
-        coarse = small_gicp.align(self.coarse_map, cloud, best_start, max_correspondence_distance=self.coarse_voxel,
-                                  num_threads=self.threads, max_iterations=self.coarse_iterations)
+        coarse = small_gicp.align(
+            self.coarse_map,
+            cloud,
+            best_start,
+            max_correspondence_distance=self.coarse_voxel,
+            num_threads=self.threads,
+            max_iterations=self.coarse_iterations,
+        )
         retry = fine(np.asarray(coarse.T_target_source))
         if retry.num_inliers > best.num_inliers:
             self.retries_kept += 1
@@ -277,8 +333,14 @@ class ScanToMap(OdometryMethod):
 class NetworkWithMapping(ScanToMap):
     name = "net+mapping"
 
-    def __init__(self, checkpoint: str | Path | None = None, device: str = "cpu", model=None,
-                 seed_reading: dict | None = None, **options):
+    def __init__(
+        self,
+        checkpoint: str | Path | None = None,
+        device: str = "cpu",
+        model=None,
+        seed_reading: dict | None = None,
+        **options,
+    ):
         from ..model.network import reading_with
 
         network = NetworkOdometry(checkpoint=checkpoint, device=device, model=model)

@@ -7,13 +7,12 @@ It may keep state (the previous sweep's preprocessed cloud, a map, a cached netw
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
 from ..errors import ConfigError, SelfVoxeLOError
 from .timing import StageTimer
-
 
 # KITTI's 10 Hz: the interval where a sequence's timestamps do not say (or do not increase).
 NOMINAL_INTERVAL_S = 0.1
@@ -37,8 +36,13 @@ class OdometryMethod:
         """How often the method's safeguards acted since the last reset (timing.json `counts`)."""
         return {}
 
-    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None,
-                 interval_s: float = NOMINAL_INTERVAL_S) -> np.ndarray | None:
+    def register(
+        self,
+        points: np.ndarray,
+        timer: StageTimer,
+        prior: np.ndarray | None = None,
+        interval_s: float = NOMINAL_INTERVAL_S,
+    ) -> np.ndarray | None:
         """Take the next sweep (float32 [N, 4]); return its motion from the previous sweep, or None
         for the first sweep. `prior` is the pipeline's constant-velocity guess (the last accepted
         motion, carried on at its velocity over this interval), which a method may use as its

@@ -31,9 +31,13 @@ SHIPPED_MODEL = Path(__file__).resolve().parents[3] / "models" / "selfvoxelo-sma
 # A checkout (the editable install of `make venv`) reads the model from the repository; a wheel
 # carries it as a data file (pyproject's data-files), which pip puts under the install scheme's
 # data folder: the environment's prefix, /usr/local on Debian's system Python, or the user base.
-SHIPPED_MODEL_PLACES = (SHIPPED_MODEL, *(
-    Path(sysconfig.get_path("data", scheme)) / "share" / "selfvoxelo" / "models" / SHIPPED_MODEL.name
-    for scheme in (sysconfig.get_default_scheme(), f"{os.name}_user")))
+SHIPPED_MODEL_PLACES = (
+    SHIPPED_MODEL,
+    *(
+        Path(sysconfig.get_path("data", scheme)) / "share" / "selfvoxelo" / "models" / SHIPPED_MODEL.name
+        for scheme in (sysconfig.get_default_scheme(), f"{os.name}_user")
+    ),
+)
 
 
 def resolve_checkpoint(checkpoint: str | Path | None) -> Path:
@@ -42,8 +46,9 @@ def resolve_checkpoint(checkpoint: str | Path | None) -> Path:
     for place in SHIPPED_MODEL_PLACES:
         if place.is_file():
             return place
-    raise ConfigError(f"method net needs --checkpoint (no shipped model found at "
-                      f"{' or '.join(str(p) for p in SHIPPED_MODEL_PLACES)})")
+    raise ConfigError(
+        f"method net needs --checkpoint (no shipped model found at {' or '.join(str(p) for p in SHIPPED_MODEL_PLACES)})"
+    )
 
 
 def synchronize(device: torch.device) -> None:
@@ -65,8 +70,11 @@ class NetworkOdometry(OdometryMethod):
         self._previous = None
 
     def settings(self) -> dict:
-        return {"checkpoint": str(self.checkpoint) if self.checkpoint else "(in memory)",
-                "config": self.model.config.to_dict(), "device": str(self.device)}
+        return {
+            "checkpoint": str(self.checkpoint) if self.checkpoint else "(in memory)",
+            "config": self.model.config.to_dict(),
+            "device": str(self.device),
+        }
 
     def reset(self) -> None:
         self._previous = None
@@ -98,8 +106,15 @@ class NetworkOdometry(OdometryMethod):
             with timer.stage("regression"):
                 return self.model.motion_from_bev(bev_a, bev_b, voxels_b, voxels_a)
 
-        R, t = self.model.refined_motion(points_prev, bev_prev, bev_curr, curr,
-                                         encode=lambda points: self.encode(points, timer), read=read, prev=prev)
+        R, t = self.model.refined_motion(
+            points_prev,
+            bev_prev,
+            bev_curr,
+            curr,
+            encode=lambda points: self.encode(points, timer),
+            read=read,
+            prev=prev,
+        )
         return inverse_pose(make_pose(R, t))
 
     def pair_motion(self, points_prev: np.ndarray, points_curr: np.ndarray, timer: StageTimer):
@@ -110,8 +125,13 @@ class NetworkOdometry(OdometryMethod):
         motion = self.predict((points_prev, bev_prev, prev), (bev_curr, curr), timer)
         return motion, prev.sweep(0), curr.sweep(0)
 
-    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None,
-                 interval_s: float = NOMINAL_INTERVAL_S) -> np.ndarray | None:
+    def register(
+        self,
+        points: np.ndarray,
+        timer: StageTimer,
+        prior: np.ndarray | None = None,
+        interval_s: float = NOMINAL_INTERVAL_S,
+    ) -> np.ndarray | None:
         try:
             current = self.encode(points, timer)
         except RegistrationFailed:

@@ -73,8 +73,14 @@ def constant_velocity(motion: np.ndarray, ratio: float) -> np.ndarray:
 
 
 class OdometryPipeline:
-    def __init__(self, sequence: LidarSequence, method: OdometryMethod, frames: range | None = None,
-                 guard: MotionGuard | None = None, progress: bool = True):
+    def __init__(
+        self,
+        sequence: LidarSequence,
+        method: OdometryMethod,
+        frames: range | None = None,
+        guard: MotionGuard | None = None,
+        progress: bool = True,
+    ):
         self.sequence = sequence
         self.method = method
         self.frames = frames if frames is not None else range(len(sequence))
@@ -89,8 +95,13 @@ class OdometryPipeline:
         fallbacks: list[tuple[int, str]] = []
         points = 0
         times = np.asarray(self.sequence.timestamps, dtype=np.float64)
-        bar = tqdm(self.frames, unit="frame", desc=f"{self.method.name} {self.sequence.name}",
-                   disable=not self.progress, dynamic_ncols=True)
+        bar = tqdm(
+            self.frames,
+            unit="frame",
+            desc=f"{self.method.name} {self.sequence.name}",
+            disable=not self.progress,
+            dynamic_ncols=True,
+        )
         for k, index in enumerate(bar):
             with timer.stage("read"):
                 sweep = self.sequence[index]
@@ -115,5 +126,12 @@ class OdometryPipeline:
                 poses.append(poses[-1] @ motion)
                 last_motion, last_interval = motion, interval
             timer.next_frame()
-        return OdometryResult(self.sequence, self.method, self.frames, np.stack(poses), timer,
-                              points / max(len(self.frames), 1), fallbacks)
+        return OdometryResult(
+            self.sequence,
+            self.method,
+            self.frames,
+            np.stack(poses),
+            timer,
+            points / max(len(self.frames), 1),
+            fallbacks,
+        )

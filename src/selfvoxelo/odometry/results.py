@@ -48,8 +48,13 @@ def timing(result: OdometryResult, device: str = "cpu", threads: int | None = No
     return summary
 
 
-def write_results(out: str | Path, result: OdometryResult, extra_config: dict | None = None,
-                  device: str = "cpu", threads: int | None = None) -> dict | None:
+def write_results(
+    out: str | Path,
+    result: OdometryResult,
+    extra_config: dict | None = None,
+    device: str = "cpu",
+    threads: int | None = None,
+) -> dict | None:
     """Write the folder; return the metrics (or None without ground truth)."""
     out = Path(out)
     stem = file_stem(result.sequence.name)
@@ -59,15 +64,23 @@ def write_results(out: str | Path, result: OdometryResult, extra_config: dict | 
     metrics = score(result)
     if metrics is not None:
         atomic.write_json(out / "metrics.json", metrics)
-    plot_trajectories(out / f"{stem}_trajectory.png", result.ground_truth, {result.method.name: result.poses},
-                      title=f"{result.method.name} on {result.sequence.name} (LiDAR frame, top view)", plane=LIDAR_PLANE)
+    plot_trajectories(
+        out / f"{stem}_trajectory.png",
+        result.ground_truth,
+        {result.method.name: result.poses},
+        title=f"{result.method.name} on {result.sequence.name} (LiDAR frame, top view)",
+        plane=LIDAR_PLANE,
+    )
     config = {
         "selfvoxelo": __version__,
         "sequence": result.sequence.name,
         "frames": [result.frames.start, result.frames.stop, result.frames.step],
         "method": result.method.name,
         "settings": result.method.settings(),
-        "outputs": {f"{stem}.txt": "KITTI format, camera-0 frame (via Tr)", f"{stem}_tum.txt": "TUM format, LiDAR frame"},
+        "outputs": {
+            f"{stem}.txt": "KITTI format, camera-0 frame (via Tr)",
+            f"{stem}_tum.txt": "TUM format, LiDAR frame",
+        },
         **(extra_config or {}),
     }
     atomic.write_text(out / "config.yaml", yaml.safe_dump(_plain(config), sort_keys=False))

@@ -21,9 +21,18 @@ SMALL_GICP_TYPES = {"icp-po2po": "ICP", "icp-po2pl": "PLANE_ICP", "gicp": "GICP"
 
 
 class ScanToScan(OdometryMethod):
-    def __init__(self, name: str, downsampling: float = 0.25, neighbors: int = 20,
-                 max_correspondence_distance: float = 2.0, max_iterations: int = 50,
-                 init: str = "identity", min_points: int = 100, threads: int = 2, **_ignored):
+    def __init__(
+        self,
+        name: str,
+        downsampling: float = 0.25,
+        neighbors: int = 20,
+        max_correspondence_distance: float = 2.0,
+        max_iterations: int = 50,
+        init: str = "identity",
+        min_points: int = 100,
+        threads: int = 2,
+        **_ignored,
+    ):
         if init not in ("identity", "constant-velocity"):
             raise ConfigError(f"--init must be identity or constant-velocity, not {init!r}")
         self.name = name
@@ -57,7 +66,9 @@ class ScanToScan(OdometryMethod):
         with timer.stage("voxelize"):
             cloud = small_gicp.voxelgrid_sampling(points[:, :3].astype(np.float64), self.downsampling, self.threads)
         if cloud.size() < self.min_points:
-            raise RegistrationFailed(f"only {cloud.size()} points after {self.downsampling} m downsampling (need {self.min_points})")
+            raise RegistrationFailed(
+                f"only {cloud.size()} points after {self.downsampling} m downsampling (need {self.min_points})"
+            )
         with timer.stage("features"):
             tree = small_gicp.KdTree(cloud, self.threads)
             if self.registration_type == "PLANE_ICP":
@@ -66,8 +77,13 @@ class ScanToScan(OdometryMethod):
                 small_gicp.estimate_covariances(cloud, tree, self.neighbors, self.threads)
         return cloud, tree
 
-    def register(self, points: np.ndarray, timer: StageTimer, prior: np.ndarray | None = None,
-                 interval_s: float = NOMINAL_INTERVAL_S) -> np.ndarray | None:
+    def register(
+        self,
+        points: np.ndarray,
+        timer: StageTimer,
+        prior: np.ndarray | None = None,
+        interval_s: float = NOMINAL_INTERVAL_S,
+    ) -> np.ndarray | None:
         try:
             source = self._prepare(points, timer)
         except RegistrationFailed:
@@ -78,13 +94,21 @@ class ScanToScan(OdometryMethod):
             return None
         guess = prior if (self.init == "constant-velocity" and prior is not None) else np.eye(4)
         with timer.stage("regression"):
-            result = small_gicp.align(target[0], source[0], target[1], guess, registration_type=self.registration_type,
-                                      max_correspondence_distance=self.max_correspondence_distance,
-                                      num_threads=self.threads, max_iterations=self.max_iterations)
+            result = small_gicp.align(
+                target[0],
+                source[0],
+                target[1],
+                guess,
+                registration_type=self.registration_type,
+                max_correspondence_distance=self.max_correspondence_distance,
+                num_threads=self.threads,
+                max_iterations=self.max_iterations,
+            )
         motion = np.asarray(result.T_target_source)
         if result.num_inliers < self.min_points or not np.all(np.isfinite(motion)):
-            raise RegistrationFailed(f"{self.name}: only {result.num_inliers} correspondences within "
-                                     f"{self.max_correspondence_distance} m")
+            raise RegistrationFailed(
+                f"{self.name}: only {result.num_inliers} correspondences within {self.max_correspondence_distance} m"
+            )
         return motion
 
 

@@ -17,8 +17,19 @@ from .normals import range_image_normals
 from .range_image import RangeImage, project
 from .voxelize import VoxelGrid, Voxels, voxelize
 
-__all__ = ["RangeImage", "VoxelBatch", "VoxelGrid", "Voxels", "grid_of", "point_normals", "preprocess_sweep",
-           "project", "range_image_normals", "voxelize", "voxelize_sweeps"]
+__all__ = [
+    "RangeImage",
+    "VoxelBatch",
+    "VoxelGrid",
+    "Voxels",
+    "grid_of",
+    "point_normals",
+    "preprocess_sweep",
+    "project",
+    "range_image_normals",
+    "voxelize",
+    "voxelize_sweeps",
+]
 
 
 def grid_of(cfg: PreprocessConfig) -> VoxelGrid:
@@ -40,7 +51,9 @@ def preprocess_sweep(points: torch.Tensor, cfg: PreprocessConfig) -> Voxels:
 
 def as_tensor(points, device: torch.device | str) -> torch.Tensor:
     if points.ndim != 2 or points.shape[1] < 4:
-        raise SelfVoxeLOError(f"a sweep must be an [N, 4] array (x, y, z, reflectance), got shape {tuple(points.shape)}")
+        raise SelfVoxeLOError(
+            f"a sweep must be an [N, 4] array (x, y, z, reflectance), got shape {tuple(points.shape)}"
+        )
     if isinstance(points, np.ndarray):
         points = torch.from_numpy(np.ascontiguousarray(points[:, :4], dtype=np.float32))
     return points[:, :4].to(device=device, dtype=torch.float32)

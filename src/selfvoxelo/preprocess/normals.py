@@ -39,23 +39,24 @@ def neighbour_points(planes: torch.Tensor, image: RangeImage, reach: int) -> tor
         nearest = None
         for step in range(reach, 0, -1):  # nearer steps take precedence
             r0, c0 = reach + d_row * step, reach + d_col * step
-            view = padded[:, r0:r0 + rows, c0:c0 + cols]
+            view = padded[:, r0 : r0 + rows, c0 : c0 + cols]
             nearest = view if nearest is None else torch.where(view[:1].isnan(), nearest, view)
         found.append(nearest.reshape(3, -1))
     return torch.stack(found, dim=1)
 
 
-def range_image_normals(xyz: torch.Tensor, image: RangeImage, max_gap_m: float = 1.0,
-                        max_gap_rel: float = 0.1, reach: int = 2) -> torch.Tensor:
+def range_image_normals(
+    xyz: torch.Tensor, image: RangeImage, max_gap_m: float = 1.0, max_gap_rel: float = 0.1, reach: int = 2
+) -> torch.Tensor:
     """[N, 3] unit normals facing the sensor (zeros where no pair of neighbours is valid)."""
     # Coordinates first ([3, 4, N]): elementwise work on contiguous planes is several times faster
     # on CPU than ops over a trailing axis of length 3.
     n = xyz.shape[0]
-    planes = xyz.float().t().contiguous()                                         # [3, N]
-    table = neighbour_points(planes, image, reach).view(12, -1)                   # per pixel
+    planes = xyz.float().t().contiguous()  # [3, N]
+    table = neighbour_points(planes, image, reach).view(12, -1)  # per pixel
     vectors = table.index_select(1, image.pixel).view(3, 4, n)
     vectors -= planes.unsqueeze(1)  # in place, as below: fewer [3, 4, N] temporaries
-    length2 = vectors[0] * vectors[0]                                             # [4, N], NaN where none
+    length2 = vectors[0] * vectors[0]  # [4, N], NaN where none
     length2.addcmul_(vectors[1], vectors[1]).addcmul_(vectors[2], vectors[2])
     range2 = planes[0] * planes[0]
     range2.addcmul_(planes[1], planes[1]).addcmul_(planes[2], planes[2])
@@ -64,8 +65,8 @@ def range_image_normals(xyz: torch.Tensor, image: RangeImage, max_gap_m: float =
     # zero the invalid vectors (NaN where no neighbour): a multiply by a 0/1 float mask is several
     # times faster on CPU than masked_fill_ with a broadcast boolean mask (3.3 against 0.5 ms here)
     vectors.nan_to_num_(0.0).mul_(valid.to(vectors.dtype))
-    h = vectors[:, 0] - vectors[:, 2]   # right - left
-    v = vectors[:, 1] - vectors[:, 3]   # up - down
+    h = vectors[:, 0] - vectors[:, 2]  # right - left
+    v = vectors[:, 1] - vectors[:, 3]  # up - down
     normal = torch.stack([h[1] * v[2] - h[2] * v[1], h[2] * v[0] - h[0] * v[2], h[0] * v[1] - h[1] * v[0]])
     facing = (normal * planes).sum(0)
     scale = torch.where(facing > 0, -1.0, 1.0) / (normal * normal).sum(0).sqrt().clamp_min(1e-12)

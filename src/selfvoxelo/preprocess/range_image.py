@@ -26,9 +26,9 @@ EMPTY = -1
 class RangeImage:
     rows: int
     cols: int
-    row: torch.Tensor      # [N] int64 pixel row of each point (0 = highest elevation)
-    col: torch.Tensor      # [N] int64 pixel column of each point
-    owner: torch.Tensor    # [rows * cols] int64 index of the point that owns each pixel, or EMPTY
+    row: torch.Tensor  # [N] int64 pixel row of each point (0 = highest elevation)
+    col: torch.Tensor  # [N] int64 pixel column of each point
+    owner: torch.Tensor  # [rows * cols] int64 index of the point that owns each pixel, or EMPTY
 
     @property
     def pixel(self) -> torch.Tensor:

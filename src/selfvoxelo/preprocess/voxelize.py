@@ -28,9 +28,9 @@ class VoxelGrid:
 
 @dataclass(frozen=True)
 class Voxels:
-    features: torch.Tensor     # [V, 7] float32 mean [x, y, z, nx, ny, nz, r]
-    coords: torch.Tensor       # [V, 3] int32 cell (z, y, x), sorted
-    counts: torch.Tensor       # [V] int32 points per voxel
+    features: torch.Tensor  # [V, 7] float32 mean [x, y, z, nx, ny, nz, r]
+    coords: torch.Tensor  # [V, 3] int32 cell (z, y, x), sorted
+    counts: torch.Tensor  # [V] int32 points per voxel
     point_voxel: torch.Tensor  # [N] int64 voxel of each input point, -1 outside the grid or dropped
 
 
@@ -69,13 +69,18 @@ def voxelize(points: torch.Tensor, normals: torch.Tensor, grid: VoxelGrid, max_v
         # One renumbering of the groups, -1 for the outside group and the voxels past the cap, maps
         # each point to its kept voxel in a single gather.
         kept = torch.zeros(keys.shape[0], dtype=torch.bool, device=device)
-        kept[:n_cells] = _nearest(features[0, :n_cells] ** 2 + features[1, :n_cells] ** 2
-                                  + features[2, :n_cells] ** 2, max_voxels)
+        kept[:n_cells] = _nearest(
+            features[0, :n_cells] ** 2 + features[1, :n_cells] ** 2 + features[2, :n_cells] ** 2, max_voxels
+        )
         index = kept.nonzero().squeeze(1)
         renumber = torch.full((keys.shape[0],), -1, dtype=inverse.dtype, device=device)
         renumber[index] = torch.arange(index.shape[0], dtype=inverse.dtype, device=device)
         inverse = renumber.index_select(0, inverse)
-        keys, counts, features = keys.index_select(0, index), counts.index_select(0, index), features.index_select(1, index)
+        keys, counts, features = (
+            keys.index_select(0, index),
+            counts.index_select(0, index),
+            features.index_select(1, index),
+        )
     else:
         keys, counts, features = keys[:n_cells], counts[:n_cells], features[:, :n_cells]
         inverse = torch.where(inverse < n_cells, inverse, -1)

@@ -15,6 +15,15 @@ from .sequence_writer import KITTI_PROJECTIONS, KITTI_TR, refuse_existing, write
 from .simulator import SequenceSimulator, SimulationConfig, Sweep
 
 __all__ = [
-    "Hdl64", "KITTI_PROJECTIONS", "KITTI_TR", "PROFILES", "Profile", "SensorConfig", "SequenceSimulator",
-    "SimulationConfig", "Sweep", "refuse_existing", "write_sequence",
+    "Hdl64",
+    "KITTI_PROJECTIONS",
+    "KITTI_TR",
+    "PROFILES",
+    "Profile",
+    "SensorConfig",
+    "SequenceSimulator",
+    "SimulationConfig",
+    "Sweep",
+    "refuse_existing",
+    "write_sequence",
 ]

@@ -64,11 +64,22 @@ class AgentPlans:
         return len(self.kind)
 
     @staticmethod
-    def from_rows(rows: list[dict]) -> "AgentPlans":
+    def from_rows(rows: list[dict]) -> AgentPlans:
         names = AgentPlans.__dataclass_fields__
         if not rows:
-            return AgentPlans(**{n: np.zeros(0, dtype=bool if n == "on_sidewalk" else np.int64 if n in
-                                            ("kind", "axis", "line", "direction") else np.float64) for n in names})
+            return AgentPlans(
+                **{
+                    n: np.zeros(
+                        0,
+                        dtype=bool
+                        if n == "on_sidewalk"
+                        else np.int64
+                        if n in ("kind", "axis", "line", "direction")
+                        else np.float64,
+                    )
+                    for n in names
+                }
+            )
         return AgentPlans(**{n: np.array([r[n] for r in rows]) for n in names})
 
 
@@ -78,8 +89,18 @@ def _ego_along(route: Route, trajectory: Trajectory, axis: int, t: np.ndarray) -
 
 
 class AgentSet:
-    def __init__(self, grid: RoadGrid, terrain: Terrain, route: Route, trajectory: Trajectory, rates: AgentRates,
-                 density: float, seed: int, sequence: int, duration: float):
+    def __init__(
+        self,
+        grid: RoadGrid,
+        terrain: Terrain,
+        route: Route,
+        trajectory: Trajectory,
+        rates: AgentRates,
+        density: float,
+        seed: int,
+        sequence: int,
+        duration: float,
+    ):
         self.grid, self.terrain, self.rates = grid, terrain, rates
         self.seed, self.sequence = seed, sequence
         rows: list[dict] = []
@@ -90,12 +111,23 @@ class AgentSet:
     # --- planning ------------------------------------------------------------------------------
     def _car(self, rng, rows, axis, line, direction, offset, along0, t0, speed):
         truck = rng.random() < self.rates.truck_share
-        rows.append(dict(kind=TRUCK if truck else CAR, axis=axis, line=line, direction=direction, offset=offset,
-                         along0=along0, t0=t0, speed=speed,
-                         length=rng.uniform(8.0, 12.0) if truck else rng.uniform(4.0, 4.9),
-                         width=2.5 if truck else rng.uniform(1.72, 1.9),
-                         height=3.8 if truck else rng.uniform(1.4, 1.6),
-                         albedo=float(albedo(Material.CAR_PAINT, rng.random())), on_sidewalk=False))
+        rows.append(
+            dict(
+                kind=TRUCK if truck else CAR,
+                axis=axis,
+                line=line,
+                direction=direction,
+                offset=offset,
+                along0=along0,
+                t0=t0,
+                speed=speed,
+                length=rng.uniform(8.0, 12.0) if truck else rng.uniform(4.0, 4.9),
+                width=2.5 if truck else rng.uniform(1.72, 1.9),
+                height=3.8 if truck else rng.uniform(1.4, 1.6),
+                albedo=float(albedo(Material.CAR_PAINT, rng.random())),
+                on_sidewalk=False,
+            )
+        )
 
     def _plan(self, route: Route, trajectory: Trajectory, density: float, duration: float, rows: list[dict]) -> None:
         """Agents for every run of edges on one line that starts within the sequence."""
@@ -105,7 +137,10 @@ class AgentSet:
         runs, start = [], 0
         for k in range(1, len(edges) + 1):
             if k == len(edges) or (edges[k].axis, edges[k].line, edges[k].direction) != (
-                    edges[start].axis, edges[start].line, edges[start].direction):
+                edges[start].axis,
+                edges[start].line,
+                edges[start].direction,
+            ):
                 runs.append((start, k - 1))
                 start = k
         for number, (first, last) in enumerate(runs):
@@ -137,9 +172,17 @@ class AgentSet:
             for _ in range(rng.poisson(rates.oncoming_per_100m * density * run_length / 100.0)):
                 t_meet = rng.uniform(t_start, t_end)
                 lane = int(rng.integers(0, int(section.lanes)))
-                self._car(rng, rows, axis, line, -d, float(section.lane_centre(lane)),
-                          float(_ego_along(route, trajectory, axis, np.array([t_meet]))[0]), t_meet,
-                          rng.uniform(*rates.car_speed))
+                self._car(
+                    rng,
+                    rows,
+                    axis,
+                    line,
+                    -d,
+                    float(section.lane_centre(lane)),
+                    float(_ego_along(route, trajectory, axis, np.array([t_meet]))[0]),
+                    t_meet,
+                    rng.uniform(*rates.car_speed),
+                )
             self._sidewalk_users(rng, rows, axis, line, d, e0, along, t_start, t_end, run_length, density)
             for k in range(first, last + 1):
                 self._crossing(rng, rows, trajectory, edges, k, density)
@@ -162,12 +205,23 @@ class AgentSet:
                     lateral = curb + (rng.uniform(1.0, 1.5) if kind == CYCLIST else walk - rng.uniform(0.5, 1.1))
                     own_direction = int(d * heading)
                     walker = kind == PEDESTRIAN
-                    rows.append(dict(kind=kind, axis=axis, line=line, direction=own_direction,
-                                     offset=side * lateral * heading, along0=rng.uniform(a_lo, a_hi),
-                                     t0=rng.uniform(t_start, t_end),
-                                     speed=rng.uniform(0.9, 1.6) if walker else rng.uniform(3.5, 6.0),
-                                     length=0.5 if walker else 1.75, width=0.5, height=rng.uniform(1.55, 1.9),
-                                     albedo=float(albedo(Material.CLOTHING, rng.random())), on_sidewalk=True))
+                    rows.append(
+                        dict(
+                            kind=kind,
+                            axis=axis,
+                            line=line,
+                            direction=own_direction,
+                            offset=side * lateral * heading,
+                            along0=rng.uniform(a_lo, a_hi),
+                            t0=rng.uniform(t_start, t_end),
+                            speed=rng.uniform(0.9, 1.6) if walker else rng.uniform(3.5, 6.0),
+                            length=0.5 if walker else 1.75,
+                            width=0.5,
+                            height=rng.uniform(1.55, 1.9),
+                            albedo=float(albedo(Material.CLOTHING, rng.random())),
+                            on_sidewalk=True,
+                        )
+                    )
 
     def _crossing(self, rng, rows, trajectory, edges, k, density) -> None:
         rates, grid = self.rates, self.grid
@@ -191,11 +245,22 @@ class AgentSet:
             else:
                 t_pass = t_out + rng.uniform(*CROSSING_CLEARANCE)
             lane = int(rng.integers(0, int(section.lanes)))
-            self._car(rng, rows, cross_axis, cross_line, direction, float(section.lane_centre(lane)), node_along, t_pass,
-                      rng.uniform(*rates.car_speed))
+            self._car(
+                rng,
+                rows,
+                cross_axis,
+                cross_line,
+                direction,
+                float(section.lane_centre(lane)),
+                node_along,
+                t_pass,
+                rng.uniform(*rates.car_speed),
+            )
 
     # --- motion --------------------------------------------------------------------------------
-    def grid_positions(self, t: np.ndarray, index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def grid_positions(
+        self, t: np.ndarray, index: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Grid u, v and grid heading of agents `index` (all by default) at times t (one per agent)."""
         p = self.plans
         index = np.arange(len(p)) if index is None else index
@@ -250,16 +315,28 @@ class AgentSet:
             c, zz, w, inst = centre[m], z[m], yaw[m], instance[m]
             sel = index[m]
             if build == "car":
-                parts.append(car_meshes(c, zz, w, p.length[sel], p.width[sel], p.height[sel], p.albedo[sel],
-                                        label=Label.MOVING_CAR, instance=inst))
+                parts.append(
+                    car_meshes(
+                        c,
+                        zz,
+                        w,
+                        p.length[sel],
+                        p.width[sel],
+                        p.height[sel],
+                        p.albedo[sel],
+                        label=Label.MOVING_CAR,
+                        instance=inst,
+                    )
+                )
             elif build == "truck":
                 parts.append(truck_meshes(c, zz, w, p.length[sel], p.albedo[sel], instance=inst))
             elif build == "cyclist":
                 parts.append(cyclist_meshes(c, zz, w, p.albedo[sel], instance=inst))
             else:
                 travelled = p.speed[sel] * (t[m] - p.t0[sel])
-                parts.append(pedestrian_meshes(c, zz, w, p.height[sel], p.albedo[sel], travelled / 0.7 * np.pi,
-                                               instance=inst))
+                parts.append(
+                    pedestrian_meshes(c, zz, w, p.height[sel], p.albedo[sel], travelled / 0.7 * np.pi, instance=inst)
+                )
         return MeshPart.concatenate(parts)
 
     def extents(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

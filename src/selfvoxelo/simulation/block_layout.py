@@ -139,30 +139,81 @@ class _BlockBuilder:
         sec = lambda axis, k: grid.section(axis, k)  # noqa: E731
         self.sides = [
             Side(np.array([u0, v0]), np.array([1.0, 0.0]), np.array([0.0, 1.0]), u1 - u0, sec(AXIS_V, j), AXIS_V, j),
-            Side(np.array([u1, v0]), np.array([0.0, 1.0]), np.array([-1.0, 0.0]), v1 - v0, sec(AXIS_U, i + 1), AXIS_U, i + 1),
-            Side(np.array([u1, v1]), np.array([-1.0, 0.0]), np.array([0.0, -1.0]), u1 - u0, sec(AXIS_V, j + 1), AXIS_V, j + 1),
+            Side(
+                np.array([u1, v0]),
+                np.array([0.0, 1.0]),
+                np.array([-1.0, 0.0]),
+                v1 - v0,
+                sec(AXIS_U, i + 1),
+                AXIS_U,
+                i + 1,
+            ),
+            Side(
+                np.array([u1, v1]),
+                np.array([-1.0, 0.0]),
+                np.array([0.0, -1.0]),
+                u1 - u0,
+                sec(AXIS_V, j + 1),
+                AXIS_V,
+                j + 1,
+            ),
             Side(np.array([u0, v1]), np.array([0.0, -1.0]), np.array([1.0, 0.0]), v1 - v0, sec(AXIS_U, i), AXIS_U, i),
         ]
-        self.boxes, self.cylinders, self.blobs, self.strips, self.cars = Columns(), Columns(), Columns(), Columns(), Columns()
+        self.boxes, self.cylinders, self.blobs, self.strips, self.cars = (
+            Columns(),
+            Columns(),
+            Columns(),
+            Columns(),
+            Columns(),
+        )
         self.markings = Columns()
         self.blob_count = 0
 
     # --- object helpers (grid coordinates; z above the local ground) ------------------------------
-    def box(self, point, z, length, width, height, yaw, material, alb=None, top=(1.0, 1.0), floor_height=0.0,
-            bay=0.0):
+    def box(self, point, z, length, width, height, yaw, material, alb=None, top=(1.0, 1.0), floor_height=0.0, bay=0.0):
         alb = float(albedo(material, self.rng.random())) if alb is None else alb
-        self.boxes.add(u=point[0], v=point[1], z=z, length=length, width=width, height=height, yaw=yaw,
-                       top_x=top[0], top_y=top[1], material=int(material), albedo=alb, floor_height=floor_height,
-                       bay=bay)
+        self.boxes.add(
+            u=point[0],
+            v=point[1],
+            z=z,
+            length=length,
+            width=width,
+            height=height,
+            yaw=yaw,
+            top_x=top[0],
+            top_y=top[1],
+            material=int(material),
+            albedo=alb,
+            floor_height=floor_height,
+            bay=bay,
+        )
 
     def cylinder(self, point, z, radius, height, material, top_radius=None):
-        self.cylinders.add(u=point[0], v=point[1], z=z, radius=radius, height=height,
-                           top_radius=radius if top_radius is None else top_radius, material=int(material),
-                           albedo=float(albedo(material, self.rng.random())))
+        self.cylinders.add(
+            u=point[0],
+            v=point[1],
+            z=z,
+            radius=radius,
+            height=height,
+            top_radius=radius if top_radius is None else top_radius,
+            material=int(material),
+            albedo=float(albedo(material, self.rng.random())),
+        )
 
     def blob(self, point, z, rx, ry, rz, roughness, material, detail=1):
-        self.blobs.add(u=point[0], v=point[1], z=z, rx=rx, ry=ry, rz=rz, roughness=roughness, material=int(material),
-                       albedo=float(albedo(material, self.rng.random())), ident=self.blob_count, detail=detail)
+        self.blobs.add(
+            u=point[0],
+            v=point[1],
+            z=z,
+            rx=rx,
+            ry=ry,
+            rz=rz,
+            roughness=roughness,
+            material=int(material),
+            albedo=float(albedo(material, self.rng.random())),
+            ident=self.blob_count,
+            detail=detail,
+        )
         self.blob_count += 1
 
     def strip(self, side: Side, a0, a1, n, z, thickness, height, profile, material):
@@ -171,31 +222,68 @@ class _BlockBuilder:
             return
         p0, p1 = side.point(a0, n), side.point(a1, n)
         axis = 0 if abs(side.direction[0]) > 0.5 else 1  # runs along u (0) or v (1)
-        self.strips.add(axis=axis, cross=float(p0[1 - axis]), start=float(min(p0[axis], p1[axis])),
-                        end=float(max(p0[axis], p1[axis])), z=z, thickness=thickness, height=height,
-                        profile=PROFILE_NAMES.index(profile), material=int(material),
-                        albedo=float(albedo(material, self.rng.random())))
+        self.strips.add(
+            axis=axis,
+            cross=float(p0[1 - axis]),
+            start=float(min(p0[axis], p1[axis])),
+            end=float(max(p0[axis], p1[axis])),
+            z=z,
+            thickness=thickness,
+            height=height,
+            profile=PROFILE_NAMES.index(profile),
+            material=int(material),
+            albedo=float(albedo(material, self.rng.random())),
+        )
 
     def tree(self, point, z, scale=1.0):
         rng = self.rng
         trunk_h = rng.uniform(1.8, 3.5) * scale
         radius = rng.uniform(1.6, 3.2) * scale
-        self.cylinder(point, z - 0.3, rng.uniform(0.1, 0.22) * scale, trunk_h + 0.3 + 0.5 * radius, Material.TRUNK,
-                      top_radius=rng.uniform(0.05, 0.1))
+        self.cylinder(
+            point,
+            z - 0.3,
+            rng.uniform(0.1, 0.22) * scale,
+            trunk_h + 0.3 + 0.5 * radius,
+            Material.TRUNK,
+            top_radius=rng.uniform(0.05, 0.1),
+        )
         squash = rng.uniform(0.7, 1.3)
-        self.blob(point + rng.normal(0, 0.2, 2), z + trunk_h + radius * squash * 0.8, radius * rng.uniform(0.85, 1.15),
-                  radius * rng.uniform(0.85, 1.15), radius * squash, 0.25, Material.FOLIAGE, detail=1)
+        self.blob(
+            point + rng.normal(0, 0.2, 2),
+            z + trunk_h + radius * squash * 0.8,
+            radius * rng.uniform(0.85, 1.15),
+            radius * rng.uniform(0.85, 1.15),
+            radius * squash,
+            0.25,
+            Material.FOLIAGE,
+            detail=1,
+        )
 
     def bush(self, point, z):
         r = self.rng.uniform(0.4, 1.3)
-        self.blob(point, z + 0.5 * r, r * self.rng.uniform(0.8, 1.6), r * self.rng.uniform(0.8, 1.6), r * 0.7, 0.25,
-                  Material.FOLIAGE, detail=1)
+        self.blob(
+            point,
+            z + 0.5 * r,
+            r * self.rng.uniform(0.8, 1.6),
+            r * self.rng.uniform(0.8, 1.6),
+            r * 0.7,
+            0.25,
+            Material.FOLIAGE,
+            detail=1,
+        )
 
     def car(self, point, z, yaw, length=None):
         rng = self.rng
-        self.cars.add(u=point[0], v=point[1], z=z, yaw=yaw, length=rng.uniform(4.0, 4.9) if length is None else length,
-                      width=rng.uniform(1.72, 1.9), height=rng.uniform(1.4, 1.6),
-                      albedo=float(albedo(Material.CAR_PAINT, rng.random())))
+        self.cars.add(
+            u=point[0],
+            v=point[1],
+            z=z,
+            yaw=yaw,
+            length=rng.uniform(4.0, 4.9) if length is None else length,
+            width=rng.uniform(1.72, 1.9),
+            height=rng.uniform(1.4, 1.6),
+            albedo=float(albedo(Material.CAR_PAINT, rng.random())),
+        )
 
     # --- the block ---------------------------------------------------------------------------
     def build(self) -> BlockLayout:
@@ -215,12 +303,27 @@ class _BlockBuilder:
             self.backyards()
         self.median_barriers()
         self.road_markings()
-        cell = (float(self.grid.line_position(AXIS_U, self.i)), float(self.grid.line_position(AXIS_U, self.i + 1)),
-                float(self.grid.line_position(AXIS_V, self.j)), float(self.grid.line_position(AXIS_V, self.j + 1)))
-        return BlockLayout(self.i, self.j, style, cell, self.rect, self.curb_height,
-                           tuple(float(side.section.sidewalk) for side in self.sides), self.boxes.arrays(),
-                           self.cylinders.arrays(), self.blobs.arrays(), self.strips.arrays(), self.cars.arrays(),
-                           self.markings.arrays())
+        cell = (
+            float(self.grid.line_position(AXIS_U, self.i)),
+            float(self.grid.line_position(AXIS_U, self.i + 1)),
+            float(self.grid.line_position(AXIS_V, self.j)),
+            float(self.grid.line_position(AXIS_V, self.j + 1)),
+        )
+        return BlockLayout(
+            self.i,
+            self.j,
+            style,
+            cell,
+            self.rect,
+            self.curb_height,
+            tuple(float(side.section.sidewalk) for side in self.sides),
+            self.boxes.arrays(),
+            self.cylinders.arrays(),
+            self.blobs.arrays(),
+            self.strips.arrays(),
+            self.cars.arrays(),
+            self.markings.arrays(),
+        )
 
     def curb(self, side: Side) -> None:
         self.strip(side, 0.0, side.length, 0.0, 0.0, 1.0, self.curb_height, "curb", Material.CURB)
@@ -283,22 +386,46 @@ class _BlockBuilder:
             height = floors * style.floor_height + rng.uniform(0.3, 1.2)
             front = walk + setback
             centre = side.point(a + width / 2, front + depth / 2)
-            self.box(centre, z - SINK, width, depth, height + SINK, side.yaw, Material.FACADE,
-                     floor_height=style.floor_height, bay=rng.uniform(1.8, 3.2))
+            self.box(
+                centre,
+                z - SINK,
+                width,
+                depth,
+                height + SINK,
+                side.yaw,
+                Material.FACADE,
+                floor_height=style.floor_height,
+                bay=rng.uniform(1.8, 3.2),
+            )
             if rng.random() < 0.35:  # a roof structure
-                self.box(side.point(a + rng.uniform(0.3, 0.7) * width, front + rng.uniform(0.3, 0.7) * depth),
-                         z + height, rng.uniform(2, 5), rng.uniform(2, 4), rng.uniform(1.5, 3.0), side.yaw, Material.ROOF)
+                self.box(
+                    side.point(a + rng.uniform(0.3, 0.7) * width, front + rng.uniform(0.3, 0.7) * depth),
+                    z + height,
+                    rng.uniform(2, 5),
+                    rng.uniform(2, 4),
+                    rng.uniform(1.5, 3.0),
+                    side.yaw,
+                    Material.ROOF,
+                )
             if rng.random() < style.facade_detail_probability and floors > 1:
                 for b in np.arange(rng.uniform(1.0, 3.0), width - 2.5, rng.uniform(4.0, 7.0)):
                     for floor in range(1, floors):
-                        self.box(side.point(a + b + 1.2, front - 0.6), z + floor * style.floor_height, 2.4, 1.2, 1.0,
-                                 side.yaw, Material.FACADE)
+                        self.box(
+                            side.point(a + b + 1.2, front - 0.6),
+                            z + floor * style.floor_height,
+                            2.4,
+                            1.2,
+                            1.0,
+                            side.yaw,
+                            Material.FACADE,
+                        )
             a += width
             if rng.random() < style.building_gap_probability:
                 gap = rng.uniform(*style.building_gap)
                 if rng.random() < 0.6:  # a courtyard wall closes the gap
-                    self.strip(side, a, min(a + gap, end), walk + 0.3, z, 0.3, rng.uniform(1.6, 2.6), "wall",
-                               Material.WALL)
+                    self.strip(
+                        side, a, min(a + gap, end), walk + 0.3, z, 0.3, rng.uniform(1.6, 2.6), "wall", Material.WALL
+                    )
                 a += gap
 
     def houses(self, side: Side, k: int) -> None:
@@ -317,18 +444,36 @@ class _BlockBuilder:
             wall_h = floors * style.floor_height
             front = walk + setback
             centre = side.point(a + gap / 2 + width / 2, front + depth / 2)
-            self.box(centre, z - SINK, width, depth, wall_h + SINK, side.yaw, Material.FACADE,
-                     floor_height=style.floor_height, bay=rng.uniform(2.5, 4.0))
+            self.box(
+                centre,
+                z - SINK,
+                width,
+                depth,
+                wall_h + SINK,
+                side.yaw,
+                Material.FACADE,
+                floor_height=style.floor_height,
+                bay=rng.uniform(2.5, 4.0),
+            )
             ridge_along = rng.random() < 0.6
-            self.box(centre, z + wall_h, width + 0.6, depth + 0.6, rng.uniform(2.0, 3.5), side.yaw, Material.ROOF,
-                     top=(1.0, 0.0) if ridge_along else (0.0, 1.0))
+            self.box(
+                centre,
+                z + wall_h,
+                width + 0.6,
+                depth + 0.6,
+                rng.uniform(2.0, 3.5),
+                side.yaw,
+                Material.ROOF,
+                top=(1.0, 0.0) if ridge_along else (0.0, 1.0),
+            )
             if rng.random() < style.yard_boundary_probability:
                 kind = rng.choice(["fence", "wall", "hedge"], p=[0.45, 0.25, 0.3])
                 a0, a1 = a + 3.2, a + lot  # a 3 m driveway gap at the start of the lot
                 n = walk + 0.3
                 if kind == "hedge":
-                    self.strip(side, a0, a1, n + 0.4, z, rng.uniform(0.6, 1.0), rng.uniform(0.9, 1.8), "wall",
-                               Material.FOLIAGE)
+                    self.strip(
+                        side, a0, a1, n + 0.4, z, rng.uniform(0.6, 1.0), rng.uniform(0.9, 1.8), "wall", Material.FOLIAGE
+                    )
                 elif kind == "wall":
                     self.strip(side, a0, a1, n, z, 0.25, rng.uniform(0.5, 1.3), "wall", Material.WALL)
                 else:
@@ -388,8 +533,17 @@ class _BlockBuilder:
                 a += rng.uniform(*style.street_tree_spacing)
         if rng.random() < 0.3:  # a hedgerow along part of the side
             a0 = rng.uniform(0, 0.5 * length)
-            self.strip(side, a0, min(a0 + rng.uniform(40, 200), length), rng.uniform(6.0, 14.0), 0.0,
-                       rng.uniform(1.5, 3.0), rng.uniform(1.5, 3.2), "wall", Material.FOLIAGE)
+            self.strip(
+                side,
+                a0,
+                min(a0 + rng.uniform(40, 200), length),
+                rng.uniform(6.0, 14.0),
+                0.0,
+                rng.uniform(1.5, 3.0),
+                rng.uniform(1.5, 3.2),
+                "wall",
+                Material.FOLIAGE,
+            )
         if rng.random() < style.yard_boundary_probability:
             a0 = rng.uniform(0, 0.5 * length)
             self.fence(side, a0, min(a0 + rng.uniform(30, 150), length), rng.uniform(4.0, 10.0), 0.0, 1.2)
@@ -406,7 +560,9 @@ class _BlockBuilder:
     def delineators(self, side: Side, n: float) -> None:
         """White marker posts, 1 m tall, at a fixed spacing along the verge (as on German rural roads and
         highways): sparse, regular landmarks along a road that otherwise looks the same for kilometres."""
-        for a in np.arange(self.rng.uniform(0.0, self.style.delineator_spacing), side.length, self.style.delineator_spacing):
+        for a in np.arange(
+            self.rng.uniform(0.0, self.style.delineator_spacing), side.length, self.style.delineator_spacing
+        ):
             self.box(side.point(a, n), 0.0, 0.12, 0.1, 1.05, side.yaw, Material.SIGN)
 
     def _owned_segments(self):
@@ -414,9 +570,11 @@ class _BlockBuilder:
         (axis of the line, its index, along-axis of the strip, start, end)."""
         grid = self.grid
         for axis, line, cross_axis, first in ((AXIS_V, self.j, AXIS_U, self.i), (AXIS_U, self.i, AXIS_V, self.j)):
+
             def junction(k):  # half-width of the crossing road
                 section = grid.section(cross_axis, k)
                 return max(float(section.curb_offset), float(section.shoulder_edge))
+
             lo = float(grid.line_position(cross_axis, first)) + junction(first)
             hi = float(grid.line_position(cross_axis, first + 1)) - junction(first + 1)
             yield axis, line, 0 if axis == AXIS_V else 1, lo, hi
@@ -443,8 +601,9 @@ class _BlockBuilder:
                 width = 0.15 if dashed else 0.2
                 if dashed:  # dashes in phase along the whole line
                     for start in np.arange(np.ceil(lo / period) * period, hi, period):
-                        self.markings.add(axis=run_axis, cross=centre + lateral, start=start, end=min(start + on, hi),
-                                          width=width)
+                        self.markings.add(
+                            axis=run_axis, cross=centre + lateral, start=start, end=min(start + on, hi), width=width
+                        )
                 else:
                     self.markings.add(axis=run_axis, cross=centre + lateral, start=lo, end=hi, width=width)
 
@@ -455,9 +614,18 @@ class _BlockBuilder:
         for axis, line, run_axis, lo, hi in self._owned_segments():
             lo, hi = lo + 8.0, hi - 8.0  # a gap at junctions
             if hi - lo > 1.0:
-                self.strips.add(axis=run_axis, cross=float(self.grid.line_position(axis, line)), start=lo, end=hi, z=0.0,
-                                thickness=0.6, height=0.85, profile=PROFILE_NAMES.index("barrier"),
-                                material=int(Material.CONCRETE), albedo=float(albedo(Material.CONCRETE, self.rng.random())))
+                self.strips.add(
+                    axis=run_axis,
+                    cross=float(self.grid.line_position(axis, line)),
+                    start=lo,
+                    end=hi,
+                    z=0.0,
+                    thickness=0.6,
+                    height=0.85,
+                    profile=PROFILE_NAMES.index("barrier"),
+                    material=int(Material.CONCRETE),
+                    albedo=float(albedo(Material.CONCRETE, self.rng.random())),
+                )
 
 
 def build_block(grid: RoadGrid, i: int, j: int) -> BlockLayout:

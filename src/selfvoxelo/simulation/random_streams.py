@@ -53,7 +53,9 @@ def _mix(z: np.ndarray) -> np.ndarray:
 
 @lru_cache(maxsize=4096)
 def _base(seed: int, sequence: int, stream: int, channel: int) -> np.uint64:
-    return np.random.SeedSequence([zigzag(seed), zigzag(sequence), stream, zigzag(channel)]).generate_state(1, np.uint64)[0]
+    return np.random.SeedSequence([zigzag(seed), zigzag(sequence), stream, zigzag(channel)]).generate_state(
+        1, np.uint64
+    )[0]
 
 
 def hash_uniform(seed: int, sequence: int, stream: Stream, channel: int, *indices: np.ndarray | int) -> np.ndarray:

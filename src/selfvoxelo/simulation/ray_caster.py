@@ -41,8 +41,11 @@ class RayScene:
 
         self.centre = part.vertices.mean(0)
         self.scene = rtcore_scene.EmbreeScene()
-        TriangleMesh(scene=self.scene, vertices=(part.vertices - self.centre).astype(np.float32),
-                     indices=part.faces.astype(np.int32))
+        TriangleMesh(
+            scene=self.scene,
+            vertices=(part.vertices - self.centre).astype(np.float32),
+            indices=part.faces.astype(np.int32),
+        )
         self.scene.run(np.zeros((1, 3), np.float32), np.array([[0.0, 0.0, 1.0]], np.float32))  # commit (builds the BVH)
 
     @property
@@ -52,8 +55,9 @@ class RayScene:
     def _first(self, origins: np.ndarray, directions: np.ndarray, reach: np.ndarray) -> dict:
         return self.scene.run(origins, directions, dists=reach, output=1)
 
-    def cast(self, origins: np.ndarray, directions: np.ndarray, max_distance: float = np.inf
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def cast(
+        self, origins: np.ndarray, directions: np.ndarray, max_distance: float = np.inf
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Distance along unit `directions` to the first hit within `max_distance` (inf where none),
         the face hit (-1) and the cosine of the incidence angle (0 where none)."""
         n = len(directions)

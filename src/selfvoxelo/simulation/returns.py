@@ -70,7 +70,7 @@ def measure(hits: Hits, config: SensorConfig, rng: np.random.Generator) -> tuple
     response = RESPONSE[hits.material]
     cos = np.clip(hits.cos_incidence, 0.0, 1.0).astype(np.float32)
     r = np.maximum(hits.distance, 1.0).astype(np.float32)
-    power = hits.albedo * np.sqrt(cos) / (r * r) if GAMMA == 0.5 else hits.albedo * cos ** GAMMA / (r * r)
+    power = hits.albedo * np.sqrt(cos) / (r * r) if GAMMA == 0.5 else hits.albedo * cos**GAMMA / (r * r)
     score = (np.log(np.maximum(power, 1e-30)) - np.float32(np.log(POWER_THRESHOLD))) / np.float32(THRESHOLD_WIDTH)
     p_detect = 1.0 / (1.0 + np.exp(-np.clip(score, -50, 50)))
     p_detect[response == Response.RETROREFLECTIVE] = np.maximum(p_detect[response == Response.RETROREFLECTIVE], 0.98)

@@ -130,10 +130,15 @@ class RoadGrid:
             fresh = np.asarray(missing, dtype=np.int64)
             jitter = (2.0 * self._hash(1, axis, fresh) - 1.0) * self.profile.line_jitter
             section = self._section(axis, fresh)
-            rows = np.stack([(fresh + jitter) * self.spacing[axis]]
-                            + [np.asarray(getattr(section, name), dtype=np.float64) for name in _SECTION_FIELDS], 1)
+            rows = np.stack(
+                [(fresh + jitter) * self.spacing[axis]]
+                + [np.asarray(getattr(section, name), dtype=np.float64) for name in _SECTION_FIELDS],
+                1,
+            )
             cache.update(zip(missing, rows))
-        table = np.stack([cache[k] for k in unique.tolist()]) if len(unique) else np.zeros((0, 1 + len(_SECTION_FIELDS)))
+        table = (
+            np.stack([cache[k] for k in unique.tolist()]) if len(unique) else np.zeros((0, 1 + len(_SECTION_FIELDS)))
+        )
         return table[inverse].reshape(index.shape + (table.shape[1],))
 
     def cell_index(self, axis: int, coord) -> np.ndarray:
@@ -163,10 +168,16 @@ class RoadGrid:
         lane_choice = np.searchsorted(cumulative, h(0) * cumulative[-1], side="right")
         lanes = np.asarray(road.lanes_per_direction)[np.minimum(lane_choice, len(cumulative) - 1)]
         return CrossSection(
-            lanes=lanes, lane_width=_between(h(1), road.lane_width), median=_between(h(2), road.median_width),
-            parking=h(3) < road.parking_probability, parking_width=np.full(index.shape, road.parking_width),
-            sidewalk=_between(h(4), road.sidewalk_width), curb_height=_between(h(5), road.curb_height),
-            shoulder=_between(h(6), road.shoulder_width), markings=h(7) < road.centre_line_probability)
+            lanes=lanes,
+            lane_width=_between(h(1), road.lane_width),
+            median=_between(h(2), road.median_width),
+            parking=h(3) < road.parking_probability,
+            parking_width=np.full(index.shape, road.parking_width),
+            sidewalk=_between(h(4), road.sidewalk_width),
+            curb_height=_between(h(5), road.curb_height),
+            shoulder=_between(h(6), road.shoulder_width),
+            markings=h(7) < road.centre_line_probability,
+        )
 
     # --- blocks -----------------------------------------------------------------------------
     def district(self, i, j) -> np.ndarray:

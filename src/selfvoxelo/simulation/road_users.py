@@ -18,8 +18,17 @@ def _offset(centre, yaw, forward, left):
     return centre + np.stack([c * forward - s * left, s * forward + c * left], -1)
 
 
-def car_meshes(centre: np.ndarray, z: np.ndarray, yaw: np.ndarray, length: np.ndarray, width: np.ndarray,
-               height: np.ndarray, paint: np.ndarray, label: int | None = None, instance: np.ndarray | None = None) -> MeshPart:
+def car_meshes(
+    centre: np.ndarray,
+    z: np.ndarray,
+    yaw: np.ndarray,
+    length: np.ndarray,
+    width: np.ndarray,
+    height: np.ndarray,
+    paint: np.ndarray,
+    label: int | None = None,
+    instance: np.ndarray | None = None,
+) -> MeshPart:
     centre = np.asarray(centre, dtype=np.float64).reshape(-1, 2)
     if len(centre) == 0:
         return MeshPart.empty()
@@ -29,17 +38,51 @@ def car_meshes(centre: np.ndarray, z: np.ndarray, yaw: np.ndarray, length: np.nd
     cabin_h = height - 0.3 - body_h - 0.06
     cabin_centre = _offset(centre, yaw, -0.05 * length, zeros)
     parts = [
-        boxes(centre, z + 0.3, np.stack([length, width, body_h], 1), yaw, Material.CAR_PAINT, paint,
-              label=lab(Material.CAR_PAINT), instance=instance),
-        boxes(cabin_centre, z + 0.3 + body_h, np.stack([0.55 * length, 0.92 * width, cabin_h], 1), yaw, Material.GLASS,
-              0.06, label=lab(Material.GLASS), instance=instance, top_scale=(0.75, 0.85)),
-        boxes(cabin_centre, z + 0.3 + body_h + cabin_h, np.stack([0.41 * length, 0.78 * width, np.full(len(centre), 0.06)], 1),
-              yaw, Material.CAR_PAINT, paint, label=lab(Material.CAR_PAINT), instance=instance),
+        boxes(
+            centre,
+            z + 0.3,
+            np.stack([length, width, body_h], 1),
+            yaw,
+            Material.CAR_PAINT,
+            paint,
+            label=lab(Material.CAR_PAINT),
+            instance=instance,
+        ),
+        boxes(
+            cabin_centre,
+            z + 0.3 + body_h,
+            np.stack([0.55 * length, 0.92 * width, cabin_h], 1),
+            yaw,
+            Material.GLASS,
+            0.06,
+            label=lab(Material.GLASS),
+            instance=instance,
+            top_scale=(0.75, 0.85),
+        ),
+        boxes(
+            cabin_centre,
+            z + 0.3 + body_h + cabin_h,
+            np.stack([0.41 * length, 0.78 * width, np.full(len(centre), 0.06)], 1),
+            yaw,
+            Material.CAR_PAINT,
+            paint,
+            label=lab(Material.CAR_PAINT),
+            instance=instance,
+        ),
     ]
     for fx in (-0.33, 0.33):  # each axle's pair of wheels as one box: its sides are the tyres
-        parts.append(boxes(_offset(centre, yaw, fx * length, zeros), z, np.stack([np.full(len(centre), 0.62),
-                           0.84 * width + 0.22, np.full(len(centre), 0.62)], 1), yaw, Material.TIRE, 0.05,
-                           label=lab(Material.TIRE), instance=instance))
+        parts.append(
+            boxes(
+                _offset(centre, yaw, fx * length, zeros),
+                z,
+                np.stack([np.full(len(centre), 0.62), 0.84 * width + 0.22, np.full(len(centre), 0.62)], 1),
+                yaw,
+                Material.TIRE,
+                0.05,
+                label=lab(Material.TIRE),
+                instance=instance,
+            )
+        )
     return MeshPart.concatenate(parts)
 
 
@@ -50,16 +93,50 @@ def truck_meshes(centre, z, yaw, length, paint, instance=None) -> MeshPart:
     zeros = np.zeros(len(centre))
     cargo = length - 2.3
     parts = [
-        boxes(_offset(centre, yaw, -1.15, zeros), z + 0.5, np.stack([cargo, np.full_like(cargo, 2.5), np.full_like(cargo, 3.3)], 1),
-              yaw, Material.CAR_PAINT, paint, label=Label.MOVING_TRUCK, instance=instance),
-        boxes(_offset(centre, yaw, 0.5 * length - 1.1, zeros), z + 0.5, np.array([2.1, 2.45, 2.4]), yaw,
-              Material.CAR_PAINT, paint, label=Label.MOVING_TRUCK, instance=instance),
-        boxes(_offset(centre, yaw, 0.5 * length - 0.9, zeros), z + 1.6, np.array([1.0, 2.3, 1.1]), yaw,
-              Material.GLASS, 0.06, label=Label.MOVING_TRUCK, instance=instance),
+        boxes(
+            _offset(centre, yaw, -1.15, zeros),
+            z + 0.5,
+            np.stack([cargo, np.full_like(cargo, 2.5), np.full_like(cargo, 3.3)], 1),
+            yaw,
+            Material.CAR_PAINT,
+            paint,
+            label=Label.MOVING_TRUCK,
+            instance=instance,
+        ),
+        boxes(
+            _offset(centre, yaw, 0.5 * length - 1.1, zeros),
+            z + 0.5,
+            np.array([2.1, 2.45, 2.4]),
+            yaw,
+            Material.CAR_PAINT,
+            paint,
+            label=Label.MOVING_TRUCK,
+            instance=instance,
+        ),
+        boxes(
+            _offset(centre, yaw, 0.5 * length - 0.9, zeros),
+            z + 1.6,
+            np.array([1.0, 2.3, 1.1]),
+            yaw,
+            Material.GLASS,
+            0.06,
+            label=Label.MOVING_TRUCK,
+            instance=instance,
+        ),
     ]
     for fx in (-0.35, 0.0, 0.38):
-        parts.append(boxes(_offset(centre, yaw, fx * length, zeros), z, np.array([1.0, 2.3, 0.95]), yaw,
-                           Material.TIRE, 0.05, label=Label.MOVING_TRUCK, instance=instance))
+        parts.append(
+            boxes(
+                _offset(centre, yaw, fx * length, zeros),
+                z,
+                np.array([1.0, 2.3, 0.95]),
+                yaw,
+                Material.TIRE,
+                0.05,
+                label=Label.MOVING_TRUCK,
+                instance=instance,
+            )
+        )
     return MeshPart.concatenate(parts)
 
 
@@ -69,13 +146,33 @@ def cyclist_meshes(centre, z, yaw, clothing, instance=None) -> MeshPart:
         return MeshPart.empty()
     zeros = np.zeros(len(centre))
     label = Label.MOVING_BICYCLIST
-    return MeshPart.concatenate([
-        boxes(centre, z + 0.05, np.array([1.75, 0.08, 0.95]), yaw, Material.POLE, 0.3, label=label, instance=instance),
-        boxes(_offset(centre, yaw, -0.1, zeros), z + 0.95, np.array([0.45, 0.4, 0.65]), yaw, Material.CLOTHING, clothing,
-              label=label, instance=instance),
-        boxes(_offset(centre, yaw, 0.05, zeros), z + 1.6, np.array([0.24, 0.22, 0.26]), yaw, Material.CLOTHING, 0.25,
-              label=label, instance=instance),
-    ])
+    return MeshPart.concatenate(
+        [
+            boxes(
+                centre, z + 0.05, np.array([1.75, 0.08, 0.95]), yaw, Material.POLE, 0.3, label=label, instance=instance
+            ),
+            boxes(
+                _offset(centre, yaw, -0.1, zeros),
+                z + 0.95,
+                np.array([0.45, 0.4, 0.65]),
+                yaw,
+                Material.CLOTHING,
+                clothing,
+                label=label,
+                instance=instance,
+            ),
+            boxes(
+                _offset(centre, yaw, 0.05, zeros),
+                z + 1.6,
+                np.array([0.24, 0.22, 0.26]),
+                yaw,
+                Material.CLOTHING,
+                0.25,
+                label=label,
+                instance=instance,
+            ),
+        ]
+    )
 
 
 def pedestrian_meshes(centre, z, yaw, height, clothing, phase, instance=None) -> MeshPart:
@@ -88,11 +185,47 @@ def pedestrian_meshes(centre, z, yaw, height, clothing, phase, instance=None) ->
     zeros = np.zeros(len(centre))
     label = Label.MOVING_PERSON
     leg = np.stack([0.15 * scale, 0.15 * scale, 0.85 * scale], 1)
-    return MeshPart.concatenate([
-        boxes(_offset(centre, yaw, swing, np.full(len(centre), 0.1)), z, leg, yaw, Material.CLOTHING, clothing, label=label, instance=instance),
-        boxes(_offset(centre, yaw, -swing, np.full(len(centre), -0.1)), z, leg, yaw, Material.CLOTHING, clothing, label=label, instance=instance),
-        boxes(centre, z + 0.85 * scale, np.stack([0.28 * scale, 0.46 * scale, 0.62 * scale], 1), yaw, Material.CLOTHING,
-              clothing, label=label, instance=instance),
-        boxes(_offset(centre, yaw, zeros, zeros), z + 1.49 * scale, np.stack([0.2 * scale, 0.18 * scale, 0.26 * scale], 1),
-              yaw, Material.CLOTHING, 0.3, label=label, instance=instance),
-    ])
+    return MeshPart.concatenate(
+        [
+            boxes(
+                _offset(centre, yaw, swing, np.full(len(centre), 0.1)),
+                z,
+                leg,
+                yaw,
+                Material.CLOTHING,
+                clothing,
+                label=label,
+                instance=instance,
+            ),
+            boxes(
+                _offset(centre, yaw, -swing, np.full(len(centre), -0.1)),
+                z,
+                leg,
+                yaw,
+                Material.CLOTHING,
+                clothing,
+                label=label,
+                instance=instance,
+            ),
+            boxes(
+                centre,
+                z + 0.85 * scale,
+                np.stack([0.28 * scale, 0.46 * scale, 0.62 * scale], 1),
+                yaw,
+                Material.CLOTHING,
+                clothing,
+                label=label,
+                instance=instance,
+            ),
+            boxes(
+                _offset(centre, yaw, zeros, zeros),
+                z + 1.49 * scale,
+                np.stack([0.2 * scale, 0.18 * scale, 0.26 * scale], 1),
+                yaw,
+                Material.CLOTHING,
+                0.3,
+                label=label,
+                instance=instance,
+            ),
+        ]
+    )

@@ -116,7 +116,9 @@ class _Walker:
         direction = int(rng.choice([-1, 1]))
         line, start_node = 0, 0
         lane = self._lanes(axis, line) - 1
-        start_along = 0.5 * (_along(axis, _node_point(grid, axis, line, 0)) + _along(axis, _node_point(grid, axis, line, direction)))
+        start_along = 0.5 * (
+            _along(axis, _node_point(grid, axis, line, 0)) + _along(axis, _node_point(grid, axis, line, direction))
+        )
         length = 0.0
         while length < target_length:
             end_node = start_node + direction
@@ -165,7 +167,9 @@ class _Walker:
             begin = 5.0 + change_place * max(straight - change_length - 10.0, 0.0)
             offset = o_start + (o_end - o_start) * _smoothstep((travelled - begin) / change_length)
             across = float(grid.line_position(axis, line))
-            centre_line = np.stack([along, np.full(n, across)], 1) if axis == AXIS_V else np.stack([np.full(n, across), along], 1)
+            centre_line = (
+                np.stack([along, np.full(n, across)], 1) if axis == AXIS_V else np.stack([np.full(n, across), along], 1)
+            )
             points = centre_line + offset[:, None] * r
             if turn != "straight":
                 q = node + o_end * r + o2 * right_of(h2)
@@ -183,17 +187,30 @@ class _Walker:
             stop_wait, stop_point = 0.0, None
             stop_draw, wait_draw = rng.random(), rng.random()
             if driving.stop_wait[1] > 0 and stop_draw < district.stop_probability:
-                stop_along = node_along - direction * (float(grid.section(1 - axis, end_node).curb_offset) + STOP_LINE_GAP)
+                stop_along = node_along - direction * (
+                    float(grid.section(1 - axis, end_node).curb_offset) + STOP_LINE_GAP
+                )
                 if (stop_along - start_along) * direction > 5.0 and (end_along - stop_along) * direction > 0.5:
                     lo, hi = driving.stop_wait
                     stop_wait = lo + wait_draw * (hi - lo)
                     stop_point = np.array([stop_along, across]) if axis == AXIS_V else np.array([across, stop_along])
 
             index = len(self.edges)
-            self.edges.append(RouteEdge(axis=axis, line=line, direction=direction, start_node=start_node,
-                                        end_node=end_node, start_lane=lane, end_lane=end_lane, turn=turn,
-                                        stop_wait=stop_wait, cruise_speed=float(rng.uniform(*district.cruise_speed)),
-                                        district=district_index))
+            self.edges.append(
+                RouteEdge(
+                    axis=axis,
+                    line=line,
+                    direction=direction,
+                    start_node=start_node,
+                    end_node=end_node,
+                    start_lane=lane,
+                    end_lane=end_lane,
+                    turn=turn,
+                    stop_wait=stop_wait,
+                    cruise_speed=float(rng.uniform(*district.cruise_speed)),
+                    district=district_index,
+                )
+            )
             self.stop_points.append(stop_point)
             self.pieces_u.append(points[:, 0])
             self.pieces_v.append(points[:, 1])
@@ -205,7 +222,13 @@ class _Walker:
             else:
                 self.same_turns = self.same_turns + 1 if turn == self.last_turn else 1
             self.last_turn = turn
-            axis, line, direction, start_node, lane = new_axis, new_line, new_dir, (line if turn != "straight" else end_node), new_lane
+            axis, line, direction, start_node, lane = (
+                new_axis,
+                new_line,
+                new_dir,
+                (line if turn != "straight" else end_node),
+                new_lane,
+            )
             start_along = next_along
 
 

@@ -14,9 +14,9 @@ official devkit and `open_dataset` read a simulated sequence unchanged. Optional
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -29,11 +29,14 @@ POINT_TIMES = "point_times"
 LABELS = "labels"
 
 # KITTI odometry calib.txt of the 2011_10_03 drives (sequence 00): Tr maps velodyne into camera 0
-_KITTI_TR = np.array([
-    [4.276802385584e-04, -9.999672484946e-01, -8.084491683471e-03, -1.198459927713e-02],
-    [-7.210626507497e-03, 8.081198471645e-03, -9.999413164504e-01, -5.403984729748e-02],
-    [9.999738645903e-01, 4.859485810390e-04, -7.206933692422e-03, -2.921968648686e-01],
-    [0.0, 0.0, 0.0, 1.0]])
+_KITTI_TR = np.array(
+    [
+        [4.276802385584e-04, -9.999672484946e-01, -8.084491683471e-03, -1.198459927713e-02],
+        [-7.210626507497e-03, 8.081198471645e-03, -9.999413164504e-01, -5.403984729748e-02],
+        [9.999738645903e-01, 4.859485810390e-04, -7.206933692422e-03, -2.921968648686e-01],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+)
 
 
 def _orthonormal(T: np.ndarray) -> np.ndarray:
@@ -46,15 +49,16 @@ def _orthonormal(T: np.ndarray) -> np.ndarray:
 
 
 KITTI_TR = _orthonormal(_KITTI_TR)
-_FOCAL, _CX, _CY = 7.188560000000e+02, 6.071928000000e+02, 1.852157000000e+02
+_FOCAL, _CX, _CY = 7.188560000000e02, 6.071928000000e02, 1.852157000000e02
 KITTI_PROJECTIONS = {
     name: np.array([[_FOCAL, 0.0, _CX, tx], [0.0, _FOCAL, _CY, ty], [0.0, 0.0, 1.0, tz]])
     for name, (tx, ty, tz) in {
         "P0": (0.0, 0.0, 0.0),
-        "P1": (-3.861448000000e+02, 0.0, 0.0),
-        "P2": (4.538225000000e+01, -1.130887000000e-01, 3.779761000000e-03),
-        "P3": (-3.372877000000e+02, 2.369057000000e+00, 4.915215000000e-03),
-    }.items()}
+        "P1": (-3.861448000000e02, 0.0, 0.0),
+        "P2": (4.538225000000e01, -1.130887000000e-01, 3.779761000000e-03),
+        "P3": (-3.372877000000e02, 2.369057000000e00, 4.915215000000e-03),
+    }.items()
+}
 
 
 @dataclass
@@ -92,9 +96,17 @@ def _save_npy(path: Path, array: np.ndarray) -> None:
         np.save(f, array)
 
 
-def write_sequence(root: Path, name: str, frames: int, seed: int, config: SimulationConfig, overwrite: bool = False,
-                   labels: bool = False, progress: Callable[[int], None] | None = None,
-                   workers: int = 2) -> SequenceSummary:
+def write_sequence(
+    root: Path,
+    name: str,
+    frames: int,
+    seed: int,
+    config: SimulationConfig,
+    overwrite: bool = False,
+    labels: bool = False,
+    progress: Callable[[int], None] | None = None,
+    workers: int = 2,
+) -> SequenceSummary:
     """Simulate sequence `name` (digits) and write it under `root` (`workers` sweeps in flight)."""
     start = time.perf_counter()
     simulator = SequenceSimulator(seed, int(name), frames, config)
@@ -117,6 +129,11 @@ def write_sequence(root: Path, name: str, frames: int, seed: int, config: Simula
             progress(1)
     writer.close()
     positions = simulator.poses[:, :3, 3]
-    return SequenceSummary(name=name, frames=frames, mean_points=total_points / frames,
-                           path_length=float(np.linalg.norm(np.diff(positions, axis=0), axis=1).sum()),
-                           seconds=time.perf_counter() - start, sweep_stages=stage_records)
+    return SequenceSummary(
+        name=name,
+        frames=frames,
+        mean_points=total_points / frames,
+        path_length=float(np.linalg.norm(np.diff(positions, axis=0), axis=1).sum()),
+        seconds=time.perf_counter() - start,
+        sweep_stages=stage_records,
+    )

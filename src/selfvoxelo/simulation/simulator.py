@@ -20,9 +20,9 @@ from __future__ import annotations
 import threading
 import time
 from collections import defaultdict, deque
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Iterator
 
 import numpy as np
 
@@ -105,10 +105,27 @@ class SequenceSimulator:
         top_speed = max(max(d.cruise_speed[1] for d in self.grid.districts), 1.0)
         length = planned * top_speed + ROUTE_MARGIN
         self.route = build_route(self.grid, profile, self.seed, self.sequence, length)
-        self.trajectory = Trajectory(self.route, profile.driving, self.terrain, self.seed, self.sequence,
-                                     planned + 0.2, config.sensor.mount_height, config.suspension)
-        self.agents = AgentSet(self.grid, self.terrain, self.route, self.trajectory, profile.agents, config.agents,
-                               self.seed, self.sequence, planned)
+        self.trajectory = Trajectory(
+            self.route,
+            profile.driving,
+            self.terrain,
+            self.seed,
+            self.sequence,
+            planned + 0.2,
+            config.sensor.mount_height,
+            config.suspension,
+        )
+        self.agents = AgentSet(
+            self.grid,
+            self.terrain,
+            self.route,
+            self.trajectory,
+            profile.agents,
+            config.agents,
+            self.seed,
+            self.sequence,
+            planned,
+        )
         self.world = TiledWorld(self.grid, self.terrain, config.sensor.max_range)
         self.times = np.arange(self.frames) / FRAME_RATE
         self.world_poses = self.trajectory.poses(self.times)
@@ -153,8 +170,9 @@ class SequenceSimulator:
         agent_face = np.full(len(distance), -1, dtype=np.int64)
         if agent_rays is not None:
             pick = np.flatnonzero(agent_rays[sensor.live_lasers, columns])
-            d_agent, f_agent, cos_agent = agent_scene.cast(origins if origins.ndim == 1 else origins[pick],
-                                                           directions[pick], config.max_range + 1.0)
+            d_agent, f_agent, cos_agent = agent_scene.cast(
+                origins if origins.ndim == 1 else origins[pick], directions[pick], config.max_range + 1.0
+            )
             nearer = d_agent < distance[pick]
             distance[pick[nearer]] = d_agent[nearer]
             cos[pick[nearer]] = cos_agent[nearer]
@@ -226,8 +244,19 @@ class SequenceSimulator:
             mask[agent_rows] |= agent_cols
         return scene, mask
 
-    def _hits(self, static: RayScene, agent_scene: RayScene | None, face, agent_face, from_agent, hit, origins,
-              directions, distance, cos) -> Hits:
+    def _hits(
+        self,
+        static: RayScene,
+        agent_scene: RayScene | None,
+        face,
+        agent_face,
+        from_agent,
+        hit,
+        origins,
+        directions,
+        distance,
+        cos,
+    ) -> Hits:
         idx = np.flatnonzero(hit)
         f = face[idx]
         agent_rows = np.flatnonzero(from_agent[idx])
@@ -241,5 +270,11 @@ class SequenceSimulator:
         facade = np.flatnonzero(fields["material"] == Material.FACADE)  # agents have no facades
         beams = idx[facade]  # only facade hits need their world point (for the window pattern)
         facade_point = (origins if origins.ndim == 1 else origins[beams]) + directions[beams] * distance[beams][:, None]
-        return Hits(distance=distance[idx], cos_incidence=cos[idx], facade_point=facade_point, facade=facade,
-                    windows=part.windows[f[facade]], **fields)
+        return Hits(
+            distance=distance[idx],
+            cos_incidence=cos[idx],
+            facade_point=facade_point,
+            facade=facade,
+            windows=part.windows[f[facade]],
+            **fields,
+        )

@@ -20,7 +20,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from .block_layout import (PROFILE_NAMES, SINK, STRIP_PROFILES, BlockLayout, build_block, ground_offset)
+from .block_layout import PROFILE_NAMES, SINK, STRIP_PROFILES, BlockLayout, build_block, ground_offset
 from .materials import LABEL, Material, albedo
 from .primitives import WINDOW_FIELDS, MeshPart, blobs, boxes, cylinders, height_field, sphere_vertex_count, strip
 from .random_streams import Stream, hash_uniform
@@ -73,8 +73,15 @@ class TileBuilder:
         part = height_field(x, y, z, material, 0.0)
         centre_u = np.tile(0.5 * (u[:-1, :-1] + u[1:, 1:]).ravel(), 2)  # both triangles of each quad
         centre_v = np.tile(0.5 * (v[:-1, :-1] + v[1:, 1:]).ravel(), 2)
-        shade = hash_uniform(self.grid.seed, self.grid.sequence, Stream.BLOCK, 4, int(material),
-                             np.floor(centre_u / 2.0), np.floor(centre_v / 2.0))
+        shade = hash_uniform(
+            self.grid.seed,
+            self.grid.sequence,
+            Stream.BLOCK,
+            4,
+            int(material),
+            np.floor(centre_u / 2.0),
+            np.floor(centre_v / 2.0),
+        )
         part.albedo[:] = albedo(material, shade)
         return part
 
@@ -124,14 +131,26 @@ class TileBuilder:
         if c:
             centre, z = self._anchor(c)
             yaw = grid.world_yaw(c["u"], c["v"], c["yaw"])
-            parts.append(boxes(centre, z, np.stack([c["length"], c["width"], c["height"]], 1), yaw, c["material"],
-                               c["albedo"], top_scale=np.stack([c["top_x"], c["top_y"]], 1),
-                               floor_height=c["floor_height"], bay_width=c["bay"], window_base=z + SINK))
+            parts.append(
+                boxes(
+                    centre,
+                    z,
+                    np.stack([c["length"], c["width"], c["height"]], 1),
+                    yaw,
+                    c["material"],
+                    c["albedo"],
+                    top_scale=np.stack([c["top_x"], c["top_y"]], 1),
+                    floor_height=c["floor_height"],
+                    bay_width=c["bay"],
+                    window_base=z + SINK,
+                )
+            )
         c = self._anchored(layout.cylinders, square)
         if c:
             centre, z = self._anchor(c)
-            parts.append(cylinders(centre, z, c["radius"], c["height"], c["material"], c["albedo"],
-                                   top_radius=c["top_radius"]))
+            parts.append(
+                cylinders(centre, z, c["radius"], c["height"], c["material"], c["albedo"], top_radius=c["top_radius"])
+            )
         c = self._anchored(layout.blobs, square)
         if c:
             for detail in np.unique(c["detail"]):
@@ -139,16 +158,41 @@ class TileBuilder:
                 d = {k: a[pick] for k, a in c.items()}
                 centre, z = self._anchor(d)
                 count = sphere_vertex_count(int(detail))
-                noise = hash_uniform(grid.seed, grid.sequence, Stream.BLOCK, 3, layout.i, layout.j,
-                                     d["ident"][:, None], np.arange(count)[None, :])
-                parts.append(blobs(centre, z, np.stack([d["rx"], d["ry"], d["rz"]], 1),
-                                   d["roughness"][:, None] * (2.0 * noise - 1.0) * 1.2, d["material"], d["albedo"],
-                                   subdivisions=int(detail)))
+                noise = hash_uniform(
+                    grid.seed,
+                    grid.sequence,
+                    Stream.BLOCK,
+                    3,
+                    layout.i,
+                    layout.j,
+                    d["ident"][:, None],
+                    np.arange(count)[None, :],
+                )
+                parts.append(
+                    blobs(
+                        centre,
+                        z,
+                        np.stack([d["rx"], d["ry"], d["rz"]], 1),
+                        d["roughness"][:, None] * (2.0 * noise - 1.0) * 1.2,
+                        d["material"],
+                        d["albedo"],
+                        subdivisions=int(detail),
+                    )
+                )
         c = self._anchored(layout.cars, square)
         if c:
             centre, z = self._anchor(c)
-            parts.append(car_meshes(centre, z, grid.world_yaw(c["u"], c["v"], c["yaw"]), c["length"], c["width"],
-                                    c["height"], c["albedo"]))
+            parts.append(
+                car_meshes(
+                    centre,
+                    z,
+                    grid.world_yaw(c["u"], c["v"], c["yaw"]),
+                    c["length"],
+                    c["width"],
+                    c["height"],
+                    c["albedo"],
+                )
+            )
         parts += self._strips(layout, square)
         parts.append(self._markings(layout, square))
         return parts
@@ -166,7 +210,13 @@ class TileBuilder:
         inside = (end > start) & (m["cross"] >= np.where(along_u, v0, u0)) & (m["cross"] < np.where(along_u, v1, u1))
         if not inside.any():
             return MeshPart.empty()
-        start, end, cross, width, along_u = start[inside], end[inside], m["cross"][inside], m["width"][inside], along_u[inside]
+        start, end, cross, width, along_u = (
+            start[inside],
+            end[inside],
+            m["cross"][inside],
+            m["width"][inside],
+            along_u[inside],
+        )
         pieces = np.maximum(np.ceil((end - start) / GROUND_STEP).astype(np.int64), 1)
         owner = np.repeat(np.arange(len(start)), pieces)
         k = np.arange(len(owner)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
@@ -182,10 +232,18 @@ class TileBuilder:
         z = self.terrain.height(x, y) + MARKING_LIFT
         vertices = np.stack([x, y, z], -1).reshape(-1, 3)
         faces = (np.array([[0, 1, 2], [0, 2, 3]])[None] + 4 * np.arange(len(owner))[:, None, None]).reshape(-1, 3)
-        shade = hash_uniform(self.grid.seed, self.grid.sequence, Stream.BLOCK, 5, layout.i, layout.j, np.arange(len(owner)))
-        return MeshPart(vertices, faces, np.full(len(faces), Material.MARKING, np.uint8),
-                        np.repeat(albedo(Material.MARKING, shade), 2), np.full(len(faces), LABEL[Material.MARKING], np.uint16),
-                        np.zeros(len(faces), np.uint16), np.zeros((len(faces), WINDOW_FIELDS), np.float32))
+        shade = hash_uniform(
+            self.grid.seed, self.grid.sequence, Stream.BLOCK, 5, layout.i, layout.j, np.arange(len(owner))
+        )
+        return MeshPart(
+            vertices,
+            faces,
+            np.full(len(faces), Material.MARKING, np.uint8),
+            np.repeat(albedo(Material.MARKING, shade), 2),
+            np.full(len(faces), LABEL[Material.MARKING], np.uint16),
+            np.zeros(len(faces), np.uint16),
+            np.zeros((len(faces), WINDOW_FIELDS), np.float32),
+        )
 
     def _strips(self, layout: BlockLayout, square) -> list[MeshPart]:
         s = layout.strips
@@ -211,8 +269,11 @@ class TileBuilder:
             normal /= np.linalg.norm(normal, axis=1, keepdims=True)
             shape, closed = STRIP_PROFILES[PROFILE_NAMES[s["profile"][k]]]
             profile = shape * np.array([s["thickness"][k], s["height"][k]])
-            parts.append(strip(np.stack([x, y], 1), z + s["z"][k], normal, profile, closed, int(s["material"][k]),
-                               s["albedo"][k]))
+            parts.append(
+                strip(
+                    np.stack([x, y], 1), z + s["z"][k], normal, profile, closed, int(s["material"][k]), s["albedo"][k]
+                )
+            )
         return parts
 
 

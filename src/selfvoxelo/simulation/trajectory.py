@@ -67,8 +67,17 @@ def speed_profile(route: Route, driving: DrivingStyle, start_at_rest: bool = Tru
 class Trajectory:
     """LiDAR poses in the world at any time in [0, duration] (at rest before 0)."""
 
-    def __init__(self, route: Route, driving: DrivingStyle, terrain: Terrain, seed: int, sequence: int,
-                 duration: float, mount_height: float, suspension: bool = True):
+    def __init__(
+        self,
+        route: Route,
+        driving: DrivingStyle,
+        terrain: Terrain,
+        seed: int,
+        sequence: int,
+        duration: float,
+        mount_height: float,
+        suspension: bool = True,
+    ):
         self.route, self.terrain, self.mount_height = route, terrain, mount_height
         rng = generator(seed, sequence, Stream.DRIVING)
         v = speed_profile(route, driving)
@@ -92,7 +101,7 @@ class Trajectory:
         s = np.interp(self.fine_t, knot_t, knot_s)
         speed = np.gradient(s, self.fine_t)
         longitudinal = np.gradient(speed, self.fine_t)
-        lateral = speed ** 2 * np.interp(s, route.s, route.curvature)
+        lateral = speed**2 * np.interp(s, route.s, route.curvature)
         alpha = 1.0 - np.exp(-1.0 / (FINE_RATE * SUSPENSION_TIME_CONSTANT))
         smooth = lambda a: lfilter([alpha], [1.0, alpha - 1.0], a)  # noqa: E731  (first-order lag)
         gain = 1.0 if suspension else 0.0

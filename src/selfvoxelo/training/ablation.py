@@ -48,17 +48,29 @@ def evaluate_checkpoint(model, data, sequences: list[str], frames: str | None, d
     scores = []
     for name in sequences:
         seq = open_dataset(data, name)
-        result = OdometryPipeline(seq, NetworkOdometry(model=model, device=device), parse_frames(frames, len(seq)),
-                                  progress=False).run()
+        result = OdometryPipeline(
+            seq, NetworkOdometry(model=model, device=device), parse_frames(frames, len(seq)), progress=False
+        ).run()
         scored = sequence_score(result)
         if scored is not None:
             scores.append(scored)
     return metrics_json(scores)
 
 
-def run_ablation(base: Config, data: str | Path, train: list[str], test: list[str], out: str | Path,
-                 minutes: float | None, epsilons=EPSILONS, device: str = "cpu", eval_frames: str | None = None,
-                 progress: bool = True, max_steps: int | None = None, variants=tuple(VARIANTS)) -> dict:
+def run_ablation(
+    base: Config,
+    data: str | Path,
+    train: list[str],
+    test: list[str],
+    out: str | Path,
+    minutes: float | None,
+    epsilons=EPSILONS,
+    device: str = "cpu",
+    eval_frames: str | None = None,
+    progress: bool = True,
+    max_steps: int | None = None,
+    variants=tuple(VARIANTS),
+) -> dict:
     """Train and score each variant in turn; `max_steps` (if given) fixes every variant's length instead."""
     out = Path(out)
     full = "L_sr, L_ra, L_tr, L_fs"
@@ -70,12 +82,21 @@ def run_ablation(base: Config, data: str | Path, train: list[str], test: list[st
         if name.startswith("epsilon=") and config.loss == base.loss and full in results:
             results[name] = results[full]  # the config's own epsilon is the full loss, already trained
             continue
-        trainer = Trainer(config, data, train, out / "runs" / folder, max_steps=max_steps, minutes=minutes,
-                          device=device, progress=progress)
+        trainer = Trainer(
+            config,
+            data,
+            train,
+            out / "runs" / folder,
+            max_steps=max_steps,
+            minutes=minutes,
+            device=device,
+            progress=progress,
+        )
         summary = trainer.run()
         model = trainer.model.net
         results[name] = {
-            "steps": summary.steps, "minutes": summary.elapsed_s / 60,
+            "steps": summary.steps,
+            "minutes": summary.elapsed_s / 60,
             "train": evaluate_checkpoint(model, data, train, eval_frames, device),
             "test": evaluate_checkpoint(model, data, test, eval_frames, device),
         }
@@ -92,17 +113,31 @@ def _cell(value: float) -> str:
 def format_ablation(results: dict, minutes: float | None, max_steps: int | None = None) -> str:
     variants = [k for k in results if not k.startswith("epsilon=")]
     budget = f"{max_steps} steps" if max_steps else f"{minutes:g} min"
-    lines = [f"## Ablation (paper Table 3 layout; each variant trained {budget} from the same seed)", "",
-             "| | " + " | ".join(f"{v} train | {v} test" for v in variants) + " |",
-             "|---|" + "---|" * (2 * len(variants))]
+    lines = [
+        f"## Ablation (paper Table 3 layout; each variant trained {budget} from the same seed)",
+        "",
+        "| | " + " | ".join(f"{v} train | {v} test" for v in variants) + " |",
+        "|---|" + "---|" * (2 * len(variants)),
+    ]
     for metric, label in (("t_rel", "Avg. t_rel (%)"), ("r_rel", "Avg. r_rel (deg/100 m)")):
-        cells = [f"{_cell(results[v]['train']['all'][metric])} | {_cell(results[v]['test']['all'][metric])}" for v in variants]
+        cells = [
+            f"{_cell(results[v]['train']['all'][metric])} | {_cell(results[v]['test']['all'][metric])}"
+            for v in variants
+        ]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines += ["", "| steps | " + " | ".join(f"{results[v]['steps']} | " for v in variants) + "|", ""]
     eps = [k for k in results if k.startswith("epsilon=")]
     if eps:
-        lines += ["## Epsilon (paper Fig. 3c): full loss, test sequences", "", "| epsilon | t_rel | r_rel |", "|---|---|---|"]
-        lines += [f"| {k.split('=')[1]} | {_cell(results[k]['test']['all']['t_rel'])} | {_cell(results[k]['test']['all']['r_rel'])} |" for k in eps]
+        lines += [
+            "## Epsilon (paper Fig. 3c): full loss, test sequences",
+            "",
+            "| epsilon | t_rel | r_rel |",
+            "|---|---|---|",
+        ]
+        lines += [
+            f"| {k.split('=')[1]} | {_cell(results[k]['test']['all']['t_rel'])} | {_cell(results[k]['test']['all']['r_rel'])} |"
+            for k in eps
+        ]
         lines.append("")
     return "\n".join(lines)
 

@@ -48,6 +48,7 @@ def rotate_about_z(points: np.ndarray, angle: float) -> np.ndarray:
 def augment_pair(prev: np.ndarray, curr: np.ndarray, rng: np.random.Generator, cfg) -> tuple[np.ndarray, np.ndarray]:
     """The augmented pair; `cfg` is the train section (TrainConfig). An augmentation that is off
     draws nothing, so adding one leaves the random stream of configs without it unchanged."""
+
     def uniform(bound: float) -> float:
         return rng.uniform(-bound, bound) if bound > 0 else 0.0
 

@@ -32,8 +32,10 @@ class PreprocessedPairs(torch.utils.data.Dataset):
             prev, curr = self.pairs[k]
             rng = np.random.default_rng([self.train.seed, epoch, k])
             prev, curr = augment_pair(prev, curr, rng, self.train)
-            return (preprocess_sweep(torch.from_numpy(prev), self.preprocess),
-                    preprocess_sweep(torch.from_numpy(curr), self.preprocess))
+            return (
+                preprocess_sweep(torch.from_numpy(prev), self.preprocess),
+                preprocess_sweep(torch.from_numpy(curr), self.preprocess),
+            )
         except SelfVoxeLOError as error:  # handed back, not raised: see raise_worker_errors
             return error
 
@@ -46,8 +48,10 @@ class CollatePairs:
         for item in items:
             if isinstance(item, SelfVoxeLOError):
                 return item
-        return (VoxelBatch.collate([p for p, _ in items], self.grid),
-                VoxelBatch.collate([c for _, c in items], self.grid))
+        return (
+            VoxelBatch.collate([p for p, _ in items], self.grid),
+            VoxelBatch.collate([c for _, c in items], self.grid),
+        )
 
 
 def raise_worker_errors(batches):

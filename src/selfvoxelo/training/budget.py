@@ -18,14 +18,21 @@ import math
 
 import torch
 
-TIMED_FROM = 10   # steps left out of the rate: the loader and caches warm up
-FIRST_PLAN = 40   # step of the first re-plan
-SAFETY = 0.98     # share of the remaining time planned: the budget check stops the run anyway
+TIMED_FROM = 10  # steps left out of the rate: the loader and caches warm up
+FIRST_PLAN = 40  # step of the first re-plan
+SAFETY = 0.98  # share of the remaining time planned: the budget check stops the run anyway
 ANNEAL_PLANS = (0.25, 0.5, 0.75)  # shares of the anneal at which the run re-plans again
 
 
-def steps_that_fit(step: int, elapsed_s: float, per_step_s: float, budget_s: float, cap: int,
-                   validation_s: float = 0.0, validate_every: int = 0) -> int:
+def steps_that_fit(
+    step: int,
+    elapsed_s: float,
+    per_step_s: float,
+    budget_s: float,
+    cap: int,
+    validation_s: float = 0.0,
+    validate_every: int = 0,
+) -> int:
     """Total steps of a run at `step` after `elapsed_s` of its `budget_s`, at `per_step_s`: the steps
     done and those the remaining time holds, at most `cap`, and at least one more. Validations of
     `validation_s` every `validate_every` steps, and one at the end, take their share of the time."""
@@ -39,8 +46,9 @@ def steps_that_fit(step: int, elapsed_s: float, per_step_s: float, budget_s: flo
 def one_cycle(optimizer, max_lr: list[float], total_steps: int, pct_start: float, at_step: int = 0):
     """OneCycleLR over `total_steps`, standing at `at_step` (the optimiser's learning rates set to it).
     From a later step it resumes a schedule: it needs the groups' initial_lr, which the first one set."""
-    return torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=max_lr, total_steps=total_steps,
-                                               pct_start=pct_start, last_epoch=at_step - 1)
+    return torch.optim.lr_scheduler.OneCycleLR(
+        optimizer, max_lr=max_lr, total_steps=total_steps, pct_start=pct_start, last_epoch=at_step - 1
+    )
 
 
 def warmup_end(scheduler) -> float:
@@ -77,7 +85,10 @@ def next_plan(step: int, first_step: int, total_steps: int, peak: float, plans_d
     end = math.floor(peak)  # OneCycleLR peaks at step pct_start * total - 1
     candidates = [c for c in (first_step + FIRST_PLAN, end)[plans_done:] if step < c <= end]
     now = max(anneal_share(step, total_steps, peak), 0.0)
-    candidates += [max(math.ceil(peak + share * (total_steps - 1 - peak)), step + FIRST_PLAN - TIMED_FROM)
-                   for share in ANNEAL_PLANS if share > now + 0.01]
+    candidates += [
+        max(math.ceil(peak + share * (total_steps - 1 - peak)), step + FIRST_PLAN - TIMED_FROM)
+        for share in ANNEAL_PLANS
+        if share > now + 0.01
+    ]
     candidates = [c for c in candidates if step < c < total_steps - 1 and c > first_step + TIMED_FROM]
     return min(candidates, default=None)

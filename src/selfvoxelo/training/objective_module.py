@@ -18,14 +18,29 @@ from ..model.network import NetOutput, SelfVoxeLONet
 from ..preprocess import VoxelBatch
 
 
-def pair_inputs(prev: VoxelBatch, curr: VoxelBatch, confidence_prev: torch.Tensor, confidence_curr: torch.Tensor,
-                rotation: torch.Tensor, translation: torch.Tensor) -> list[PairInputs]:
+def pair_inputs(
+    prev: VoxelBatch,
+    curr: VoxelBatch,
+    confidence_prev: torch.Tensor,
+    confidence_curr: torch.Tensor,
+    rotation: torch.Tensor,
+    translation: torch.Tensor,
+) -> list[PairInputs]:
     """Split a batch of B pairs, their voxels' confidences and their motions [B, 3, 3], [B, 3], into
     the per-pair tensors the losses take."""
     pairs = []
     for b, (sp, sc) in enumerate(zip(prev.sweep_slices(), curr.sweep_slices())):
-        pairs.append(PairInputs(prev.points[sp], curr.points[sc], curr.normals[sc], confidence_prev[sp],
-                                confidence_curr[sc], rotation[b], translation[b]))
+        pairs.append(
+            PairInputs(
+                prev.points[sp],
+                curr.points[sc],
+                curr.normals[sc],
+                confidence_prev[sp],
+                confidence_curr[sc],
+                rotation[b],
+                translation[b],
+            )
+        )
     return pairs
 
 
@@ -46,4 +61,6 @@ class SelfSupervisedModel(nn.Module):
         out = self.net(prev, curr)
         rotation, translation = scored_motion(out, self.loss.config.motion, prev.batch_size)
         flows = [(f.centres, f.batch_index, f.flow) for f in out.flows]
-        return self.loss(pair_inputs(prev, curr, out.confidence_prev, out.confidence_curr, rotation, translation), flows)
+        return self.loss(
+            pair_inputs(prev, curr, out.confidence_prev, out.confidence_curr, rotation, translation), flows
+        )

@@ -36,8 +36,9 @@ from .pairs import SweepPairs
 
 
 @torch.no_grad()
-def own_yaw_deg(net: SelfVoxeLONet, pairs: SweepPairs, count: int, progress: bool = False,
-                plane_y: float = 0.0) -> tuple[float, float]:
+def own_yaw_deg(
+    net: SelfVoxeLONet, pairs: SweepPairs, count: int, progress: bool = False, plane_y: float = 0.0
+) -> tuple[float, float]:
     """(mean, standard error) in degrees of half the sum of the yaw read on a pair and on its mirror
     image about the plane y = `plane_y` (a mirror about any such plane turns the other way by the
     same yaw), over `count` consecutive pairs evenly spaced over `pairs` (one reading each, without

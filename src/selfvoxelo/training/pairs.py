@@ -25,8 +25,10 @@ class SweepPairs(torch.utils.data.Dataset):
 
     def __init__(self, sequences: list[LidarSequence], gaps: tuple[int, ...] = (1, 2)):
         self.sequences = sequences
-        self.index = np.array([(s, t - gap, t) for s, seq in enumerate(sequences) for gap in gaps
-                               for t in range(gap, len(seq))], dtype=np.int64).reshape(-1, 3)
+        self.index = np.array(
+            [(s, t - gap, t) for s, seq in enumerate(sequences) for gap in gaps for t in range(gap, len(seq))],
+            dtype=np.int64,
+        ).reshape(-1, 3)
         if len(self.index) == 0:
             raise DataError(sequences[0].name if sequences else "training data", "no sweep pairs to train on")
 

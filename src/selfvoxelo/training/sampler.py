@@ -34,6 +34,6 @@ class ResumableSampler(torch.utils.data.Sampler):
 
     def __iter__(self):
         order = np.random.default_rng([self.seed, self.epoch]).permutation(self.size)
-        order = order[:self.per_rank() * self.world_size][self.rank::self.world_size]
-        for k in order[self.skip:]:
+        order = order[: self.per_rank() * self.world_size][self.rank :: self.world_size]
+        for k in order[self.skip :]:
             yield (self.epoch, int(k))

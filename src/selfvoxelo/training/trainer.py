@@ -31,8 +31,14 @@ from ..config import Config, config_from_dict
 from ..devices import torch_device
 from ..errors import ConfigError, SelfVoxeLOError, log
 from ..losses import SelfSupervisedLoss
-from ..model.checkpoint import (config_differences, load_checkpoint, load_model, save_checkpoint, set_inference,
-                                summarise)
+from ..model.checkpoint import (
+    config_differences,
+    load_checkpoint,
+    load_model,
+    save_checkpoint,
+    set_inference,
+    summarise,
+)
 from ..model.network import SelfVoxeLONet, read_plainly
 from . import budget
 from .batches import CollatePairs, PreprocessedPairs, raise_worker_errors, worker_init
@@ -91,10 +97,20 @@ class Distributed:
 
 
 class Trainer:
-    def __init__(self, config: Config, data: str | Path, sequences: list[str | None], out: str | Path,
-                 max_steps: int | None = None, minutes: float | None = None, resume: bool = False,
-                 device: str = "cpu", validation: str | None = None, progress: bool = True,
-                 init_from: str | Path | None = None):
+    def __init__(
+        self,
+        config: Config,
+        data: str | Path,
+        sequences: list[str | None],
+        out: str | Path,
+        max_steps: int | None = None,
+        minutes: float | None = None,
+        resume: bool = False,
+        device: str = "cpu",
+        validation: str | None = None,
+        progress: bool = True,
+        init_from: str | Path | None = None,
+    ):
         self.config = config
         self.train_cfg = config.train
         self.out = Path(out)
@@ -110,7 +126,9 @@ class Trainer:
         self.last_path = self.out / "checkpoints" / "last.pt"
         self.best_path = self.out / "checkpoints" / "best.pt"
         if self.last_path.exists() and not resume:
-            raise ConfigError(f"{self.out}: already holds a training run; pass --resume to continue it or choose another --out")
+            raise ConfigError(
+                f"{self.out}: already holds a training run; pass --resume to continue it or choose another --out"
+            )
         if resume and not self.last_path.exists():
             raise ConfigError(f"{self.last_path}: no checkpoint to resume from")
         if init_from and resume:
@@ -124,20 +142,26 @@ class Trainer:
         if self.resume_state is not None:
             scheduled = self.resume_state["training"]["total_steps"]
             if max_steps and max_steps != scheduled:
-                raise ConfigError(f"{self.out}: this run's one-cycle schedule spans {scheduled} steps; resume with "
-                                  f"--max-steps {scheduled} (or leave it out), or start a new run")
+                raise ConfigError(
+                    f"{self.out}: this run's one-cycle schedule spans {scheduled} steps; resume with "
+                    f"--max-steps {scheduled} (or leave it out), or start a new run"
+                )
             self.max_steps = scheduled
         self.pairs = SweepPairs(open_training_sequences(data, sequences), tuple(self.train_cfg.gaps))
         if len(self.pairs) < self.train_cfg.batch_size * self.dist.world_size:
-            raise ConfigError(f"{data}: {len(self.pairs)} training pairs, fewer than one batch "
-                              f"({self.train_cfg.batch_size} pairs x {self.dist.world_size} rank(s))")
+            raise ConfigError(
+                f"{data}: {len(self.pairs)} training pairs, fewer than one batch "
+                f"({self.train_cfg.batch_size} pairs x {self.dist.world_size} rank(s))"
+            )
         # --minutes without --max-steps: the schedule's length follows the measured rate (budget.py)
         self.fit_to_budget = bool(minutes and not max_steps)
         self.validator = Validator(data, validation, config, self.device) if validation else None
         self.validating_s, self.last_validation_s = 0.0, None  # this process's time in validation
         if self.validator and self.validator.name in [seq.name for seq in self.pairs.sequences]:
-            raise ConfigError(f"--val-sequence {validation}: sequence {self.validator.name} is also trained on; "
-                              f"validation needs a held-out sequence")
+            raise ConfigError(
+                f"--val-sequence {validation}: sequence {self.validator.name} is also trained on; "
+                f"validation needs a held-out sequence"
+            )
 
     # ---- building ----------------------------------------------------------------------------
 
@@ -152,32 +176,54 @@ class Trainer:
             wrapped = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids, find_unused_parameters=True)
         cfg = self.train_cfg
         # The uncertainty weights get their own rate and no decay: decay would pull s towards 0.
-        optimizer = torch.optim.AdamW([
-            {"params": net.parameters(), "lr": cfg.lr, "weight_decay": cfg.weight_decay},
-            {"params": loss.parameters(), "lr": cfg.uncertainty_lr, "weight_decay": 0.0}])
+        optimizer = torch.optim.AdamW(
+            [
+                {"params": net.parameters(), "lr": cfg.lr, "weight_decay": cfg.weight_decay},
+                {"params": loss.parameters(), "lr": cfg.uncertainty_lr, "weight_decay": 0.0},
+            ]
+        )
         return model, wrapped, optimizer, self._scheduler(optimizer, self.max_steps)
 
     def _scheduler(self, optimizer, total_steps: int, at_step: int = 0, pct_start: float | None = None):
         cfg = self.train_cfg
-        return budget.one_cycle(optimizer, [cfg.lr, cfg.uncertainty_lr], total_steps,
-                                cfg.pct_start if pct_start is None else pct_start, at_step)
+        return budget.one_cycle(
+            optimizer,
+            [cfg.lr, cfg.uncertainty_lr],
+            total_steps,
+            cfg.pct_start if pct_start is None else pct_start,
+            at_step,
+        )
 
-    def _replan(self, state: dict, timed_from: tuple[int, float, float], budget_s: float, validation_s: float = 0.0) -> int:
+    def _replan(
+        self, state: dict, timed_from: tuple[int, float, float], budget_s: float, validation_s: float = 0.0
+    ) -> int:
         """The run's new length from its own rate, validations left out of it (all ranks agree on the
         shortest). A validation of `validation_s` is planned every validate_every steps and at the end."""
         validated = self.validating_s - timed_from[2]
         per_step = (state["elapsed_s"] - timed_from[1] - validated) / (state["step"] - timed_from[0])
         cap, every = self.train_cfg.max_steps, self.train_cfg.validate_every
-        fit = budget.steps_that_fit(state["step"], state["elapsed_s"], per_step, budget_s, math.inf, validation_s, every)
+        fit = budget.steps_that_fit(
+            state["step"], state["elapsed_s"], per_step, budget_s, math.inf, validation_s, every
+        )
         steps = torch.tensor([min(fit, cap)], device=self.device)
         if self.dist.active:
             torch.distributed.all_reduce(steps, op=torch.distributed.ReduceOp.MIN)
-        log.info("step %d: %.2f s a step%s, planning %d steps for %.1f min", state["step"], per_step,
-                 f" and {validation_s:.1f} s a validation" if validation_s else "", int(steps), budget_s / 60)
+        log.info(
+            "step %d: %.2f s a step%s, planning %d steps for %.1f min",
+            state["step"],
+            per_step,
+            f" and {validation_s:.1f} s a validation" if validation_s else "",
+            int(steps),
+            budget_s / 60,
+        )
         if fit > cap:  # say so, or a user reads the plan as filling the budget
-            log.warning("the budget would hold %d steps, but train.max_steps caps the run at %d (about %.0f min): "
-                        "raise it in the config to use the whole budget", fit, cap,
-                        (state["elapsed_s"] + (cap - state["step"]) * (per_step + validation_s / (every or 1))) / 60)
+            log.warning(
+                "the budget would hold %d steps, but train.max_steps caps the run at %d (about %.0f min): "
+                "raise it in the config to use the whole budget",
+                fit,
+                cap,
+                (state["elapsed_s"] + (cap - state["step"]) * (per_step + validation_s / (every or 1))) / 60,
+            )
         return int(steps)
 
     def _replanned(self, state: dict, timed_from: tuple[int, float, float], budget_s: float, optimizer, scheduler):
@@ -192,17 +238,28 @@ class Trainer:
         planned = self._replan(state, timed_from, budget_s, self.last_validation_s or 0.0)
         longest = budget.longest_keeping_rate(step, share)
         if planned > longest:
-            log.info("step %d: the anneal, %.0f %% done, stretches to %d steps at most without a jump in the rate",
-                     step, 100 * share, longest)
+            log.info(
+                "step %d: the anneal, %.0f %% done, stretches to %d steps at most without a jump in the rate",
+                step,
+                100 * share,
+                longest,
+            )
         self.max_steps = state["total_steps"] = min(planned, longest)
         return self._scheduler(optimizer, self.max_steps, step, budget.pct_keeping_rate(step, share, self.max_steps))
 
     def _loader(self, sampler: ResumableSampler):
         cfg = self.train_cfg
         dataset = PreprocessedPairs(self.pairs, self.config.preprocess, cfg)
-        return torch.utils.data.DataLoader(dataset, batch_size=cfg.batch_size, sampler=sampler, drop_last=True,
-                                           num_workers=cfg.workers, collate_fn=CollatePairs(self.config.preprocess),
-                                           worker_init_fn=worker_init, persistent_workers=False)
+        return torch.utils.data.DataLoader(
+            dataset,
+            batch_size=cfg.batch_size,
+            sampler=sampler,
+            drop_last=True,
+            num_workers=cfg.workers,
+            collate_fn=CollatePairs(self.config.preprocess),
+            worker_init_fn=worker_init,
+            persistent_workers=False,
+        )
 
     def _weight_average(self, net) -> WeightAverage | None:
         """The weights' moving average (`train.ema_decay`) as the resumed checkpoint left it; a run
@@ -219,12 +276,20 @@ class Trainer:
     def _save(self, path: Path, model, optimizer, scheduler, state: dict) -> None:
         extra = {"average": self.average.state_dict()} if self.average else {}
         try:
-            save_checkpoint(path, model.net, loss=model.loss.state_dict(), optimizer=optimizer.state_dict(),
-                            scheduler=scheduler.state_dict(), training=state,
-                            rng={"torch": torch.get_rng_state()}, **extra)
+            save_checkpoint(
+                path,
+                model.net,
+                loss=model.loss.state_dict(),
+                optimizer=optimizer.state_dict(),
+                scheduler=scheduler.state_dict(),
+                training=state,
+                rng={"torch": torch.get_rng_state()},
+                **extra,
+            )
         except OSError as error:
-            raise SelfVoxeLOError(f"{path}: could not save the checkpoint ({error.strerror or error}); "
-                                  f"the previous one is intact") from None
+            raise SelfVoxeLOError(
+                f"{path}: could not save the checkpoint ({error.strerror or error}); the previous one is intact"
+            ) from None
 
     def _start_from(self, model) -> None:
         """Load `init_from`'s network and loss weights. Its architecture and voxel grid must be this
@@ -234,8 +299,10 @@ class Trainer:
         stored = config_from_dict(state["config"], f"{path} (stored config)")
         differing = [key for key in config_differences(stored, self.config) if key != "preprocess.max_voxels"]
         if differing:
-            raise ConfigError(f"--init-from {path}: trained with config {stored.name!r}, which differs from config "
-                              f"{self.config.name!r} in {summarise(differing)}")
+            raise ConfigError(
+                f"--init-from {path}: trained with config {stored.name!r}, which differs from config "
+                f"{self.config.name!r} in {summarise(differing)}"
+            )
         model.net.load_state_dict(state["model"])
         if "loss" in state:
             model.loss.load_state_dict(state["loss"])
@@ -246,16 +313,23 @@ class Trainer:
         stored = config_from_dict(state["config"], f"{self.last_path} (stored config)")
         # a resumed run keeps validating as it began, so the readout must match too
         # (the own yaw is measured at the end of a run, not configured)
-        differing = [key for key in config_differences(stored, self.config, weights_only=False)
-                     if key != "model.own_yaw_bias_deg"]
+        differing = [
+            key
+            for key in config_differences(stored, self.config, weights_only=False)
+            if key != "model.own_yaw_bias_deg"
+        ]
         if differing:
-            raise ConfigError(f"{self.last_path}: checkpoint was trained with config {stored.name!r}, which differs "
-                              f"from config {self.config.name!r} in {summarise(differing)}")
+            raise ConfigError(
+                f"{self.last_path}: checkpoint was trained with config {stored.name!r}, which differs "
+                f"from config {self.config.name!r} in {summarise(differing)}"
+            )
         model.net.load_state_dict(state["model"])
         model.loss.load_state_dict(state["loss"])
         if len(state["optimizer"]["param_groups"]) != len(optimizer.param_groups):
-            raise ConfigError(f"{self.last_path}: written by an older selfvoxelo whose optimiser had "
-                              f"{len(state['optimizer']['param_groups'])} parameter group(s); start a new run")
+            raise ConfigError(
+                f"{self.last_path}: written by an older selfvoxelo whose optimiser had "
+                f"{len(state['optimizer']['param_groups'])} parameter group(s); start a new run"
+            )
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
         torch.set_rng_state(state["rng"]["torch"])
@@ -266,7 +340,14 @@ class Trainer:
     def run(self) -> TrainSummary:
         model, wrapped, optimizer, scheduler = self._build()
         self.model = model
-        state = {"step": 0, "epoch": 0, "position": 0, "elapsed_s": 0.0, "best_score": None, "total_steps": self.max_steps}
+        state = {
+            "step": 0,
+            "epoch": 0,
+            "position": 0,
+            "elapsed_s": 0.0,
+            "best_score": None,
+            "total_steps": self.max_steps,
+        }
         if self.resume:
             state = self._restore(model, optimizer, scheduler)
             if state["step"] >= self.max_steps:
@@ -282,12 +363,17 @@ class Trainer:
         batches_per_epoch = sampler.per_rank() // self.train_cfg.batch_size
         budget_s = self.minutes * 60.0 if self.minutes else math.inf
         stop = StopRequest()
-        bar = tqdm(total=self.max_steps, initial=state["step"], unit="step", disable=not self.progress, dynamic_ncols=True)
+        bar = tqdm(
+            total=self.max_steps, initial=state["step"], unit="step", disable=not self.progress, dynamic_ncols=True
+        )
         start = time.perf_counter() - state["elapsed_s"]
         first_step = state["step"]  # a resumed run times its own steps
         timed_from, plans_done, nonfinite = None, 0, 0
-        replan_at = budget.next_plan(first_step, first_step, self.max_steps, budget.warmup_end(scheduler), 0) \
-            if self.fit_to_budget else None
+        replan_at = (
+            budget.next_plan(first_step, first_step, self.max_steps, budget.warmup_end(scheduler), 0)
+            if self.fit_to_budget
+            else None
+        )
         if replan_at and self.validator and self.train_cfg.validate_every:
             self._validate(state, model, optimizer, scheduler, why="start")  # timed for the plan
         model.train()
@@ -309,13 +395,17 @@ class Trainer:
                         nonfinite = 0
                     else:
                         nonfinite += 1
-                        log.warning("step %d: the gradient is not finite (loss %s); the update is skipped",
-                                    state["step"] + 1, f"{float(losses['total'].detach()):.4g}")
+                        log.warning(
+                            "step %d: the gradient is not finite (loss %s); the update is skipped",
+                            state["step"] + 1,
+                            f"{float(losses['total'].detach()):.4g}",
+                        )
                         if nonfinite >= NONFINITE_LIMIT:
                             raise SelfVoxeLOError(
                                 f"training diverged at step {state['step'] + 1}: {nonfinite} steps in a row had "
                                 f"non-finite gradients; {self.last_path} holds the last checkpoint written "
-                                f"before them, if any (lower train.lr, or check the data)")
+                                f"before them, if any (lower train.lr, or check the data)"
+                            )
                     scheduler.step()
                     state["step"] += 1
                     state["position"] += 1
@@ -327,8 +417,9 @@ class Trainer:
                         plans_done = 1 if state["step"] == first_step + budget.FIRST_PLAN else 2
                         scheduler = self._replanned(state, timed_from, budget_s, optimizer, scheduler)
                         timed_from = (state["step"], state["elapsed_s"], self.validating_s)  # the next plan's rate
-                        replan_at = budget.next_plan(state["step"], first_step, self.max_steps,
-                                                     budget.warmup_end(scheduler), plans_done)
+                        replan_at = budget.next_plan(
+                            state["step"], first_step, self.max_steps, budget.warmup_end(scheduler), plans_done
+                        )
                         bar.total = self.max_steps
                     pairs_per_s = self.train_cfg.batch_size * self.dist.world_size / max(now - tick, 1e-9)
                     tick = now
@@ -370,7 +461,9 @@ class Trainer:
             if self.dist.is_main and self.train_cfg.own_bias_pairs:
                 self._measure_own_yaw()
         self.dist.barrier()
-        return TrainSummary(state["step"], interrupted, state["elapsed_s"], state["best_score"], self.last_path, self.best_path)
+        return TrainSummary(
+            state["step"], interrupted, state["elapsed_s"], state["best_score"], self.last_path, self.best_path
+        )
 
     def _measure_own_yaw(self) -> None:
         """Write into last.pt and best.pt the yaw each one's net reads whatever the scene (own_bias.py)."""
@@ -380,8 +473,13 @@ class Trainer:
             if step not in measured:
                 net = read_plainly(load_model(path, device=self.device).eval())
                 measured[step], error = own_yaw_deg(net, self.pairs, self.train_cfg.own_bias_pairs, self.progress)
-                log.info("%s (step %d): the net's own yaw is %+.4f deg a frame (+-%.4f), taken off at inference",
-                         path.name, step, measured[step], error)
+                log.info(
+                    "%s (step %d): the net's own yaw is %+.4f deg a frame (+-%.4f), taken off at inference",
+                    path.name,
+                    step,
+                    measured[step],
+                    error,
+                )
             set_inference(path, own_yaw_bias_deg=round(measured[step], 5))
 
     def _maybe_checkpoint(self, state, model, optimizer, scheduler, batches_per_epoch) -> None:
@@ -465,8 +563,13 @@ class TrainingLog:
         self.tensorboard = SummaryWriter(str(out / "tb"), purge_step=resume_step + 1 if resume_step else None)
 
     def add(self, state: dict, lr: float, values: dict, pairs_per_s: float) -> None:
-        row = {"step": state["step"], "epoch": state["epoch"], "lr": f"{lr:.6g}", "pairs_per_s": f"{pairs_per_s:.3f}",
-               "elapsed_s": f"{state['elapsed_s']:.2f}"}
+        row = {
+            "step": state["step"],
+            "epoch": state["epoch"],
+            "lr": f"{lr:.6g}",
+            "pairs_per_s": f"{pairs_per_s:.3f}",
+            "elapsed_s": f"{state['elapsed_s']:.2f}",
+        }
         row.update({k: f"{v:.8g}" for k, v in values.items()})
         self.writer.writerow(row)
         self.file.flush()

@@ -42,8 +42,10 @@ class Validator:
         self.sequence = open_dataset(data, sequence, ground_truth=kind in ("auto", "t_rel"))
         self.name = self.sequence.name
         if kind == "t_rel" and self.sequence.poses is None:
-            raise ConfigError(f"--val-sequence {sequence}: train.validation_score t_rel needs the sequence's poses, "
-                              f"and {self.name} has none (icp_drift and loss need none)")
+            raise ConfigError(
+                f"--val-sequence {sequence}: train.validation_score t_rel needs the sequence's poses, "
+                f"and {self.name} has none (icp_drift and loss need none)"
+            )
         if kind == "auto":
             kind = "t_rel" if self.sequence.poses is not None else "icp_drift"
         self.kind = kind
@@ -51,8 +53,9 @@ class Validator:
         self.device = device
         self.frames = range(0, min(len(self.sequence), config.train.validation_frames))
         if len(self.frames) < 2:
-            raise ConfigError(f"--val-sequence {sequence}: {self.name} has {len(self.frames)} sweep(s); "
-                              f"validation needs a pair")
+            raise ConfigError(
+                f"--val-sequence {sequence}: {self.name} has {len(self.frames)} sweep(s); validation needs a pair"
+            )
         count = min(config.train.validation_pairs, len(self.frames) - 1)
         self.pair_ends = np.unique(np.linspace(1, len(self.frames) - 1, num=count).astype(int)).tolist()
 
@@ -63,13 +66,20 @@ class Validator:
             return self._icp_drift(model)
         if self.kind == "loss":
             loss = self._loss(model)
-            return loss, f"self-supervised loss {loss:.5g} at fixed weights over {len(self.pair_ends)} pairs (no ground truth)"
+            return (
+                loss,
+                f"self-supervised loss {loss:.5g} at fixed weights over {len(self.pair_ends)} pairs (no ground truth)",
+            )
         method = NetworkOdometry(model=model.net, device=str(self.device))
         result = OdometryPipeline(self.sequence, method, self.frames, progress=False).run()
         metrics = score_result(result)["sequences"][self.name]
         if metrics["segments"]:
-            return metrics["t_rel"], f"t_rel {metrics['t_rel']:.2f} %, r_rel {metrics['r_rel']:.2f} deg/100m over {len(self.frames)} frames"
-        return metrics["rpe_m"], f"per-frame translation error {metrics['rpe_m'] * 100:.1f} cm over {len(self.frames)} frames"
+            return metrics[
+                "t_rel"
+            ], f"t_rel {metrics['t_rel']:.2f} %, r_rel {metrics['r_rel']:.2f} deg/100m over {len(self.frames)} frames"
+        return metrics[
+            "rpe_m"
+        ], f"per-frame translation error {metrics['rpe_m'] * 100:.1f} cm over {len(self.frames)} frames"
 
     def _icp_drift(self, model) -> tuple[float, str]:
         method = NetworkOdometry(model=model.net, device=str(self.device))
@@ -86,8 +96,10 @@ class Validator:
         drift = systematic_drift(corrections)
         heading = float(np.mean([c.yaw_deg for c in corrections]))
         bias = 100 * np.linalg.norm(np.mean([c.translation for c in corrections], axis=0))
-        return drift, (f"drift {drift:.2f} % from ICP's corrections (heading {heading:+.4f} deg and "
-                       f"translation {bias:.1f} cm a frame) over {len(corrections)} pairs (no ground truth)")
+        return drift, (
+            f"drift {drift:.2f} % from ICP's corrections (heading {heading:+.4f} deg and "
+            f"translation {bias:.1f} cm a frame) over {len(corrections)} pairs (no ground truth)"
+        )
 
     def _loss(self, model) -> float:
         fixed = SelfSupervisedLoss(self.config.loss).to(self.device)  # s = 0: u(l) = l

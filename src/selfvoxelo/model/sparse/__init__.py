@@ -12,6 +12,17 @@ from .spconv_backend import spconv_available
 from .tensor import SparseTensor
 
 __all__ = [
-    "BACKENDS", "KernelMap", "SparseConv3d", "SparseInverseConv3d", "SparseModule", "SparseSequential", "SparseTensor",
-    "SubMConv3d", "set_backend", "sparse_conv", "spconv_available", "strided_map", "submanifold_map",
+    "BACKENDS",
+    "KernelMap",
+    "SparseConv3d",
+    "SparseInverseConv3d",
+    "SparseModule",
+    "SparseSequential",
+    "SparseTensor",
+    "SubMConv3d",
+    "set_backend",
+    "sparse_conv",
+    "spconv_available",
+    "strided_map",
+    "submanifold_map",
 ]

@@ -42,8 +42,15 @@ import torch
 from .kernel_map import KernelMap
 
 
-def _accumulate(out: torch.Tensor, source: torch.Tensor, weight: torch.Tensor, gather: torch.Tensor,
-                scatter: torch.Tensor, kmap: KernelMap, transpose_weight: bool) -> torch.Tensor:
+def _accumulate(
+    out: torch.Tensor,
+    source: torch.Tensor,
+    weight: torch.Tensor,
+    gather: torch.Tensor,
+    scatter: torch.Tensor,
+    kmap: KernelMap,
+    transpose_weight: bool,
+) -> torch.Tensor:
     """out[scatter] += source[gather] @ W[k] (or W[k]^T) over every segment of the map."""
     if kmap.identity_offset is not None:  # the centre offset pairs every row with itself
         k = kmap.identity_offset
@@ -55,7 +62,9 @@ def _accumulate(out: torch.Tensor, source: torch.Tensor, weight: torch.Tensor, g
     return out
 
 
-def _weight_gradient(features: torch.Tensor, grad_out: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
+def _weight_gradient(
+    features: torch.Tensor, grad_out: torch.Tensor, weight: torch.Tensor, kmap: KernelMap
+) -> torch.Tensor:
     """dL/dW[k] = sum over offset k's pairs (i, o) of features[i]^T grad_out[o]."""
     grad_weight = torch.zeros_like(weight)
     if kmap.identity_offset is not None:
@@ -84,8 +93,8 @@ def _gathered_matmul(source: torch.Tensor, weight: torch.Tensor, table: torch.Te
     out = source.new_empty((table.shape[0], weight.shape[1]))
     rows = max(1, (GATHER_BLOCK if source.is_cpu else GATHER_BLOCK_GPU) // (table.shape[1] * channels))
     for start in range(0, table.shape[0], rows):
-        block = padded.index_select(0, table[start:start + rows].reshape(-1)).view(-1, weight.shape[0])
-        torch.mm(block, weight, out=out[start:start + rows])
+        block = padded.index_select(0, table[start : start + rows].reshape(-1)).view(-1, weight.shape[0])
+        torch.mm(block, weight, out=out[start : start + rows])
     return out
 
 

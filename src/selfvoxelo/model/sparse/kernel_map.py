@@ -15,9 +15,9 @@ same pairs with input and output swapped.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
-import math
 
 import torch
 
@@ -31,12 +31,12 @@ CHUNK_ROWS = 8192
 
 @dataclass
 class KernelMap:
-    in_index: torch.Tensor        # [P] int64 input rows
-    out_index: torch.Tensor       # [P] int64 output rows
-    pair_counts: list[int]        # pairs per kernel offset (K entries); pairs are grouped by offset
+    in_index: torch.Tensor  # [P] int64 input rows
+    out_index: torch.Tensor  # [P] int64 output rows
+    pair_counts: list[int]  # pairs per kernel offset (K entries); pairs are grouped by offset
     n_in: int
     n_out: int
-    identity_offset: int | None   # offset whose pairs are (i, i) for all rows (submanifold centre)
+    identity_offset: int | None  # offset whose pairs are (i, i) for all rows (submanifold centre)
     # (offset, start, end) of at most CHUNK_ROWS pairs each on CPU, the identity offset left out
     segments: list[tuple[int, int, int]] = field(init=False)
 
@@ -61,7 +61,7 @@ class KernelMap:
         return table
 
     @cached_property
-    def transposed(self) -> "KernelMap":
+    def transposed(self) -> KernelMap:
         """The same pairs read backwards: the map of the inverse (transposed) convolution."""
         return KernelMap(self.out_index, self.in_index, self.pair_counts, self.n_out, self.n_in, self.identity_offset)
 
@@ -124,7 +124,7 @@ def submanifold_map(coords: torch.Tensor, shape: Triple, kernel_size: Triple) ->
     counts = found.sum(1).tolist()
     pairs: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
     for k, hit_in, at in zip(searched, hits.split(counts), col.split(counts)):
-        pairs[k] = (hit_in, at)                       # (in, out)
+        pairs[k] = (hit_in, at)  # (in, out)
         pairs.setdefault(math.prod(kernel_size) - 1 - k, (at, hit_in))  # mirrored offset: swapped
     volume = math.prod(kernel_size)
     in_index = torch.cat([pairs[k][0] for k in range(volume)])
@@ -138,8 +138,9 @@ def strided_output_shape(shape: Triple, kernel_size: Triple, stride: Triple, pad
     return tuple((s + 2 * p - k) // st + 1 for s, k, st, p in zip(shape, kernel_size, stride, padding))
 
 
-def strided_map(coords: torch.Tensor, shape: Triple, kernel_size: Triple, stride: Triple,
-                padding: Triple) -> tuple[KernelMap, torch.Tensor, Triple]:
+def strided_map(
+    coords: torch.Tensor, shape: Triple, kernel_size: Triple, stride: Triple, padding: Triple
+) -> tuple[KernelMap, torch.Tensor, Triple]:
     """Pairs, output coords [M, 4] int32 (sorted) and output shape of a strided convolution.
 
     Output q reads input p = q * stride - padding + k through offset k; q is active when any of its
@@ -155,16 +156,18 @@ def strided_map(coords: torch.Tensor, shape: Triple, kernel_size: Triple, stride
     terms, valid = [], []
     for axis in range(3):
         k = torch.arange(kernel_size[axis], device=device, dtype=c.dtype).unsqueeze(1)  # [k, 1]
-        numerator = c[:, axis + 1].unsqueeze(0) + padding[axis] - k              # [k, N]
+        numerator = c[:, axis + 1].unsqueeze(0) + padding[axis] - k  # [k, N]
         q = torch.div(numerator, stride[axis], rounding_mode="floor")
         valid.append((q * stride[axis] == numerator) & (q >= 0) & (q < out_shape[axis]))
         terms.append(q * place[axis])
     kz, ky, kx = kernel_size
     ok = valid[0].view(kz, 1, 1, -1) & valid[1].view(1, ky, 1, -1) & valid[2].view(1, 1, kx, -1)
-    flat_k, in_index = torch.nonzero(ok.view(kz * ky * kx, -1), as_tuple=True)   # grouped by offset
+    flat_k, in_index = torch.nonzero(ok.view(kz * ky * kx, -1), as_tuple=True)  # grouped by offset
     iz, iy, ix = flat_k // (ky * kx), (flat_k // kx) % ky, flat_k % kx
     key = c[in_index, 0] * (D * H * W) + terms[0][iz, in_index] + terms[1][iy, in_index] + terms[2][ix, in_index]
     out_keys, out_index = torch.unique(key, sorted=True, return_inverse=True)
-    out_coords = torch.stack([out_keys // (D * H * W), (out_keys // (H * W)) % D, (out_keys // W) % H, out_keys % W], 1).int()
+    out_coords = torch.stack(
+        [out_keys // (D * H * W), (out_keys // (H * W)) % D, (out_keys // W) % H, out_keys % W], 1
+    ).int()
     counts = ok.view(kz * ky * kx, -1).sum(1).tolist()
     return KernelMap(in_index, out_index, counts, coords.shape[0], out_coords.shape[0], None), out_coords, out_shape

@@ -60,8 +60,9 @@ class _SparseConvolution(SparseModule):
             features = features + self.bias.to(features.dtype)
         fields = dict(coords=x.coords, spatial_shape=x.spatial_shape, history=x.history)
         fields.update(changes)
-        return SparseTensor(features, fields["coords"], fields["spatial_shape"], x.batch_size,
-                            history=fields["history"], cache=x.cache)
+        return SparseTensor(
+            features, fields["coords"], fields["spatial_shape"], x.batch_size, history=fields["history"], cache=x.cache
+        )
 
     def _check(self, x: SparseTensor) -> None:
         if x.features.shape[1] != self.in_channels:
@@ -82,8 +83,9 @@ class _SparseConvolution(SparseModule):
 class SubMConv3d(_SparseConvolution):
     """Submanifold convolution: outputs at exactly the input voxels (Graham et al.)."""
 
-    def __init__(self, in_channels: int, out_channels: int, kernel_size=3, bias: bool = True,
-                 indice_key: str | None = None):
+    def __init__(
+        self, in_channels: int, out_channels: int, kernel_size=3, bias: bool = True, indice_key: str | None = None
+    ):
         super().__init__(in_channels, out_channels, kernel_size, bias, indice_key)
 
     def forward(self, x: SparseTensor) -> SparseTensor:
@@ -96,8 +98,16 @@ class SubMConv3d(_SparseConvolution):
 class SparseConv3d(_SparseConvolution):
     """Strided sparse convolution: an output is active when any input in its receptive field is."""
 
-    def __init__(self, in_channels: int, out_channels: int, kernel_size=3, stride=2, padding=1,
-                 bias: bool = True, indice_key: str | None = None):
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        kernel_size=3,
+        stride=2,
+        padding=1,
+        bias: bool = True,
+        indice_key: str | None = None,
+    ):
         super().__init__(in_channels, out_channels, kernel_size, bias, indice_key)
         self.stride, self.padding = triple(stride), triple(padding)
 
@@ -107,8 +117,13 @@ class SparseConv3d(_SparseConvolution):
             return spconv_forward(self, x)
         kmap, coords, shape = x.strided_map(self.kernel_size, self.stride, self.padding)
         record = Downsampling(kmap, x.coords, x.spatial_shape, self.kernel_size, self.indice_key)
-        return self._output(x, sparse_conv(x.features, self.weight, kmap), coords=coords,
-                            spatial_shape=shape, history=x.history + (record,))
+        return self._output(
+            x,
+            sparse_conv(x.features, self.weight, kmap),
+            coords=coords,
+            spatial_shape=shape,
+            history=x.history + (record,),
+        )
 
 
 class SparseInverseConv3d(_SparseConvolution):
@@ -116,8 +131,9 @@ class SparseInverseConv3d(_SparseConvolution):
     (a transposed convolution restricted to those voxels). Undoes the most recent down-sampling of
     the tensor it is given, or the most recent one made with `indice_key` when that is set."""
 
-    def __init__(self, in_channels: int, out_channels: int, kernel_size=3, bias: bool = True,
-                 indice_key: str | None = None):
+    def __init__(
+        self, in_channels: int, out_channels: int, kernel_size=3, bias: bool = True, indice_key: str | None = None
+    ):
         super().__init__(in_channels, out_channels, kernel_size, bias, indice_key)
 
     def _record(self, x: SparseTensor) -> int:
@@ -125,11 +141,15 @@ class SparseInverseConv3d(_SparseConvolution):
             if self.indice_key is None or x.history[i].indice_key == self.indice_key:
                 record = x.history[i]
                 if record.kernel_size != self.kernel_size:
-                    raise ValueError(f"SparseInverseConv3d kernel {self.kernel_size} does not match the "
-                                     f"down-sampling's {record.kernel_size}")
+                    raise ValueError(
+                        f"SparseInverseConv3d kernel {self.kernel_size} does not match the "
+                        f"down-sampling's {record.kernel_size}"
+                    )
                 if record.kmap is not None and record.kmap.n_out != x.features.shape[0]:
-                    raise ValueError(f"SparseInverseConv3d: the tensor has {x.features.shape[0]} voxels, not the "
-                                     f"{record.kmap.n_out} that down-sampling produced; undo the later ones first")
+                    raise ValueError(
+                        f"SparseInverseConv3d: the tensor has {x.features.shape[0]} voxels, not the "
+                        f"{record.kmap.n_out} that down-sampling produced; undo the later ones first"
+                    )
                 return i
         wanted = f"with indice_key {self.indice_key!r}" if self.indice_key else "at all"
         raise ValueError(f"SparseInverseConv3d: the tensor was not down-sampled {wanted}")
@@ -141,8 +161,7 @@ class SparseInverseConv3d(_SparseConvolution):
             return spconv_forward(self, x, i)
         record = x.history[i]
         features = sparse_conv(x.features, self.weight, record.kmap.transposed)
-        return self._output(x, features, coords=record.in_coords, spatial_shape=record.in_shape,
-                            history=x.history[:i])
+        return self._output(x, features, coords=record.in_coords, spatial_shape=record.in_shape, history=x.history[:i])
 
 
 class SparseSequential(nn.Sequential):

@@ -36,9 +36,10 @@ def _spconv_weight(layer, module) -> torch.Tensor:
     cin, cout = layer.in_channels, layer.out_channels
     w = layer.weight.view(kz, ky, kx, cin, cout)
     shape = tuple(module.weight.shape)
-    if shape == (cout, kz, ky, kx, cin):                 # KRSC, spconv >= 2.2 default
+    if shape == (cout, kz, ky, kx, cin):  # KRSC, spconv >= 2.2 default
         return w.permute(4, 0, 1, 2, 3).contiguous()
     from spconv.constants import FILTER_HWIO
+
     if shape == (kz, ky, kx, cin, cout) and (FILTER_HWIO or cin != cout):
         return w.contiguous()
     if shape == (kz, ky, kx, cout, cin):
@@ -48,13 +49,20 @@ def _spconv_weight(layer, module) -> torch.Tensor:
 
 def _module(layer, kind: str, indice_key: str):
     import spconv.pytorch as sp
+
     cached = getattr(layer, "_spconv_module", None)
     if cached is None:
         if kind == "subm":
             cached = sp.SubMConv3d(layer.in_channels, layer.out_channels, layer.kernel_size, bias=False)
         elif kind == "strided":
-            cached = sp.SparseConv3d(layer.in_channels, layer.out_channels, layer.kernel_size,
-                                     stride=layer.stride, padding=layer.padding, bias=False)
+            cached = sp.SparseConv3d(
+                layer.in_channels,
+                layer.out_channels,
+                layer.kernel_size,
+                stride=layer.stride,
+                padding=layer.padding,
+                bias=False,
+            )
         else:
             cached = sp.SparseInverseConv3d(layer.in_channels, layer.out_channels, layer.kernel_size, bias=False)
         cached = cached.to(layer.weight.device)
@@ -65,6 +73,7 @@ def _module(layer, kind: str, indice_key: str):
 
 def spconv_forward(layer, x: SparseTensor, record_index: int | None = None) -> SparseTensor:
     import spconv.pytorch as sp
+
     from .layers import SparseConv3d, SubMConv3d
 
     indice_dict = x.cache.setdefault("spconv_indice_dict", {})
@@ -82,8 +91,15 @@ def spconv_forward(layer, x: SparseTensor, record_index: int | None = None) -> S
         return x.replace_feature(features)
     if isinstance(layer, SparseConv3d):
         record = Downsampling(None, x.coords, x.spatial_shape, layer.kernel_size, module.indice_key)
-        return SparseTensor(features, out.indices.int(), tuple(out.spatial_shape), x.batch_size,
-                            history=x.history + (record,), cache=x.cache)
+        return SparseTensor(
+            features,
+            out.indices.int(),
+            tuple(out.spatial_shape),
+            x.batch_size,
+            history=x.history + (record,),
+            cache=x.cache,
+        )
     record = x.history[record_index]
-    return SparseTensor(features, record.in_coords, record.in_shape, x.batch_size,
-                        history=x.history[:record_index], cache=x.cache)
+    return SparseTensor(
+        features, record.in_coords, record.in_shape, x.batch_size, history=x.history[:record_index], cache=x.cache
+    )

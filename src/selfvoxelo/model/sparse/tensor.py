@@ -37,8 +37,16 @@ def triple(value: int | tuple[int, ...] | list[int]) -> Triple:
 
 
 class SparseTensor:
-    def __init__(self, features: torch.Tensor, coords: torch.Tensor, spatial_shape, batch_size: int, *,
-                 history: tuple[Downsampling, ...] = (), cache: dict | None = None):
+    def __init__(
+        self,
+        features: torch.Tensor,
+        coords: torch.Tensor,
+        spatial_shape,
+        batch_size: int,
+        *,
+        history: tuple[Downsampling, ...] = (),
+        cache: dict | None = None,
+    ):
         if coords.dim() != 2 or coords.shape[1] != 4 or coords.dtype != torch.int32:
             raise ValueError(f"coords must be int32 [N, 4] (batch, z, y, x), got {coords.dtype} {tuple(coords.shape)}")
         if features.dim() != 2 or features.shape[0] != coords.shape[0]:
@@ -51,13 +59,16 @@ class SparseTensor:
         self.cache: dict[Any, Any] = {} if cache is None else cache
 
     def __repr__(self) -> str:
-        return (f"SparseTensor({self.features.shape[0]} voxels x {self.features.shape[1]} channels, "
-                f"shape {self.spatial_shape}, batch {self.batch_size}, {len(self.history)} down-samplings)")
+        return (
+            f"SparseTensor({self.features.shape[0]} voxels x {self.features.shape[1]} channels, "
+            f"shape {self.spatial_shape}, batch {self.batch_size}, {len(self.history)} down-samplings)"
+        )
 
-    def replace_feature(self, features: torch.Tensor) -> "SparseTensor":
+    def replace_feature(self, features: torch.Tensor) -> SparseTensor:
         """The same voxels with new features (spconv's name for it)."""
-        return SparseTensor(features, self.coords, self.spatial_shape, self.batch_size,
-                            history=self.history, cache=self.cache)
+        return SparseTensor(
+            features, self.coords, self.spatial_shape, self.batch_size, history=self.history, cache=self.cache
+        )
 
     def _cached(self, key: tuple, build):
         # The entry keeps its coords alive, so id(coords) cannot be reused while the entry exists.
@@ -66,13 +77,17 @@ class SparseTensor:
         return self.cache[key][1]
 
     def submanifold_map(self, kernel_size: Triple) -> KernelMap:
-        return self._cached(("subm", id(self.coords), kernel_size),
-                            lambda: submanifold_map(self.coords, self.spatial_shape, kernel_size))
+        return self._cached(
+            ("subm", id(self.coords), kernel_size),
+            lambda: submanifold_map(self.coords, self.spatial_shape, kernel_size),
+        )
 
     def strided_map(self, kernel_size: Triple, stride: Triple, padding: Triple):
         """(KernelMap, output coords, output shape), shared by every layer with these parameters."""
-        return self._cached(("strided", id(self.coords), kernel_size, stride, padding),
-                            lambda: strided_map(self.coords, self.spatial_shape, kernel_size, stride, padding))
+        return self._cached(
+            ("strided", id(self.coords), kernel_size, stride, padding),
+            lambda: strided_map(self.coords, self.spatial_shape, kernel_size, stride, padding),
+        )
 
     def dense(self) -> torch.Tensor:
         """[B, C, D, H, W] dense grid, zeros at inactive cells."""
