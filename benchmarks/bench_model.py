@@ -24,6 +24,7 @@ from harness import PeakMemory, kitti_sweeps, machine_line, median_ms, parse_arg
 
 from selfvoxelo.config import load_config
 from selfvoxelo.datasets import open_dataset
+from selfvoxelo.inference import MotionPredictor
 from selfvoxelo.losses import SelfSupervisedLoss
 from selfvoxelo.model import build_model
 from selfvoxelo.preprocess import voxelize_sweeps
@@ -60,7 +61,8 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
     config = load_config(name)
     torch.manual_seed(0)
     net = build_model(config, device)
-    reading = config.preprocess.for_inference()  # odometry's voxel cap; training keeps max_voxels
+    predictor = MotionPredictor(net)
+    reading = config.inference_preprocess()  # odometry's voxel cap; training keeps max_voxels
     prev = voxelize_sweeps([prev_raw], reading, device)
     curr = voxelize_sweeps([curr_raw], reading, device)
     train_prev = voxelize_sweeps([prev_raw], config.preprocess, device)
@@ -73,19 +75,13 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
     with torch.no_grad(), PeakMemory(cuda) as inference_memory:
         voxelise = timed(lambda: voxelize_sweeps([curr_raw], reading, device))
         encode = timed(lambda: net.encode(curr))
-        prev_views, curr_views = net.views(prev), net.views(curr)  # with model.mirror_average, 2 each
-        bev_prev, bev_curr = net.encode(prev_views).bev, net.encode(curr_views).bev
-        regress = timed(lambda: net.read_motion(net.regress(bev_prev, bev_curr), curr_views))
-        frame = timed(lambda: net.refined_motion(prev_raw, bev_prev, *net.encode_points(curr_raw), prev=prev_views))
-        pair = timed(lambda: net.predict_motion(prev_raw, curr_raw))
-        low = config.model_copy(update={"model": config.model.model_copy(update={"encoder_dtype": "bfloat16"})})
-        net16 = build_model(low, device).eval()
-        net16.load_state_dict(net.state_dict())
-        encode16 = timed(lambda: net16.encode(curr))
-        frame16 = timed(
-            lambda: net16.refined_motion(prev_raw, bev_prev, *net16.encode_points(curr_raw), prev=prev_views)
-        )
-        del net16
+        encoded_prev, encoded_curr = predictor.encode(prev_raw), predictor.encode(curr_raw)
+        read = timed(lambda: predictor.read_once(encoded_prev, encoded_curr))
+        frame = timed(lambda: predictor.motion(encoded_prev, predictor.encode(curr_raw)))
+        pair = timed(lambda: predictor.predict(prev_raw, curr_raw))
+        low = predictor.with_settings(encoder_dtype="bfloat16")
+        encode16 = timed(lambda: net.encode(curr, torch.bfloat16))
+        frame16 = timed(lambda: low.motion(encoded_prev, low.encode(curr_raw)))
 
     net.train()
 
@@ -101,16 +97,20 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
         train_paper = timed(
             lambda: step(lambda out: paper_loss(objective, train_prev, train_curr, out)), max(3, repeats // 2)
         )
-    peak = lambda m: m.cuda_peak_mb if cuda else m.peak_mb
+
+    def peak(m):
+        return m.cuda_peak_mb if cuda else m.peak_mb
+
     voxels, train_voxels = (
         f"{a.features.shape[0]}+{b.features.shape[0]}" for a, b in ((prev, curr), (train_prev, train_curr))
     )
-    n = config.model.refine_passes
+    settings = config.inference
+    n = settings.refine_passes
     # each pass after the first encodes the moved sweep again; read mirrored, each encoding is of 2
     passes = (
         f"{n} pass{'es' if n > 1 else ''}"
-        + (", mirrored too" if config.model.mirror_average else "")
-        + (", backwards too" if config.model.reverse_average else "")
+        + (", mirrored too" if settings.mirror_average else "")
+        + (", backwards too" if settings.reverse_average else "")
     )
 
     def row(label, ms, paper_key=None, memory="", voxels=voxels):
@@ -119,7 +119,7 @@ def measure(name: str, root: str, threads: int, device: str, repeats: int) -> li
     return [
         row("voxelisation (normals + voxel means)", voxelise, "voxelisation"),
         row("voxel feature extraction (encoder, 1 sweep)", encode, "voxel feature extraction"),
-        row(f"odometry regression ({curr_views.batch_size} view(s))", regress, "odometry regression"),
+        row(f"odometry regression ({encoded_curr.voxels.batch_size} cop(ies) a sweep)", read, "odometry regression"),
         row(f"total per frame (previous BEV cached, {passes})", frame, "total per frame", peak(inference_memory)),
         row("encoder, 1 sweep, bfloat16 levels 1-3", encode16, "voxel feature extraction"),
         row(f"total per frame, encoder bfloat16 ({passes})", frame16, "total per frame"),

@@ -1,9 +1,10 @@
 """The flow-fit readout: the rigid fit recovers known motions, and the network reads its motion
-through it on real KITTI sweeps."""
+through it on sweeps (simulated, and real KITTI where present); a checkpoint's inference settings."""
 
 import numpy as np
 import pytest
 import torch
+from conftest import SAMPLES, sample_for
 
 from selfvoxelo.config import load_config
 from selfvoxelo.geometry import se3_exp
@@ -109,108 +110,73 @@ def test_motion_from_exact_flows_of_two_heads(rng):
     assert dx[0] == pytest.approx(0.1, abs=2e-3) and dx[1] == pytest.approx(0.1, abs=2e-3)
 
 
-@pytest.fixture(scope="module")
-def sweeps():
-    from conftest import shared_path
-
+@pytest.fixture(scope="module", params=SAMPLES)
+def sweeps(request):
     from selfvoxelo.datasets import open_dataset
 
-    seq = open_dataset(shared_path("kitti_sweeps"), "07")
+    seq = open_dataset(sample_for(request), "07")
     return [seq[i] for i in range(2)]
 
 
-def test_network_reads_its_motion_from_the_flows(sweeps, tmp_path):
+def test_network_reads_its_motion_from_the_flows_and_a_checkpoint_under_either_readout(sweeps, tmp_path):
+    """One reading of the 6-DoF flow fit is the rigid fit to the network's flows, not its
+    regression head; the readout is not part of the weights, so a checkpoint reads either way."""
+    from selfvoxelo.inference import MotionPredictor
+
     config = load_config("small")
-    assert config.model.motion_readout == "flow_fit_planar" and config.loss.motion == "flow_fit"
-    config = config.model_copy(
-        update={
-            "model": config.model.model_copy(
-                update={
-                    "motion_readout": "flow_fit",
-                    "refine_passes": 1,
-                    "mirror_average": False,
-                    "reverse_average": False,
-                }
-            )
-        }
-    )  # one reading
+    assert config.inference.motion_readout == "flow_fit_planar" and config.loss.motion == "flow_fit"
+    config = config.with_inference(
+        motion_readout="flow_fit", refine_passes=1, mirror_average=False, reverse_average=False
+    )
     torch.manual_seed(0)
     net = build_model(config).eval()
-    prev = voxelize_sweeps(sweeps[:1], config.preprocess.for_inference())  # as odometry reads them
-    curr = voxelize_sweeps(sweeps[1:], config.preprocess.for_inference())
+    prev, curr = (voxelize_sweeps([s], config.inference_preprocess()) for s in sweeps)  # as odometry reads them
     with torch.no_grad():
         out = net(prev, curr)
-        motion = net.regress(net.encode(prev).bev, net.encode(curr).bev)
-        R_fit, t_fit = motion_from_flows(out.flows, 1, robust_m=config.model.flow_fit_robust_m)
-        R, t = net.predict_motion(sweeps[0], sweeps[1])
+        R_fit, t_fit = motion_from_flows(out.flows, 1, robust_m=config.inference.flow_fit_robust_m)
+    R, t = MotionPredictor(net).predict(sweeps[0], sweeps[1])
     assert np.allclose(R, R_fit[0].numpy(), atol=1e-5) and np.allclose(t, t_fit[0].numpy(), atol=1e-5)
     assert np.allclose(R @ R.T, np.eye(3), atol=1e-5) and np.linalg.det(R) == pytest.approx(1.0, abs=1e-5)
     assert not np.allclose(t, out.translation[0].numpy(), atol=1e-3)  # not the regression head's
-    with pytest.raises(ValueError, match="current sweep"):
-        net.read_motion(motion, None)
-    # the readout is not part of the weights: a checkpoint loads under either readout
     path = tmp_path / "net.pt"
     save_checkpoint(path, net)
-    regression = config.model_copy(
-        update={
-            "model": config.model.model_copy(
-                update={
-                    "motion_readout": "regression",
-                    "refine_passes": 1,
-                    "mirror_average": False,
-                    "reverse_average": False,
-                }
-            )
-        }
-    )
-    other = load_model(path, config=regression).eval()
-    with torch.no_grad():
-        R2, t2 = other.predict_motion(sweeps[0], sweeps[1])
-    assert np.allclose(R2, out.rotation[0].numpy(), atol=1e-5) and np.allclose(
-        t2, out.translation[0].numpy(), atol=1e-5
-    )
+    regression = config.model_copy(update={"loss": config.loss.model_copy(update={"motion": "regression"})})
+    other = load_model(path, config=regression.with_inference(motion_readout="regression")).eval()
+    R2, t2 = MotionPredictor(other).predict(sweeps[0], sweeps[1])
+    assert np.allclose(R2, out.rotation[0].numpy(), atol=1e-5)
+    assert np.allclose(t2, out.translation[0].numpy(), atol=1e-5)
 
 
-def test_set_inference_changes_the_stored_config_and_keeps_the_weights(tmp_path):
+def test_set_inference_changes_the_stored_settings_and_keeps_the_weights(tmp_path):
+    from selfvoxelo.errors import ConfigError
     from selfvoxelo.model.checkpoint import load_checkpoint, set_inference
 
     config = load_config("paper")
-    assert config.model.motion_readout == "regression"
+    assert config.inference.motion_readout == "regression"
     path = tmp_path / "net.pt"
     save_checkpoint(path, build_model(config), step=3)
     before = load_checkpoint(path)
-    set_inference(path, motion_readout="flow_fit")
-    after = load_checkpoint(path)
-    assert after["config"]["model"]["motion_readout"] == "flow_fit" and after["step"] == 3
-    assert all(torch.equal(before["model"][k], after["model"][k]) for k in before["model"])
-    assert load_model(path).config.model.motion_readout == "flow_fit"
-    from selfvoxelo.errors import ConfigError
 
-    with pytest.raises(ConfigError):
-        set_inference(path, motion_readout="mean")
-    set_inference(path, refine_passes=3)
-    assert load_model(path).config.model.refine_passes == 3
-    assert all(torch.equal(before["model"][k], load_checkpoint(path)["model"][k]) for k in before["model"])
-    with pytest.raises(ConfigError, match="not read at inference only"):
-        set_inference(path, encoder_channels=[4, 8, 16, 16])
-    with pytest.raises(ConfigError):
-        set_inference(path, refine_passes=0)
-    # an own yaw is measured with a number of passes: changing them alone would keep a stale one
-    set_inference(path, own_yaw_bias_deg=-0.08)
-    with pytest.raises(ConfigError, match="measured with 3 pass"):
-        set_inference(path, refine_passes=1)
-    with pytest.raises(ConfigError, match="changing flow_fit_robust_m, name own_yaw_bias_deg too"):
-        set_inference(path, flow_fit_robust_m=0.4)
-    set_inference(path, refine_passes=3)  # the same passes: nothing goes stale
-    set_inference(path, refine_passes=1, own_yaw_bias_deg=0.0)
-    assert load_model(path).config.model.refine_passes == 1
-    # the voxel cap odometry reads with is a preprocess key, and the weights serve any value of it
-    set_inference(path, inference_max_voxels=60000)
-    assert load_model(path).config.preprocess.inference_max_voxels == 60000
+    def weights_kept():
+        return all(torch.equal(before["model"][k], load_checkpoint(path)["model"][k]) for k in before["model"])
+
+    set_inference(path, motion_readout="flow_fit", refine_passes=3, max_voxels=60000)
+    after = load_checkpoint(path)
+    assert after["config"]["inference"]["motion_readout"] == "flow_fit" and after["step"] == 3 and weights_kept()
+    loaded = load_model(path).config
+    assert loaded.inference.refine_passes == 3 and loaded.inference.max_voxels == 60000
+    assert loaded.inference_preprocess().max_voxels == 60000 and loaded.preprocess.max_voxels == 40000
     assert load_model(path, config=config).config == config  # still weights of the paper config
-    assert all(torch.equal(before["model"][k], load_checkpoint(path)["model"][k]) for k in before["model"])
-    with pytest.raises(ConfigError, match="not read at inference only"):
-        set_inference(path, max_voxels=60000)
+    for bad, message in (
+        ({"motion_readout": "mean"}, "inference settings"),
+        ({"refine_passes": 0}, "inference.refine_passes"),
+        ({"encoder_channels": [4, 8, 16, 16]}, "encoder_channels is not an inference setting"),
+        ({"model.max_voxels": 9}, "model.max_voxels is not an inference setting"),
+    ):
+        with pytest.raises(ConfigError, match=message) as error:
+            set_inference(path, **bad)
+        assert "\n" not in str(error.value)
+    assert weights_kept() and load_model(path).config.inference.refine_passes == 3
 
 
 @pytest.mark.parametrize("scored", ["regression", "flow_fit"])
@@ -245,7 +211,7 @@ def test_set_inference_refuses_the_regression_head_of_a_net_trained_through_the_
     save_checkpoint(path, build_model(config))
     with pytest.raises(ConfigError, match="motion_readout must be flow_fit"):
         set_inference(path, motion_readout="regression")  # its regression head never learnt anything
-    assert load_checkpoint(path)["config"]["model"]["motion_readout"] == "flow_fit_planar"
+    assert load_checkpoint(path)["config"]["inference"]["motion_readout"] == "flow_fit_planar"
 
 
 def test_cell_weights_weigh_a_heads_cells_against_one_another(rng):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import small_gicp
 import torch
+from conftest import SAMPLES, sample_for, shared_path
 
 from selfvoxelo import geometry as g
 from selfvoxelo.datasets import open_dataset
@@ -51,10 +52,15 @@ def pair_of(seq, prev: int, curr: int):
 
 
 @pytest.fixture(scope="module")
-def kitti_pair():
-    from conftest import shared_path
-
+def real_pair():
+    """Frames 0-1 of the real KITTI sample's 07."""
     return pair_of(open_dataset(shared_path("kitti_sweeps"), "07"), 0, 1)
+
+
+@pytest.fixture(scope="module", params=SAMPLES)
+def kitti_pair(request):
+    """Frames 0-1 of the sample's 07: simulated, and real where present."""
+    return pair_of(open_dataset(sample_for(request), "07"), 0, 1)
 
 
 @pytest.fixture(scope="module")
@@ -111,7 +117,7 @@ def loss_values(p0, p1, n1, R, t):
     return out
 
 
-@pytest.mark.parametrize("pair", ["kitti_pair", "sim_pair_above_ground"])
+@pytest.mark.parametrize("pair", [pytest.param("real_pair", marks=pytest.mark.real_kitti), "sim_pair_above_ground"])
 def test_every_loss_is_lowest_at_the_true_motion(pair, request):
     values = loss_values(*request.getfixturevalue(pair))
     truth = values.pop("truth")
@@ -122,7 +128,7 @@ def test_every_loss_is_lowest_at_the_true_motion(pair, request):
             )
 
 
-@pytest.mark.parametrize("pair", ["kitti_pair", "sim_pair"])
+@pytest.mark.parametrize("pair", [pytest.param("real_pair", marks=pytest.mark.real_kitti), "sim_pair"])
 def test_icp_residual_recovers_a_large_perturbation(pair, request):
     p0, p1, n1, R, t = request.getfixturevalue(pair)
     Rc = torch.tensor(g.so3_exp(np.array([0, 0, np.radians(2.0)])), dtype=torch.float32) @ R
@@ -282,18 +288,17 @@ def test_the_cpu_tree_finds_what_scipy_finds_and_nothing_in_an_empty_cloud(kitti
         assert index.shape == found.shape == (len(query_points),) and not found.any()
 
 
-def test_the_rotation_lever_weighs_a_yaw_error_by_the_displacement_it_makes():
-    """With lever L, a yaw error theta costs what it moves two orthogonal points at L metres in the
-    horizontal plane: each by the chord 2 L sin(theta / 2)."""
-    theta, lever = math.radians(0.06), 20.0
+def test_the_rotation_residual_of_a_yaw_error_is_its_chord_squared():
+    """|R* - R|_F^2 for a yaw error theta (the paper's L_tr at s = 0) is 8 sin^2(theta / 2): twice
+    the squared chord 2 sin(theta / 2) that it moves the unit points along x and y, so a 0.06 deg
+    heading error costs about 2e-6, against 1e-2 for a 10 cm translation error."""
+    theta = math.radians(0.06)
     R_pred = torch.tensor(
         [[math.cos(theta), -math.sin(theta), 0.0], [math.sin(theta), math.cos(theta), 0.0], [0.0, 0.0, 1.0]],
         dtype=torch.float64,
     )
     eye, t = torch.eye(3, dtype=torch.float64), torch.zeros(3, dtype=torch.float64)
-    paper = transformation_residual_loss(R_pred, t, eye, t, UncertaintyWeight(), UncertaintyWeight())
-    levered = transformation_residual_loss(R_pred, t, eye, t, UncertaintyWeight(), UncertaintyWeight(), lever)
-    paper, levered = paper.detach(), levered.detach()  # the weights' parameters need no gradient here
-    chord = 2 * lever * math.sin(theta / 2)
-    assert float(levered) == pytest.approx(2 * chord**2, rel=1e-9)
-    assert float(levered) == pytest.approx(lever**2 * float(paper), rel=1e-9)
+    rotation = transformation_residual_loss(R_pred, t, eye, t, UncertaintyWeight(), UncertaintyWeight()).detach()
+    assert float(rotation) == pytest.approx(8 * math.sin(theta / 2) ** 2, rel=1e-9)
+    shifted = transformation_residual_loss(eye, t + 0.1, eye, t, UncertaintyWeight(), UncertaintyWeight()).detach()
+    assert float(shifted) == pytest.approx(0.03, rel=1e-9) and float(rotation) < 1e-3 * float(shifted)

@@ -1,8 +1,10 @@
 """Typed configuration: pydantic models with unknown keys refused, loaded from built-in names or YAML.
 
-`Config` has one section per part of the system (`preprocess`, `model`, `loss`, `train`)
-and a `name`. The code's defaults are the paper's sizes; `configs/paper.yaml` spells them out and
-`configs/small.yaml` is the light model for 2-core CPU training.
+`Config` has one section per part of the system: `preprocess`, `model` (the architecture),
+`loss`, `train`, and `inference` (how odometry reads a trained network; its weights serve any
+inference values). The code's defaults are the paper's sizes; `configs/paper.yaml` spells them out,
+`configs/small.yaml` is the light model for 2-core CPU training, and `configs/small_sim_highways.yaml`
+is the recipe of the shipped model. docs/configuration.md lists every key (`selfvoxelo.config_docs`).
 """
 
 from __future__ import annotations
@@ -16,9 +18,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from .errors import ConfigError
 
-BUILTIN_CONFIGS = ("paper", "small")
+BUILTIN_CONFIGS = ("paper", "small", "small_sim_highways")
 
 Vec3 = tuple[float, float, float]
+Metres = Annotated[float, Field(ge=0.0)]
 
 
 class Section(BaseModel):
@@ -26,23 +29,24 @@ class Section(BaseModel):
 
 
 class PreprocessConfig(Section):
-    """Range image, normals and voxel grid (Sec. 3.1)."""
+    """Range image, normals and voxel grid (paper Sec. 3.1)."""
 
-    range_rows: int = 64
-    range_cols: int = 1024
-    fov_up_deg: float = 3.0
-    fov_down_deg: float = -25.0
-    normal_reach: int = 2  # pixels looked past an empty neighbour pixel
-    normal_max_gap_m: float = 1.0  # a neighbour farther than max(gap_m, gap_rel * range) is across an edge
-    normal_max_gap_rel: float = 0.1
-    voxel_size: Vec3 = (0.1, 0.1, 0.2)
-    extent_min: Vec3 = (-70.4, -38.4, -3.0)
-    extent_max: Vec3 = (70.4, 38.4, 5.0)
-    max_voxels: int = 40000
-    # Read at inference only: a sweep's voxel means are the same whatever the cap, which decides how
-    # many of them (the nearest) a sweep keeps, so weights trained at one cap read sweeps at another.
-    inference_max_voxels: int | None = Field(
-        None, ge=1, description="the voxel cap odometry reads sweeps with (None: max_voxels, as training)"
+    range_rows: int = Field(64, ge=1, description="rows of the range image the normals are computed on")
+    range_cols: int = Field(1024, ge=1, description="columns of the range image")
+    fov_up_deg: float = Field(3.0, description="upper edge of the range image's vertical field of view")
+    fov_down_deg: float = Field(-25.0, description="lower edge of the range image's vertical field of view")
+    normal_reach: int = Field(2, ge=1, description="pixels looked past an empty neighbour pixel for a normal")
+    normal_max_gap_m: float = Field(
+        1.0, gt=0.0, description="a neighbour farther than max(gap_m, gap_rel * range) is across an edge"
+    )
+    normal_max_gap_rel: float = Field(0.1, gt=0.0, description="relative part of that edge test")
+    voxel_size: Vec3 = Field((0.1, 0.1, 0.2), description="voxel edge lengths (m) along x, y, z")
+    extent_min: Vec3 = Field((-70.4, -38.4, -3.0), description="grid's lower corner (m), LiDAR frame")
+    extent_max: Vec3 = Field((70.4, 38.4, 5.0), description="grid's upper corner (m), LiDAR frame")
+    max_voxels: int = Field(
+        40000,
+        ge=1,
+        description="voxels a sweep keeps in training (the nearest to the sensor); see inference.max_voxels",
     )
 
     @model_validator(mode="after")
@@ -57,12 +61,6 @@ class PreprocessConfig(Section):
             raise ValueError("fov_up_deg must be above fov_down_deg")
         return self
 
-    def for_inference(self) -> PreprocessConfig:
-        """This config as odometry reads sweeps: capped at `inference_max_voxels` where it is set."""
-        if self.inference_max_voxels is None:
-            return self
-        return self.model_copy(update={"max_voxels": self.inference_max_voxels})
-
     @property
     def grid_shape(self) -> tuple[int, int, int]:
         """Cells along (z, y, x)."""
@@ -71,207 +69,92 @@ class PreprocessConfig(Section):
 
 
 class ModelConfig(Section):
-    """Network sizes (Sec. 3.1-3.3)."""
+    """The network's architecture (paper Sec. 3.1-3.3): what the weights are."""
 
-    sparse_backend: Literal["torch", "spconv"] = "torch"
-    input_scale_m: float = 10.0  # voxel coordinates enter the net divided by this
-    voxel_offsets: bool = False  # also feed each mean point's offset from its cell centre
-    encoder_channels: tuple[int, int, int, int] = (16, 32, 64, 64)
-    encoder_blocks: int = 2  # SubM convs per level after its (strided) entry conv
-    bev_channels: int = 64  # 1x1 conv after folding z into channels, per sweep
-    bev_coordinates: bool = False  # add each BEV cell's x, y as two channels before the trunk
-    bev_correlation: int = 0  # radius r: (2r+1)^2 channels of BEV(t-1) . shifted BEV(t)
-    trunk_channels: tuple[int, ...] = (64, 128, 256)  # one stride-2 ResNet stage each
-    trunk_blocks: int = 1  # residual blocks per stage
-    flow_stages: tuple[int, ...] = (0, 1)  # trunk stages with a scene-flow head
-    flow_head_channels: int = 32
-    fc_channels: int = 256
-    pool_cells: tuple[int, int] = (1, 1)  # trunk output average-pooled to rows x cols, then flattened
-    head_negative_slope: float = 0.0  # of the fully connected hidden layer's leaky ReLU (0: ReLU)
-    motion_readout: Literal["regression", "flow_fit", "flow_fit_planar"] = Field(
-        "regression",
-        description="the motion used for odometry: the regression head's (the paper's), or a rigid "
-        "fit to the flow heads' flows (model/flow_fit.py), 6-DoF or planar (a yaw and a translation, pitch and "
-        "roll held at zero); training is the same either way",
+    sparse_backend: Literal["torch", "spconv"] = Field(
+        "torch", description="sparse convolution: the pure-PyTorch one, or spconv (CUDA only)"
     )
-    flow_fit_robust_m: float = Field(
-        0.0,
-        ge=0.0,
-        description="at inference, refit the flow-fit readout three "
-        "times with each cell weighted by a Cauchy loss of this scale (m) on its "
-        "residual (model/flow_fit.py; not in the paper); 0: plain least squares, as "
-        "training fits",
+    input_scale_m: float = Field(10.0, gt=0.0, description="voxel coordinates enter the net divided by this")
+    voxel_offsets: bool = Field(
+        False, description="also feed each mean point's offset from its cell centre (not in the paper)"
     )
-    mirror_average: bool = Field(
-        False,
-        description="at inference, read each pair also mirrored (each sweep's voxels "
-        "y -> -y, encoded in the same batch; the grid must be symmetric about y = 0) and "
-        "average the two motions, the mirrored one mirrored back, at every pass (not in the "
-        "paper): whatever the net reads that does not turn with the scene cancels, so "
-        "own_yaw_bias_deg is not taken off, and the readings' noise partly does; about 1.7 "
-        "times the encoder's time",
+    encoder_channels: tuple[int, int, int, int] = Field(
+        (16, 32, 64, 64), description="channels of the encoder's four levels (the last three stride 2)"
     )
-    reverse_average: bool = Field(
-        False,
-        description="at inference, read each pair also backwards (the current "
-        "sweep first) and average the inverse of that motion in, at every pass (not in "
-        "the paper; training reverses half its pairs, so the net knows such pairs): the "
-        "encodings are the same, so it costs one more regression and flow fit a pass",
+    encoder_blocks: int = Field(2, ge=1, description="submanifold convs per level after its entry conv")
+    bev_channels: int = Field(64, ge=1, description="channels of a sweep's bird's-eye-view map")
+    bev_coordinates: bool = Field(
+        False, description="add each BEV cell's x, y as two channels before the trunk (not in the paper)"
     )
-    refine_passes: int = Field(
-        1,
-        ge=1,
-        le=10,
-        description="passes of the network over each pair at inference "
-        "(not in the paper): each pass after the first moves the previous sweep by the motion "
-        "found so far and adds what the network finds left. A net that sees 0.8 of a yaw "
-        "then finds 0.8 of the rest, but passes also multiply an offset left in (measured "
-        "so: better on 6 of 9 town-and-net pairs, worse on 3; with own_yaw_bias_deg measured "
-        "through the passes, better on every pair scored, README); each pass costs one more "
-        "encoding of a sweep. `small` makes 2, the paper's config 1",
-    )
-
-    encoder_dtype: Literal["float32", "bfloat16"] = Field(
-        "float32",
-        description="the encoder's levels 1-3 at inference (eval mode): bfloat16 runs their matmuls "
-        "~10x faster on CPUs with AMX and on recent GPUs, features rounded to 8 mantissa bits with float32 sums "
-        "(level 0, which reads the points' coordinates, and everything after the encoder stay float32; training "
-        "is float32 either way)",
-    )
-    inference_weights: Literal["average", "last"] = Field(
-        "average",
-        description="the weights odometry reads from a checkpoint: the moving average that training "
-        "keeps when train.ema_decay is set ('average'; the last step's weights where a checkpoint has none), or "
-        "the last step's",
-    )
-    own_yaw_bias_deg: float = Field(
-        0.0,
-        description="a yaw (deg, x_t = R x_{t-1} + t) the network reads whatever "
-        "the scene, subtracted from its motion at inference, after the refine_passes "
-        "it was measured with (not in the paper). Training measures it at its end by "
-        "mirror symmetry on the training pairs (train.own_bias_pairs; "
-        "training/own_bias.py), without ground truth",
-    )
+    trunk_channels: tuple[int, ...] = Field((64, 128, 256), description="one stride-2 ResNet stage each")
+    trunk_blocks: int = Field(1, ge=1, description="residual blocks per trunk stage")
+    flow_stages: tuple[int, ...] = Field((0, 1), description="trunk stages with a scene-flow head")
+    flow_head_channels: int = Field(32, ge=1, description="hidden channels of a flow head")
+    fc_channels: int = Field(256, ge=1, description="hidden units of the regression head")
 
     @model_validator(mode="after")
     def _flow_stages_exist(self):
         if len(self.flow_stages) < 1 or any(not 0 <= s < len(self.trunk_channels) for s in self.flow_stages):
             raise ValueError(f"flow_stages {self.flow_stages} must name stages 0..{len(self.trunk_channels) - 1}")
-        if self.bev_correlation < 0:
-            raise ValueError(f"bev_correlation {self.bev_correlation} must be a radius in cells, 0 for none")
-        if min(self.pool_cells) < 1:
-            raise ValueError(f"pool_cells {self.pool_cells} must be at least one row and one column")
         return self
 
 
 class LossConfig(Section):
-    """The self-supervised objective (Sec. 3.2-3.3, Eq. 2-10) and the ablation switches of Table 3."""
+    """The self-supervised objective (paper Sec. 3.2-3.3, Eq. 2-10) and the ablation switches of Table 3."""
 
     motion: Literal["regression", "flow_fit"] = Field(
         "regression",
-        description="the motion the losses score: the regression head's (the paper's), or the rigid "
-        "fit to the flow heads, which trains the flows through the fit (the regression head then learns nothing)",
+        description="the motion the losses score: the regression head's (the paper's), or the rigid fit to "
+        "the flow heads, which trains the flows through the fit",
     )
     spherical: bool = Field(True, description="L_sr on (off: no reprojection term)")
-    euclidean: bool = Field(False, description="use L_eu instead of L_sr (ablation)")
-    range_alignment: bool = True
-    range_alignment_moves_motion: bool = Field(
-        False,
-        description="let L_ra's gradient reach the motion too; off, it "
-        "trains the confidences only (its use in the paper), since range "
-        "residuals of nearest neighbours pull the motion towards zero",
-    )
-    transformation_residual: bool = True
-    flow_supervision: bool = True
+    euclidean: bool = Field(False, description="L_eu instead of L_sr (ablation)")
+    range_alignment: bool = Field(True, description="L_ra on; it trains the confidences only, as in the paper")
+    transformation_residual: bool = Field(True, description="L_tr on")
+    flow_supervision: bool = Field(True, description="L_fs on")
     confidence: bool = Field(True, description="weight matches by predicted confidences (off: all 1)")
-    w_sr: float = 1.0
-    w_ra: float = 1.0
-    w_tr: float = 1.0
+    w_sr: float = Field(1.0, ge=0.0, description="weight of L_sr (or L_eu)")
+    w_ra: float = Field(1.0, ge=0.0, description="weight of L_ra")
+    w_tr: float = Field(1.0, ge=0.0, description="weight of L_tr")
     w_fs: float = Field(
-        0.1,
-        description="L_fs shares u_alpha with L_tr's translation; at 1 the young flow heads' "
-        "large errors would set alpha and mute the translation residual",
+        0.1, ge=0.0, description="weight of L_fs; it shares u_alpha with L_tr, so 1 would let young flows mute L_tr"
     )
-    gamma: float = Field(0.05, description="weight of -log M in L_ra")
-    epsilon: float = Field(0.1, description="added to normalised ICP weights (paper Eq. 8)")
-    rotation_lever_m: float = Field(
-        0.0,
-        ge=0.0,
-        description="L_tr's rotation residual as the displacement it makes "
-        "at this many metres, L^2 |R* - R|_F^2 (not in the paper; 0: the paper's "
-        "|R* - R|_F^2, in which a 0.06 deg yaw error is 2e-6 against 1e-2 for a 10 cm "
-        "translation error, so a heading bias that ICP sees hardly pulls)",
-    )
-    icp_iterations: int = Field(6, description="Gauss-Newton steps of the ICP residual ('a few')")
-    icp_max_distance: float = Field(
-        1.5,
-        description="metres; farther ICP matches are left out (a young network "
-        "is off by about a metre on skip-one pairs)",
-    )
-    flow_head_weights: tuple[float, ...] = (1.0, 0.5)
-
-
-Metres = Annotated[float, Field(ge=0.0)]
+    gamma: float = Field(0.05, ge=0.0, description="weight of -log M in L_ra")
+    epsilon: float = Field(0.1, ge=0.0, description="added to normalised ICP weights (paper Eq. 8)")
+    icp_iterations: int = Field(6, ge=1, description="Gauss-Newton steps of L_tr's ICP ('a few')")
+    icp_max_distance: float = Field(1.5, gt=0.0, description="metres; farther ICP matches are left out")
+    flow_head_weights: tuple[float, ...] = Field((1.0, 0.5), description="L_fs weight of each flow head")
 
 
 class TrainConfig(Section):
-    """The training loop (AdamW with a one-cycle schedule)."""
+    """The training loop (AdamW with a one-cycle schedule) and its augmentations."""
 
-    seed: int = 0
+    seed: int = Field(0, description="seed of the weights, the pair order and the augmentations")
     batch_size: int = Field(2, ge=1, description="pairs per optimiser step (per rank)")
     max_steps: int = Field(
         3000, ge=1, description="length of the one-cycle schedule; with --minutes, the most steps the budget may plan"
     )
-    lr: float = 1e-3
+    lr: float = Field(1e-3, gt=0.0, description="peak learning rate of the network")
     uncertainty_lr: float = Field(
-        1e-3,
-        gt=0.0,
-        description="learning rate of the uncertainty weights s "
-        "(u(l) = exp(-s) l + s), without weight decay. Measured: at 0.05 the rotation "
-        "term's weight exp(-s) passed 4000 within 500 steps, before the net could "
-        "predict rotation, and the trunk collapsed to a constant output",
+        1e-3, gt=0.0, description="learning rate of the uncertainty weights s; much faster can collapse the net"
     )
-    weight_decay: float = 1e-4
-    pct_start: float = 0.1
-    grad_clip: float = 10.0
+    weight_decay: float = Field(1e-4, ge=0.0, description="AdamW weight decay of the network")
+    pct_start: float = Field(0.1, gt=0.0, lt=1.0, description="share of the schedule spent warming up")
+    grad_clip: float = Field(10.0, gt=0.0, description="gradient norm clip")
     gaps: tuple[int, ...] = Field((1, 2), description="pairs (t - gap, t): consecutive and skip-one")
-    max_yaw_deg: float = Field(5.0, description="random rotation of both sweeps of a pair about z")
-    relative_yaw_deg: float = Field(
-        0.0,
-        ge=0.0,
-        description="random extra yaw of the current sweep alone, "
-        "uniform in +-this many degrees (not in the paper): widens the pairs' yaw "
-        "beyond a mostly straight drive's",
-    )
+    max_yaw_deg: float = Field(5.0, ge=0.0, description="random rotation of both sweeps of a pair about z")
     relative_shift_m: tuple[Metres, Metres] = Field(
         (0.0, 0.0),
-        description="random shift of the current sweep "
-        "alone, uniform in +-these many metres in x and in y (not in "
-        "the paper): sideways motion, which a car never makes, so that "
-        "the flow heads learn to see it",
+        description="random shift of the current sweep alone, +- these metres in x and y (not in the paper): "
+        "sideways motion, which a car never makes",
     )
-    mirror_pairs: float = Field(
-        0.0,
-        ge=0.0,
-        le=1.0,
-        description="share of pairs mirrored (y -> -y, both sweeps; not "
-        "in the paper): a town driven on the right then turns both ways alike",
-    )
+    mirror_pairs: float = Field(0.0, ge=0.0, le=1.0, description="share of pairs mirrored y -> -y (not in the paper)")
     point_dropout: float = Field(0.1, ge=0.0, lt=1.0, description="share of points dropped per sweep")
     reverse_pairs: float = Field(
-        0.5,
-        ge=0.0,
-        le=1.0,
-        description="share of pairs fed as (t, t - gap): without "
-        "them every pair moves forwards and a net can learn the usual speed of a street",
+        0.5, ge=0.0, le=1.0, description="share of pairs fed as (t, t - gap), so a net cannot learn a street's speed"
     )
     ema_decay: float = Field(
-        0.0,
-        ge=0.0,
-        lt=1.0,
-        description="decay of a moving average of the weights kept "
-        "beside them (not in the paper; 0: none). Checkpoints store it, odometry and "
-        "validation read it (model.inference_weights)",
+        0.0, ge=0.0, lt=1.0, description="decay of a moving average of the weights kept in checkpoints (0: none)"
     )
     workers: int = Field(1, ge=0, description="DataLoader workers doing the CPU preprocessing")
     checkpoint_every: int = Field(100, ge=1, description="steps between last.pt writes")
@@ -279,54 +162,70 @@ class TrainConfig(Section):
     validation_frames: int = Field(300, ge=2, description="frames of the held-out sequence scored")
     validation_score: Literal["auto", "t_rel", "icp_drift", "loss"] = Field(
         "auto",
-        description="how validation ranks checkpoints (lower is better): t_rel, the KITTI metric "
-        "against the held-out sequence's poses; icp_drift, the drift over a 450 m segment that the mean "
-        "of point-to-plane ICP's corrections of the net's motions would make (no ground truth read); "
-        "loss, the self-supervised loss at fixed weights (no ground truth read); auto: t_rel where the "
-        "sequence has poses, else icp_drift",
+        description="how validation ranks checkpoints: t_rel (needs poses), icp_drift or loss (no ground "
+        "truth read); auto: t_rel where the sequence has poses, else icp_drift",
     )
-    validation_pairs: int = Field(
-        48, ge=1, description="pairs scored by icp_drift and loss, evenly spaced over validation_frames"
+    validation_pairs: int = Field(48, ge=1, description="pairs scored by icp_drift and loss")
+
+
+class InferenceConfig(Section):
+    """How odometry reads a trained network. Not part of the architecture: a checkpoint's weights
+    serve any of these values, so `selfvoxelo checkpoint set` may change them."""
+
+    motion_readout: Literal["regression", "flow_fit", "flow_fit_planar"] = Field(
+        "regression",
+        description="the motion read: the regression head's (the paper's), or a rigid fit to the flow heads, "
+        "6-DoF or planar (a yaw and a translation)",
     )
-    own_bias_pairs: int = Field(
-        120,
-        ge=0,
-        description="consecutive training pairs, evenly spaced, read as they "
-        "are and mirrored at the end of training to measure the net's own yaw "
-        "(model.own_yaw_bias_deg, written into last.pt and best.pt); 0: not measured",
+    flow_fit_robust_m: float = Field(
+        0.0, ge=0.0, description="refit the flow fit with a Cauchy loss of this scale (m) per cell; 0: least squares"
+    )
+    refine_passes: int = Field(
+        1, ge=1, le=10, description="passes over each pair; each later pass reads what the motion so far left"
+    )
+    mirror_average: bool = Field(
+        False, description="also read each pair mirrored (y -> -y) and average: what does not mirror cancels"
+    )
+    reverse_average: bool = Field(
+        False, description="also read each pair backwards and average the inverse in: a bias of the net cancels"
+    )
+    max_voxels: int | None = Field(
+        None, ge=1, description="voxels a sweep keeps at inference (the nearest); None: preprocess.max_voxels"
+    )
+    encoder_dtype: Literal["float32", "bfloat16"] = Field(
+        "float32", description="dtype of the encoder's levels 1-3; bfloat16 is fast on CPUs with AMX and on GPUs"
+    )
+    weights: Literal["average", "last"] = Field(
+        "average", description="a checkpoint's moving average of the weights where it has one, or its last weights"
     )
 
 
 class Config(Section):
-    name: str = "custom"
+    name: str = Field("custom", description="the config's name, stored in checkpoints")
     preprocess: PreprocessConfig = PreprocessConfig()
     model: ModelConfig = ModelConfig()
     loss: LossConfig = LossConfig()
     train: TrainConfig = TrainConfig()
+    inference: InferenceConfig = InferenceConfig()
 
     @model_validator(mode="after")
-    def _readout_was_trained(self):
-        if self.loss.motion == "flow_fit" and self.model.motion_readout == "regression":
+    def _sections_agree(self):
+        loss = self.loss
+        if loss.motion == "flow_fit" and self.inference.motion_readout == "regression":
             raise ValueError(
                 "loss.motion flow_fit trains the flow heads, not the regression head: "
-                "model.motion_readout must be flow_fit (or flow_fit_planar) too"
+                "inference.motion_readout must be flow_fit (or flow_fit_planar) too"
             )
-        loss = self.loss
-        if not (
-            loss.spherical
-            or loss.euclidean
-            or loss.range_alignment
-            or loss.transformation_residual
-            or loss.flow_supervision
-        ):
+        terms = (loss.spherical, loss.euclidean, loss.range_alignment, loss.transformation_residual)
+        if not (any(terms) or loss.flow_supervision):
             raise ValueError(
                 "every loss term is off (loss.spherical, euclidean, range_alignment, "
                 "transformation_residual, flow_supervision): nothing would train"
             )
         y_low, y_high = self.preprocess.extent_min[1], self.preprocess.extent_max[1]
-        if self.model.mirror_average and abs(y_low + y_high) > 1e-9:
+        if self.inference.mirror_average and abs(y_low + y_high) > 1e-9:
             raise ValueError(
-                f"model.mirror_average mirrors the voxels about y = 0, but the grid's y extent "
+                f"inference.mirror_average mirrors the voxels about y = 0, but the grid's y extent "
                 f"({y_low:g}..{y_high:g} m) is not symmetric about it"
             )
         if loss.flow_supervision and len(loss.flow_head_weights) < len(self.model.flow_stages):
@@ -336,6 +235,17 @@ class Config(Section):
             )
         return self
 
+    def inference_preprocess(self) -> PreprocessConfig:
+        """The preprocessing odometry reads sweeps with: the training grid, capped at inference.max_voxels."""
+        if self.inference.max_voxels is None:
+            return self.preprocess
+        return self.preprocess.model_copy(update={"max_voxels": self.inference.max_voxels})
+
+    def with_inference(self, **changes) -> Config:
+        """This config with some inference keys changed (validated)."""
+        inference = InferenceConfig.model_validate({**self.inference.model_dump(), **changes})
+        return Config.model_validate({**self.model_dump(), "inference": inference.model_dump()})
+
     def to_dict(self) -> dict:
         return self.model_dump(mode="json")
 
@@ -343,12 +253,66 @@ class Config(Section):
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
 
+# Keys that moved to the inference section, as (old section, old key) -> new key.
+MOVED_TO_INFERENCE = {
+    ("model", "motion_readout"): "motion_readout",
+    ("model", "flow_fit_robust_m"): "flow_fit_robust_m",
+    ("model", "refine_passes"): "refine_passes",
+    ("model", "mirror_average"): "mirror_average",
+    ("model", "reverse_average"): "reverse_average",
+    ("model", "encoder_dtype"): "encoder_dtype",
+    ("model", "inference_weights"): "weights",
+    ("preprocess", "inference_max_voxels"): "max_voxels",
+}
+# Removed keys and the value at which each changed nothing: an older checkpoint that holds that
+# value loads as before (docs/configuration.md, "Removed keys").
+REMOVED = {
+    ("model", "bev_correlation"): 0,
+    ("model", "pool_cells"): [1, 1],
+    ("model", "head_negative_slope"): 0.0,
+    ("model", "own_yaw_bias_deg"): 0.0,
+    ("loss", "rotation_lever_m"): 0.0,
+    ("loss", "range_alignment_moves_motion"): False,
+    ("train", "relative_yaw_deg"): 0.0,
+    ("train", "own_bias_pairs"): None,  # any value: it only measured, at the end of training
+}
+
+
+def migrate(data: dict, source: str) -> dict:
+    """A config dict written by an older selfvoxelo (a checkpoint's stored config) in today's layout:
+    moved keys go to their new section; a removed key is dropped where it held the value at which
+    it changed nothing, and is a one-line ConfigError otherwise."""
+    data = {key: dict(value) if isinstance(value, dict) else value for key, value in data.items()}
+    inference = dict(data.get("inference", {}))
+    for (section, key), new in MOVED_TO_INFERENCE.items():
+        if key in data.get(section, {}):
+            inference.setdefault(new, data[section].pop(key))
+    for (section, key), neutral in REMOVED.items():
+        if key not in data.get(section, {}):
+            continue
+        value = data[section].pop(key)
+        cancelled = key == "own_yaw_bias_deg" and (inference.get("mirror_average") or inference.get("reverse_average"))
+        if neutral is not None and value != neutral and not cancelled:
+            raise ConfigError(
+                f"{source}: {section}.{key} is {value!r}, an option this selfvoxelo no longer has "
+                f"(docs/configuration.md, 'Removed keys'); use the release that wrote it"
+            )
+    if inference:
+        data["inference"] = inference
+    return data
+
+
 def _describe(error: ValidationError) -> str:
     first = error.errors()[0]
-    key = ".".join(str(part) for part in first["loc"]) or "(top level)"
+    loc = tuple(str(part) for part in first["loc"])
+    key = ".".join(loc) or "(top level)"
     message = first["msg"]
     if first["type"] == "extra_forbidden":
         message = "unknown key"
+        if loc[:2] in MOVED_TO_INFERENCE:
+            message += f" (now inference.{MOVED_TO_INFERENCE[loc[:2]]})"
+        elif loc[:2] in REMOVED:
+            message += " (removed: docs/configuration.md, 'Removed keys')"
     return f"{key}: {message}"
 
 
@@ -370,7 +334,7 @@ def _merge(base: dict, override: dict) -> dict:
 
 
 def load_config(name_or_path: str | Path) -> Config:
-    """A built-in config by name (`paper`, `small`) or a YAML file.
+    """A built-in config by name (`paper`, `small`, `small_sim_highways`) or a YAML file.
 
     A YAML file may start from another config with `base: small` (a built-in name or a path
     relative to the file) and give only the keys it changes."""

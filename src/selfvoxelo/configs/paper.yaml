@@ -18,7 +18,6 @@ model:
   input_scale_m: 10.0
   voxel_offsets: false
   bev_coordinates: false
-  bev_correlation: 0
   encoder_channels: [16, 32, 64, 64]
   encoder_blocks: 2
   bev_channels: 64
@@ -27,6 +26,6 @@ model:
   flow_stages: [0, 1]
   flow_head_channels: 32
   fc_channels: 256
-  pool_cells: [1, 1]
-  head_negative_slope: 0.0
+inference:
   motion_readout: regression
+  refine_passes: 1

@@ -79,7 +79,9 @@ class SelfSupervisedLoss(nn.Module):
                 terms.setdefault("sr", []).append(spherical_reprojection_loss(pair.points_curr, moved, match, weights))
             if cfg.range_alignment:
                 w = weights if weights is not None else torch.ones_like(pair.points_curr[:, 0])
-                partners = moved if cfg.range_alignment_moves_motion else moved.detach()
+                # detached: L_ra trains the confidences only (its use in the paper); its range
+                # residuals of nearest neighbours would pull the motion towards zero
+                partners = moved.detach()
                 terms.setdefault("ra", []).append(range_alignment_loss(pair.points_curr, partners, match, w, cfg.gamma))
             if cfg.transformation_residual or cfg.flow_supervision:
                 R_star, t_star = self.rectified(pair, moved)
@@ -94,7 +96,6 @@ class SelfSupervisedLoss(nn.Module):
                             t_star,
                             self.u_alpha,
                             self.u_beta,
-                            cfg.rotation_lever_m,
                         )
                     )
         out = {name: torch.stack(values).mean() for name, values in terms.items()}

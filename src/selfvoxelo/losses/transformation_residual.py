@@ -4,8 +4,9 @@ A few Gauss-Newton steps of point-to-plane ICP, without gradient, align P'_t (P_
 the prediction) to P_t and give the residual motion (dR, dt). Each point of P'_t is matched to its
 nearest x_t^i in P_t, whose normal gives the plane, and weighted by M_ij / max M + epsilon (Eq. 8),
 so low-confidence matches (moving objects) barely pull. Matching from the moving cloud into the
-fixed P_t is classic point-to-plane ICP and lets one k-d tree of P_t serve every iteration. The rectified motion t* = dR t_pred + dt, R* = dR R_pred is the
-target: L_tr = u_alpha(|t* - t_pred|^2) + u_beta(|R* - R_pred|_F^2) with stopped gradients.
+fixed P_t is classic point-to-plane ICP and lets one k-d tree of P_t serve every iteration. The
+rectified motion t* = dR t_pred + dt, R* = dR R_pred is the target:
+L_tr = u_alpha(|t* - t_pred|^2) + u_beta(|R* - R_pred|_F^2) with stopped gradients.
 """
 
 from __future__ import annotations
@@ -91,13 +92,8 @@ def transformation_residual_loss(
     t_star: torch.Tensor,
     u_alpha: UncertaintyWeight,
     u_beta: UncertaintyWeight,
-    rotation_lever_m: float = 0.0,
 ) -> torch.Tensor:
-    """u_alpha(|t* - t_pred|^2) + u_beta(|R* - R_pred|_F^2), batched over leading dimensions and averaged;
-    with a lever L > 0 the rotation residual is L^2 |R* - R_pred|_F^2, the squared displacement the
-    rotation error makes at L metres (summed over the axes)."""
+    """u_alpha(|t* - t_pred|^2) + u_beta(|R* - R_pred|_F^2), batched over leading dimensions and averaged."""
     translation = (t_star - t_pred).square().sum(dim=-1).mean()
     rotation = (R_star - R_pred).square().sum(dim=(-2, -1)).mean()
-    if rotation_lever_m:
-        rotation = rotation * rotation_lever_m**2
     return u_alpha(translation) + u_beta(rotation)

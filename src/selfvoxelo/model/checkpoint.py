@@ -1,8 +1,11 @@
 """Checkpoints: the model's weights with the full config that built them and the code version.
 
 A checkpoint is a dict {"config": plain dict, "code_version": str, "model": state dict} to which
-training adds "optimizer", "scheduler", "step" and whatever else it needs, and "average" (the moving
-average of the weights) when `train.ema_decay` is set. Writes are atomic.
+training adds "optimizer", "scheduler", "step", "runs" (the training runs behind the weights: data,
+sequences, steps) and "average" (the moving average of the weights) when `train.ema_decay` is set.
+The config's `inference` section says how odometry reads the weights; `set_inference` changes it
+and nothing else. A checkpoint written by an older selfvoxelo is migrated on load (`config.migrate`).
+Writes are atomic.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import torch
 
 from .. import __version__
 from ..atomic import write_with
-from ..config import Config, config_from_dict, load_config
+from ..config import Config, InferenceConfig, config_from_dict, load_config, migrate
 from ..errors import ConfigError, DataError
 from .network import SelfVoxeLONet
 
@@ -47,6 +50,7 @@ def save_checkpoint(path: str | Path, model: SelfVoxeLONet, **extra) -> None:
 
 
 def load_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dict:
+    """The checkpoint's entries, its stored config in today's layout (or one line naming the fault)."""
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "no such checkpoint file")
@@ -56,16 +60,22 @@ def load_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dic
         raise DataError(path, f"not a readable checkpoint ({type(error).__name__})") from None
     if not isinstance(state, dict) or "config" not in state or "model" not in state:
         raise DataError(path, "not a selfvoxelo checkpoint (no config or model entry)")
+    state["config"] = migrate(state["config"], f"{path} (stored config)")
     return state
+
+
+def stored_config(state: dict, path: str | Path) -> Config:
+    return config_from_dict(state["config"], f"{path} (stored config)")
 
 
 def load_model(
     path: str | Path, config: Config | str | Path | None = None, device: torch.device | str = "cpu"
 ) -> SelfVoxeLONet:
     """The model stored at `path`, built from its own config. Passing `config` checks that the
-    checkpoint was made with it (same sizes), and refuses it in one line otherwise."""
+    checkpoint was made with it (same grid and architecture), and refuses it in one line otherwise;
+    the model then reads as `config`'s inference section says."""
     state = load_checkpoint(path, device)
-    stored = config_from_dict(state["config"], f"{path} (stored config)")
+    stored = stored_config(state, path)
     if config is not None:
         wanted = config if isinstance(config, Config) else load_config(config)
         differing = config_differences(stored, wanted)
@@ -82,71 +92,36 @@ def load_model(
 
 def inference_weights(state: dict, config: Config) -> dict:
     """The state dict odometry reads: the moving average where the checkpoint has one and the config
-    asks for it (`model.inference_weights`), the last step's weights otherwise."""
-    if config.model.inference_weights == "average" and "average" in state:
+    asks for it (`inference.weights`), the last step's weights otherwise."""
+    if config.inference.weights == "average" and "average" in state:
         return state["average"]["weights"]
     return state["model"]
 
 
-# Read at inference only: a checkpoint's weights serve any of their values.
-INFERENCE_ONLY = {
-    "model": {
-        "motion_readout",
-        "refine_passes",
-        "encoder_dtype",
-        "inference_weights",
-        "own_yaw_bias_deg",
-        "flow_fit_robust_m",
-        "mirror_average",
-        "reverse_average",
-    },
-    "preprocess": {"inference_max_voxels"},
-}
-SECTION_OF = {key: section for section, keys in INFERENCE_ONLY.items() for key in keys}
-
-
-def set_inference(path: str | Path, **keys) -> None:
-    """Rewrite (atomically) the inference-only keys a checkpoint's stored config names (the `model`
-    keys `motion_readout`, `refine_passes`, `encoder_dtype`, `inference_weights`, `own_yaw_bias_deg`,
-    `flow_fit_robust_m`, `mirror_average`, `reverse_average`, and `preprocess.inference_max_voxels`):
-    its weights serve any of their values, so a model trained before the flow-fit readout can use it,
-    a shipped one can take more passes, keep more of a sweep, encode in bfloat16 or read its last
-    step's weights instead of their average, and training writes the own yaw it measured at its end."""
-    unknown = set(keys) - set(SECTION_OF)
+def set_inference(path: str | Path, **keys) -> Config:
+    """Rewrite (atomically) a checkpoint's inference settings; return its new config. Its weights
+    serve any inference values; every other key is fixed by the weights, and naming one is a
+    one-line error."""
+    known = set(InferenceConfig.model_fields)
+    unknown = sorted(set(keys) - known)
     if unknown:
-        raise ConfigError(f"{path}: {', '.join(sorted(unknown))} is not read at inference only; retrain instead")
-    state = load_checkpoint(path)
-    stored = state["config"]["model"]
-    # the own yaw is measured on the whole reading, so it belongs to its passes and its fit
-    reading = {
-        "refine_passes": stored.get("refine_passes", 1),
-        "flow_fit_robust_m": stored.get("flow_fit_robust_m", 0.0),
-    }
-    changed = [key for key, value in reading.items() if keys.get(key, value) != value]
-    if changed and stored.get("own_yaw_bias_deg") and "own_yaw_bias_deg" not in keys:
         raise ConfigError(
-            f"{path}: its own yaw ({stored['own_yaw_bias_deg']:+g} deg) was measured with "
-            f"{reading['refine_passes']} pass(es) and flow_fit_robust_m {reading['flow_fit_robust_m']:g}; "
-            f"changing {', '.join(changed)}, name own_yaw_bias_deg too (0, then "
-            "scripts/measure_own_yaw.py measures it for the new reading)"
+            f"{path}: {', '.join(unknown)} is not an inference setting (those are {', '.join(sorted(known))}); "
+            "the architecture and training keys are fixed by the weights: retrain instead"
         )
+    state = load_checkpoint(path)
     config = dict(state["config"])
-    for section in INFERENCE_ONLY:
-        config[section] = dict(config.get(section, {}), **{k: v for k, v in keys.items() if SECTION_OF[k] == section})
-    state["config"] = config_from_dict(config, f"{path} (stored config)").to_dict()  # validates the values
+    config["inference"] = {**config.get("inference", {}), **keys}
+    new = config_from_dict(config, f"{path} (inference settings)")
+    state["config"] = new.to_dict()
     write_with(path, lambda tmp: torch.save(state, tmp))
+    return new
 
 
-def config_differences(a: Config, b: Config, weights_only: bool = True) -> list[str]:
-    """The preprocess and model keys in which a and b differ; with `weights_only`, leaving out those
-    read at inference only (a checkpoint's weights serve either value)."""
+def config_differences(a: Config, b: Config, sections: tuple[str, ...] = ("preprocess", "model")) -> list[str]:
+    """The keys of `sections` in which a and b differ (by default those that fix the weights)."""
     da, db = a.to_dict(), b.to_dict()
-    return [
-        f"{section}.{key}"
-        for section in ("preprocess", "model")
-        for key in da[section]
-        if da[section][key] != db[section][key] and not (weights_only and key in INFERENCE_ONLY.get(section, ()))
-    ]
+    return [f"{section}.{key}" for section in sections for key in da[section] if da[section][key] != db[section][key]]
 
 
 def summarise(keys: list[str]) -> str:

@@ -73,9 +73,6 @@ class VoxelEncoder(nn.Module):
         super().__init__()
         c = cfg.encoder_channels
         self.input_scale = cfg.input_scale_m
-        # Level 0 stays float32: it reads the points' coordinates, which bfloat16 would round to 4 cm
-        # at 7 m from the sensor.
-        self.inference_dtype = getattr(torch, cfg.encoder_dtype)
         self.voxel_offsets = cfg.voxel_offsets
         level0 = subm_block(IN_FEATURES + (3 if cfg.voxel_offsets else 0), c[0])
         for _ in range(cfg.encoder_blocks - 1):
@@ -102,12 +99,14 @@ class VoxelEncoder(nn.Module):
         centre = origin + (batch.coords[:, 1:].flip(-1).to(features.dtype) + 0.5) * size
         return torch.cat([features, 2.0 * (batch.points - centre) / size], dim=1)
 
-    def forward(self, batch: VoxelBatch) -> Encoding:
+    def forward(self, batch: VoxelBatch, dtype: torch.dtype = torch.float32) -> Encoding:
+        """Levels 1-3 compute in `dtype` in eval mode. Level 0 stays float32: it reads the points'
+        coordinates, which bfloat16 would round to 4 cm at 7 m from the sensor."""
         x = SparseTensor(self.input_features(batch), batch.coords, batch.grid.shape, batch.batch_size)
         levels = []
         for i, level in enumerate(self.levels):
             if i == 1 and not self.training:
-                x = x.replace_feature(x.features.to(self.inference_dtype))
+                x = x.replace_feature(x.features.to(dtype))
             x = level(x)
             levels.append(x.replace_feature(x.features.float()))
         return Encoding(levels, self.bev_norm(self.bev_projection(levels[-1])))

@@ -4,20 +4,18 @@ A flow head predicts, at each BEV cell of sweep t, where its points were in swee
 (x_{t-1} = x_t - F(x_t)). The rigid motion closest to those pairs is x_t = R x_{t-1} + t, the
 same motion the regression head outputs. Why read it this way: a yaw moves every cell by a
 different vector, which one conv sees locally as a small translation, while the pooled regression
-head has to learn a position-weighted sum to find it. Measured on a held-out simulated town with
-the same trained weights (docs/training_experiments.md): t_rel 46 % from the regression head, 18 %
-from this fit.
+head has to learn a position-weighted sum to find it. With the same weights the fit reads the
+motion better than the regression head (docs/findings.md).
 
 `flow_fit_planar` fits a yaw and a translation only, pitch and roll held at zero: a ground
-vehicle's pitch and roll change little between sweeps (the simulator's drives: 0.9 % t_rel from
-zeroing them), and a BEV flow head measures them poorly, for they are a flow that changes with a
-point's height and a head has one flow for its whole column (measured on a net trained with the
-sideways shift: pitch and roll drifting by 0.02-0.03 deg a frame, t_rel 18.8 % -> 15.1 % planar).
+vehicle's pitch and roll change little between sweeps, and a BEV flow head measures them poorly,
+for they are a flow that changes with a point's height and a head has one flow for its whole
+column (docs/findings.md; the figures in docs/lab/training_experiments.md).
 
 Every head gets the same total weight (its cells equally within it), so the many fine cells do
 not drown the coarse head; the fit is batched over the pairs of a batch.
 
-With `robust_m` (odometry's `model.flow_fit_robust_m`; training fits plainly) the fit is then
+With `robust_m` (`inference.flow_fit_robust_m`; training fits plainly) the fit is then
 reweighted a few times, each cell by 1 / (1 + (r / robust_m)^2) of its residual r from the motion
 found so far (a Cauchy loss): a cell on a moving car, or one a head guessed badly, counts less.
 """

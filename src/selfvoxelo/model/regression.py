@@ -1,26 +1,13 @@
 """Ego-motion regression (Sec. 3.2): BEV(t-1) and BEV(t) concatenated by channel -> stride-2 ResNet
-stages -> average pooling to `pool_cells` -> flattened -> fully connected -> unit quaternion
+stages -> global average pooling -> fully connected -> unit quaternion
 (w >= 0) and translation.
 
 The motion maps points of sweep t-1 into sweep t: x_t = R x_{t-1} + t (paper Eq. 1), LiDAR frame.
 The last layer starts near the identity motion (weights of std 1e-3, bias q = (1, 0, 0, 0), t = 0).
 
-The paper says only "ResNet blocks followed by fully connected layers". Three options, off in both
-built-in configs, answer what we measured on the shipped small model (pooled to one cell, plain
-ReLU): on its own training town its yaw followed the truth with a slope of 0.01-0.07, although
-the ICP targets it learned from followed it with a slope of 1.00, and 106-111 of its 128 hidden
-units were negative for every input.
-- `pool_cells`: pooling to one cell keeps translation, the same displacement everywhere, but a yaw
-  moves features one way left of the car and the other way right of it, and their mean is zero.
-  With a grid of cells the fully connected layer sees where each displacement is.
-- `head_negative_slope`: a leaky ReLU in the hidden layer, whose units then cannot die.
-- `bev_correlation` r: a cost volume as in FlowNetC, for each cell the channel mean of BEV(t-1)
-  times BEV(t) shifted by (dy, dx), |dy|, |dx| <= r, so the comparison of the two sweeps is given
-  rather than left to be discovered.
-Together (6 x 11 cells, 0.1, r = 2) they made a 30-minute small net learn yaw (slope 0.57 against
--0.01) but left a yaw offset of about 0.2 deg a frame and a worse t_rel
-(docs/training_experiments.md), so they stay off until a longer run says otherwise.
-`bev_coordinates` adds each cell's x and y in [-1, 1] as two channels.
+The paper says only "ResNet blocks followed by fully connected layers": here each stage is a
+stride-2 ResNet stage, then global average pooling and one hidden layer. `bev_coordinates` adds
+each cell's x and y in [-1, 1] as two channels.
 """
 
 from __future__ import annotations
@@ -32,18 +19,6 @@ from torch import nn
 
 from ..config import ModelConfig
 from ..geometry.torch_ops import normalize_quaternion, quat_to_matrix
-
-
-def bev_cost_volume(prev: torch.Tensor, curr: torch.Tensor, radius: int) -> torch.Tensor:
-    """[B, (2r+1)^2, H, W]: channel mean of prev[y, x] * curr[y + dy, x + dx] (zero outside)."""
-    h, w = prev.shape[-2:]
-    padded = nn.functional.pad(curr, (radius, radius, radius, radius))
-    shifts = [
-        (prev * padded[..., dy : dy + h, dx : dx + w]).mean(dim=1)
-        for dy in range(2 * radius + 1)
-        for dx in range(2 * radius + 1)
-    ]
-    return torch.stack(shifts, dim=1)
 
 
 class BasicBlock(nn.Module):
@@ -80,19 +55,16 @@ class MotionRegressor(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         self.coordinates = cfg.bev_coordinates
-        self.correlation = cfg.bev_correlation
-        shifts = (2 * self.correlation + 1) ** 2 if self.correlation else 0
-        stages, c_in = [], 2 * cfg.bev_channels + (2 if cfg.bev_coordinates else 0) + shifts
+        stages, c_in = [], 2 * cfg.bev_channels + (2 if cfg.bev_coordinates else 0)
         for c_out in cfg.trunk_channels:
             blocks = [BasicBlock(c_in, c_out, 2)] + [BasicBlock(c_out, c_out, 1) for _ in range(cfg.trunk_blocks - 1)]
             stages.append(nn.Sequential(*blocks))
             c_in = c_out
         self.stages = nn.ModuleList(stages)
-        self.pool = nn.AdaptiveAvgPool2d(tuple(cfg.pool_cells))
-        cells = cfg.pool_cells[0] * cfg.pool_cells[1]
+        self.pool = nn.AdaptiveAvgPool2d((1, 1))
         self.head = nn.Sequential(
-            nn.Linear(c_in * cells, cfg.fc_channels),
-            nn.LeakyReLU(cfg.head_negative_slope, inplace=True),  # slope 0: a ReLU
+            nn.Linear(c_in, cfg.fc_channels),
+            nn.ReLU(inplace=True),
             nn.Linear(cfg.fc_channels, 7),
         )
         last = self.head[-1]
@@ -102,8 +74,6 @@ class MotionRegressor(nn.Module):
 
     def forward(self, bev_prev: torch.Tensor, bev_curr: torch.Tensor) -> Motion:
         x = torch.cat([bev_prev, bev_curr], dim=1)
-        if self.correlation:
-            x = torch.cat([x, bev_cost_volume(bev_prev, bev_curr, self.correlation)], dim=1)
         if self.coordinates:
             b, _, h, w = x.shape
             ys = torch.linspace(-1.0, 1.0, h, device=x.device, dtype=x.dtype).view(1, 1, h, 1).expand(b, 1, h, w)

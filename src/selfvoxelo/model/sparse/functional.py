@@ -3,36 +3,25 @@ x[i] @ W[k], in either of two ways.
 
 Gather-GEMM-scatter (any map): forward and backward loop over the kernel map's segments (one
 offset, at most CHUNK_ROWS pairs each on CPU): index_select -> matmul -> index_add_. Every
-accumulation goes through index_add_, which on CPU is exact and race-free at any thread count (the
-fault found in spconv's CPU build); on CUDA it adds by atomics, so sums may differ in their last
-bits from run to run.
+accumulation goes through index_add_, which on CPU is exact and race-free at any thread count
+(spconv's CPU build is not: docs/findings.md); on CUDA it adds by atomics, so sums may differ in
+their last bits from run to run.
 
 Gather-GEMM (submanifold maps of narrow layers; every map in bfloat16): each output row's K
 inputs are gathered side by side from the full neighbour table (empty slots read a zero row) and
 multiplied by the weight as one [K * C_in, C_out] matrix, a block of rows at a time. It multiplies
-the empty slots too (half to three quarters of them in a KITTI sweep's first levels), but has no
-scatter and one matmul per block instead of one per offset, which wins while the channels are few
-(measured on a KITTI sweep, 2 threads, float32: 16 and 32 channels in 0.5-0.7x the time; 64
-channels no faster) and at any width in bfloat16, whose matmuls run ~10x faster on CPUs with AMX
-while gathers and scatters do not. Its sums are float32 inside the matmul, where index_add_ in
-bfloat16 would round after every offset. The gradient of the input is the same gather over the
-transposed map's table; a submanifold map is its own transpose with the offsets reversed (o reads
-i through offset k exactly when i reads o through K-1-k). The weight's gradient loops over the
-pairs in both ways: gathering the empty slots there costs more than the scatter saved
-(0.56-0.9x the time of the gathered version on a KITTI sweep at 8-32 channels).
-
-Tried and not kept (thirtieth session): gathering by groups of rows that have neighbours in the
-same z slabs of the kernel (flat ground has them in its own slab only: 17.8 and 20.3 of 27 slots
-gathered on the paper grid's first levels), with both gradients from one gather of grad_out and
-the gather-GEMM up to 64 channels. Each layer ran 0.8-0.95x the time, but building the groups
-each step took that back: a `paper` training step 0.92-1.0x, `small`'s encoder 1.1x. Gathering by
-int32 copies of the maps' indices (thirty-second session): index_select alone ran 1.5-2x faster so
-at 8192 random rows of 16-64 channels, but the gathers' share of a `paper` training step stayed
-16-18 % and the step's time with it (paired runs 0.6-1.9x, median 1.02x); index_add_ by int32
-indices ran 3-5x slower, so scatters need the int64 ones either way.
+the empty slots too, but has no scatter and one matmul per block instead of one per offset. That
+wins while the channels are few (`GATHER_MAX_CHANNELS`), and at any width in bfloat16, whose
+matmuls are fast on CPUs with AMX while gathers and scatters are not. Its sums are float32 inside
+the matmul, where index_add_ in bfloat16 would round after every offset. The gradient of the input
+is the same gather over the transposed map's table; a submanifold map is its own transpose with
+the offsets reversed (o reads i through offset k exactly when i reads o through K-1-k). The
+weight's gradient loops over the pairs in both ways: gathering the empty slots there costs more
+than the scatter saves.
 
 Both ways' backwards recompute the gathers rather than keep them from the forward (they would cost
-pairs x channels floats per layer).
+pairs x channels floats per layer). The timings behind these choices, and the variants tried and
+not kept, are in docs/findings.md.
 """
 
 from __future__ import annotations
@@ -133,7 +122,7 @@ class SparseConvFunction(torch.autograd.Function):
             grad_features.addmm_(grad_out, weight[k].t())
             if need_w:
                 grad_weight[k].addmm_(features.t(), grad_out)
-        # One gather of grad_out per segment serves both gradients (5-10 % faster than two loops).
+        # One gather of grad_out per segment serves both gradients (faster than two loops).
         for k, start, end in kmap.segments:
             g = grad_out.index_select(0, kmap.out_index[start:end])
             grad_features.index_add_(0, kmap.in_index[start:end], g @ weight[k].t())

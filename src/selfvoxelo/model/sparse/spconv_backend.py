@@ -1,7 +1,7 @@
 """spconv as an optional backend: its CUDA kernels on our layers' weights and SparseTensors.
 
 Only for CUDA tensors with spconv installed (its CPU build gives wrong results at more than one
-thread, see DESIGN.md). Our weights ([K, C_in, C_out]) are rearranged into spconv's layout on
+thread: docs/findings.md). Our weights ([K, C_in, C_out]) are rearranged into spconv's layout on
 each call, so checkpoints and gradients stay those of the torch backend. spconv's own pair tables
 live in the SparseTensor's cache (one indice dict per input), keyed per resolution for
 submanifold layers and per layer for strided ones, so its inverse convolutions find their pairs.
