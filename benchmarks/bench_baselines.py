@@ -12,7 +12,7 @@ import numpy as np
 from harness import PeakMemory, kitti_sweeps, machine_line, parse_args, print_table
 
 from selfvoxelo.datasets import open_dataset
-from selfvoxelo.odometry import OdometryPipeline, make_method
+from selfvoxelo.odometry import OdometryPipeline, Runtime, make_method
 
 METHODS = ("icp-po2po", "icp-po2pl", "gicp", "cv+mapping", "kiss-icp")
 STAGES = ("voxelize", "features", "regression", "mapping")
@@ -48,7 +48,7 @@ def main() -> None:
             for _ in range(args.repeats):
                 with PeakMemory() as mem:
                     result = OdometryPipeline(
-                        InMemory(), make_method(method, threads=args.threads), progress=False
+                        InMemory(), make_method(method, runtime=Runtime(threads=args.threads)), progress=False
                     ).run()
                 peak = max(peak, mem.peak_mb)
                 t = result.timer.summary("cpu", args.threads)

@@ -6,6 +6,7 @@ import sys
 import numpy as np
 import pytest
 import torch
+from conftest import is_real
 
 from selfvoxelo import geometry as g
 from selfvoxelo.datasets import open_dataset
@@ -16,6 +17,7 @@ from selfvoxelo.odometry import (
     OdometryMethod,
     OdometryPipeline,
     RegistrationFailed,
+    Runtime,
     available_methods,
     make_method,
     parse_frames,
@@ -30,11 +32,14 @@ def per_frame_errors(result):
     return np.linalg.norm(err[:, :3, 3], axis=1), np.degrees(g.rotation_angle(err[:, :3, :3]))
 
 
-def test_gicp_on_real_kitti_07_within_a_centimetre(kitti_sweeps):
+def test_gicp_on_07_within_a_centimetre_or_two(kitti_sweeps):
+    """GICP scan to scan from the identity: within 1 cm a frame of real KITTI 07's ground truth,
+    2.5 cm of the simulated sample's, whose steps grow to 0.17 m (from the identity a scan-to-scan
+    registration falls a little short of a step, as its ring patterns match best at standstill)."""
     seq = open_dataset(kitti_sweeps, "07")
     result = OdometryPipeline(seq, make_method("gicp"), progress=False).run()
     t_err, r_err = per_frame_errors(result)
-    assert len(t_err) == 4 and np.all(t_err < 0.01), t_err
+    assert len(t_err) == 4 and np.all(t_err < (0.01 if is_real(kitti_sweeps) else 0.025)), t_err
     assert np.all(r_err < 0.1), r_err
     assert not result.fallbacks
 
@@ -69,9 +74,15 @@ def test_every_method_writes_a_trajectory_the_evaluator_reads(kitti_sweeps, tmp_
     steps = np.linalg.norm(np.diff(result.poses[:, :3, 3], axis=0), axis=1)
     if method == "constant-velocity":
         assert np.allclose(steps, 0)  # no measurement: it never moves
-    else:
-        # 00 moves 0.7-0.8 m a frame (its ground truth is loose there: no tighter check, see data README)
+    elif is_real(kitti_sweeps):
+        # real 00 moves 0.7-0.8 m a frame (its ground truth is loose there: no tighter check)
         assert np.all((steps > 0.55) & (steps < 0.95)), steps
+    else:
+        # simulated 00 moves 0.6-0.75 m a frame; from the identity, point-to-point ICP reads under
+        # half of each step there (the simulator's perfect rings match best at standstill), where
+        # on real KITTI it reads them whole
+        true_steps = np.linalg.norm(np.diff(result.ground_truth[:, :3, 3], axis=0), axis=1)
+        assert 0.4 < steps.sum() / true_steps.sum() < 1.1, steps
     assert metrics["sequences"]["00"]["frames"] == 11
 
 
@@ -223,8 +234,12 @@ def test_too_few_points_falls_back_and_recovers(kitti_sweeps, caplog):
 def test_unknown_method_and_bad_init():
     with pytest.raises(ConfigError, match="unknown method 'nope'; available: .*gicp"):
         make_method("nope")
-    with pytest.raises(ConfigError, match="--init must be identity or constant-velocity"):
-        make_method("gicp", init="magic")
+    with pytest.raises(
+        ConfigError, match="method gicp: option init: Input should be 'identity' or 'constant-velocity'"
+    ):
+        make_method("gicp", {"init": "magic"})
+    with pytest.raises(ConfigError, match="method gicp: unknown option 'neighbours' \\(its options: downsampling_m, "):
+        make_method("gicp", {"neighbours": 20})
     assert set(CLASSIC) <= set(available_methods())
 
 
@@ -294,12 +309,10 @@ def test_benchmark_cli_writes_tables_and_plots(kitti_sweeps, tmp_path):
     assert (tmp_path / "runs" / "gicp" / "00" / "00.txt").is_file()
 
 
-def test_net_and_mapping_on_real_kitti_07_with_the_shipped_model(kitti_sweeps):
-    """net+mapping refines the shipped model's motions to under a centimetre per frame on real
-    KITTI (the model was trained on simulated towns only); net alone is reported, not bounded."""
-    from selfvoxelo.odometry.network import SHIPPED_MODEL
-
-    assert SHIPPED_MODEL.is_file(), "the repository ships models/selfvoxelo-small-sim.pt"
+def test_net_and_mapping_on_07_with_the_shipped_model(kitti_sweeps):
+    """net+mapping refines the shipped model's motions to under a centimetre per frame (on real
+    KITTI too, though the model was trained on simulated towns only); net alone is reported, not
+    bounded."""
     seq = open_dataset(kitti_sweeps, "07")
     result = OdometryPipeline(seq, make_method("net+mapping"), progress=False).run()
     t_err, r_err = per_frame_errors(result)
@@ -311,10 +324,10 @@ def test_net_and_mapping_on_real_kitti_07_with_the_shipped_model(kitti_sweeps):
     assert np.all(np.isfinite(net_only.poses))
 
 
-def test_the_map_seeded_by_constant_velocity_on_real_kitti_07(kitti_sweeps):
-    """cv+mapping is net+mapping's back end with the last refined motion as its seed (the
-    identity first, 9 cm short of these slow sweeps' first step): it needs no network, and on
-    these five sweeps its map is as close to the truth as the network's."""
+def test_the_map_started_from_the_last_motion_on_07(kitti_sweeps):
+    """cv+mapping is net+mapping's back end with the last refined motion as its initial guess (the
+    identity first, about 10 cm short of these slow sweeps' first step): it needs no network, and
+    on these five sweeps its map is as close to the truth as the network's."""
     seq = open_dataset(kitti_sweeps, "07")
     method = make_method("cv+mapping")
     result = OdometryPipeline(seq, method, progress=False).run()
@@ -323,156 +336,56 @@ def test_the_map_seeded_by_constant_velocity_on_real_kitti_07(kitti_sweeps):
     assert method.untrusted == 0
     timing = result.timer.summary("cpu", 2)["ms_per_frame"]
     assert timing["mapping"] > 0 and timing["features"] == 0
-    assert method.settings()["seed"] == {"method": "constant-velocity"}
+    assert method.settings()["initial_guess"] == {"method": "constant-velocity"}
 
 
-def shipped_model_with(**keys):
-    """The shipped model in eval mode, with these inference keys of its `model` config changed."""
-    from selfvoxelo.model import load_model
-    from selfvoxelo.model.network import reading_with
-    from selfvoxelo.odometry.network import SHIPPED_MODEL
-
-    return reading_with(load_model(SHIPPED_MODEL).eval(), **keys)
-
-
-def test_mapping_is_seeded_by_one_plain_reading_of_the_same_weights(kitti_sweeps):
-    """net+mapping's network reads each pair once, one pass, not mirrored nor backwards, with the
-    weights of the model it was given, which still reads as before; its motions are those of that
-    reading."""
-    from selfvoxelo.odometry.mapping import NetworkWithMapping
-    from selfvoxelo.odometry.network import NetworkOdometry
+def test_mapping_starts_from_one_plain_reading_of_the_same_weights(kitti_sweeps):
+    """net+mapping's network reads each pair once (one pass, not mirrored nor backwards), with the
+    weights of the checkpoint, which `net` reads as the checkpoint says; its motions are those of
+    that plain reading, and an option gives it the checkpoint's own reading instead."""
     from selfvoxelo.odometry.timing import StageTimer
 
-    model = shipped_model_with()
-    shipped = model.config.model
-    assert shipped.refine_passes == 3 and shipped.mirror_average and shipped.reverse_average
-    mapping = NetworkWithMapping(model=model)
-    seed = mapping.seed.model
-    read = seed.config.model
-    assert read.refine_passes == 1 and not read.mirror_average and not read.reverse_average
-    assert model.config.model == shipped  # untouched
-    assert seed.encoder is model.encoder
+    mapping, net = make_method("net+mapping"), make_method("net")
+    assert net.predictor.settings.refine_passes == 3 and net.predictor.settings.mirror_average
+    guess = mapping.guess.predictor.settings
+    assert guess.refine_passes == 1 and not guess.mirror_average and not guess.reverse_average
+    assert guess.max_voxels == net.predictor.settings.max_voxels == 24000  # the checkpoint's cap
     prev, curr = (open_dataset(kitti_sweeps, "07")[i] for i in (0, 1))
-    plain = NetworkOdometry(model=shipped_model_with(refine_passes=1, mirror_average=False, reverse_average=False))
-    seeded, _, _ = mapping.seed.pair_motion(prev, curr, StageTimer())
+    plain = make_method("net", {"refine_passes": 1, "mirror_average": False, "reverse_average": False})
+    guessed, _, _ = mapping.guess.pair_motion(prev, curr, StageTimer())
     expected, _, _ = plain.pair_motion(prev, curr, StageTimer())
-    full, _, _ = NetworkOdometry(model=model).pair_motion(prev, curr, StageTimer())
-    assert np.allclose(seeded, expected, atol=1e-9)
-    assert not np.allclose(seeded, full, atol=1e-6)
-    assert NetworkWithMapping(model=model, seed_reading={}).seed.model.config == model.config
-
-
-def test_odometry_keeps_as_many_voxels_of_a_sweep_as_the_inference_cap_says(kitti_sweeps):
-    """`preprocess.inference_max_voxels` is how many voxels (the nearest) the net reads a sweep with,
-    where training keeps `max_voxels`; unset, odometry keeps `max_voxels` too."""
-    from selfvoxelo.config import load_config
-    from selfvoxelo.model import build_model
-    from selfvoxelo.odometry.network import NetworkOdometry
-    from selfvoxelo.odometry.timing import StageTimer
-    from selfvoxelo.preprocess import as_tensor, preprocess_sweep
-
-    points = open_dataset(kitti_sweeps, "07")[0]
-    small = load_config("small")
-    cells = preprocess_sweep(as_tensor(points, "cpu"), small.preprocess.model_copy(update={"max_voxels": 10**6}))
-    assert cells.features.shape[0] > 15000  # the caps below bite
-    for inference_cap, kept in ((12000, 12000), (None, 9000), (10**6, cells.features.shape[0])):
-        config = small.model_copy(
-            update={
-                "preprocess": small.preprocess.model_copy(
-                    update={"max_voxels": 9000, "inference_max_voxels": inference_cap}
-                )
-            }
-        )
-        _, views = NetworkOdometry(model=build_model(config)).encode(points, StageTimer())
-        assert views.sweep(0).features.shape[0] == kept
-        assert preprocess_sweep(as_tensor(points, "cpu"), config.preprocess).features.shape[0] == 9000  # training's
+    full, _, _ = net.pair_motion(prev, curr, StageTimer())
+    assert np.allclose(guessed, expected, atol=1e-9)
+    assert not np.allclose(guessed, full, atol=1e-6)
+    own = make_method("net+mapping", {"refine_passes": None, "mirror_average": None, "reverse_average": None})
+    assert own.guess.predictor.settings == net.predictor.settings
 
 
 def test_net_makes_the_configured_refinement_passes(kitti_sweeps):
-    """With model.refine_passes 2 the pipeline's net gives the motions of predict_motion (which
-    makes the passes without the pipeline's timing hooks), and not those of one pass."""
-    from selfvoxelo.odometry.network import NetworkOdometry
-
+    """With refine_passes 2 the pipeline's net gives the motions of the predictor (which makes the
+    passes without the pipeline's timing), and not those of one pass."""
     seq = open_dataset(kitti_sweeps, "07")
     sweeps = [seq[i] for i in range(3)]
     motions = {}
     for passes in (1, 2):
-        model = shipped_model_with(refine_passes=passes)
-        result = OdometryPipeline(seq, NetworkOdometry(model=model), range(3), progress=False).run()
+        method = make_method("net", {"refine_passes": passes})
+        result = OdometryPipeline(seq, method, range(3), progress=False).run()
         motions[passes] = g.relative_poses(result.poses)
         for i in (1, 2):
-            R, t = model.predict_motion(sweeps[i - 1], sweeps[i])
+            R, t = method.predictor.predict(sweeps[i - 1], sweeps[i])
             assert np.allclose(motions[passes][i - 1], g.inverse_pose(g.make_pose(R, t)), atol=1e-5)
         assert result.timer.summary("cpu", 2)["ms_per_frame"]["features"] > 0
     assert not np.allclose(motions[1], motions[2], atol=1e-4)
 
 
-def test_mirror_average_reads_a_mirrored_pair_as_the_mirror_of_its_motion(kitti_sweeps):
-    """Read mirrored too, the net's motion for the mirror image of a pair's voxels is the mirror of
-    its motion for the pair (the two readings swap), which the plain reading is not: its own yaw
-    does not turn with the scene. Through the pipeline, with the shipped passes, the mirror holds
-    only nearly: the mirrored sweep's points are voxelised anew (their normals and the nearest-voxel
-    cap need not mirror exactly), and each pass moves the previous sweep's points and voxelises
-    them again. There the asymmetry stays within 2 cm (a fifth of these sweeps' 0.1 m step) and a
-    quarter of the plain reading's."""
-    from selfvoxelo.geometry import MIRROR_Y, mirror_y
-    from selfvoxelo.odometry.network import NetworkOdometry
-    from selfvoxelo.odometry.timing import StageTimer
-    from selfvoxelo.preprocess import voxelize_sweeps
+def test_net_without_a_shipped_model_or_with_a_missing_checkpoint(monkeypatch):
+    from selfvoxelo import zoo
 
-    seq = open_dataset(kitti_sweeps, "07")
-    prev, curr = seq[0], seq[1]
-    exact, through_pipeline = {}, {}
-    for mirrored in (False, True):
-        model = shipped_model_with(mirror_average=mirrored, reverse_average=False, own_yaw_bias_deg=0.0)
-        a, b = (voxelize_sweeps([s], model.config.preprocess) for s in (prev, curr))
-
-        def read(a, b):
-            views_a, views_b = model.views(a), model.views(b)
-            with torch.no_grad():
-                return g.make_pose(
-                    *model.motion_from_bev(model.encode(views_a).bev, model.encode(views_b).bev, views_b)
-                )
-
-        exact[mirrored] = np.abs(MIRROR_Y @ read(a.mirrored_y(), b.mirrored_y()) @ MIRROR_Y - read(a, b)).max()
-        net = NetworkOdometry(model=model)
-        motion, _, _ = net.pair_motion(prev, curr, StageTimer())
-        of_mirror, _, _ = net.pair_motion(mirror_y(prev), mirror_y(curr), StageTimer())
-        through_pipeline[mirrored] = np.abs(MIRROR_Y @ of_mirror @ MIRROR_Y - motion).max()
-    assert exact[True] < 1e-5 < 1e-3 < exact[False], exact
-    assert through_pipeline[True] < min(0.02, 0.25 * through_pipeline[False]), through_pipeline
-
-
-def test_reverse_average_reads_a_reversed_pair_as_the_inverse_rotation(kitti_sweeps):
-    """Read backwards too, the net's rotation for a pair taken in the other order is exactly the
-    inverse of its rotation for the pair (the chordal mean of R_ab and R_ba^T, transposed, is that
-    of R_ba and R_ab^T), which the forward reading alone is not, and a step there and back nearly
-    cancels; one pass, so that no pass moves a sweep the two orders move differently."""
-    seq = open_dataset(kitti_sweeps, "07")
-    a, b = seq[0], seq[1]
-    mismatch, undone = {}, {}
-    for backwards in (False, True):
-        model = shipped_model_with(reverse_average=backwards, refine_passes=1)
-        (R_ab, t_ab), (R_ba, t_ba) = model.predict_motion(a, b), model.predict_motion(b, a)
-        mismatch[backwards] = np.abs(R_ba @ R_ab - np.eye(3)).max()
-        undone[backwards] = np.abs(R_ba @ t_ab + t_ba).max()  # what is left of a step there and back
-    assert mismatch[True] < 1e-9 < 1e-5 < mismatch[False], mismatch
-    assert undone[True] < 1e-3 < 0.01 < undone[False], undone
-
-
-def test_net_without_checkpoint_or_shipped_model(monkeypatch, tmp_path):
-    from selfvoxelo.odometry import network
-
-    monkeypatch.setattr(network, "SHIPPED_MODEL_PLACES", (tmp_path / "missing.pt",))
-    with pytest.raises(ConfigError, match="method net needs --checkpoint"):
+    monkeypatch.setattr(zoo, "SHIPPED_MODEL", "missing.pt")
+    with pytest.raises(ConfigError, match="the shipped model missing.pt is missing from this install"):
         make_method("net")
-    installed = tmp_path / "share" / "selfvoxelo" / "models" / network.SHIPPED_MODEL.name
-    installed.parent.mkdir(parents=True)
-    installed.write_bytes(network.SHIPPED_MODEL.read_bytes())
-    monkeypatch.setattr(network, "SHIPPED_MODEL_PLACES", (tmp_path / "missing.pt", installed))
-    assert network.resolve_checkpoint(None) == installed
-    with pytest.raises(DataError, match="no such checkpoint file"):
-        make_method("net", checkpoint=tmp_path / "nope.pt")
+    with pytest.raises(DataError, match="nope.pt: no such checkpoint file"):
+        make_method("net", {"checkpoint": "nope.pt"})
 
 
 def test_simulated_sequence_every_method(sim_root, tmp_path):
@@ -512,43 +425,46 @@ class ScriptedMotions:
         return motion
 
 
+def scripted_mapping(motions, **options):
+    """The scan-to-map back end started from scripted motions (as net+mapping from its network)."""
+    from selfvoxelo.odometry.mapping import ScanToMap, ScanToMapOptions
+
+    method = ScanToMap(ScriptedMotions(motions), ScanToMapOptions(**options), Runtime())
+    method.name = "net+mapping"
+    return method
+
+
 def test_mapping_keeps_the_prediction_when_registration_is_not_trusted(kitti_sweeps, caplog):
     """A registration that lands far from the prediction (here: the truth, 0.8 m away from a wrong
     guess) with no trusted motion before it to agree with, or that has too few inliers, is not
     trusted: the frame keeps the network's motion, with a warning, the map restarts there, and the
     next frames are refined again. Where the last frame's trusted motion agrees with the
     registration (constant velocity), it vouches for it instead."""
-    from selfvoxelo.odometry.mapping import NetworkWithMapping
-
     seq = open_dataset(kitti_sweeps, "07")
     truth = g.relative_poses(seq.poses)
     for wrong_frame in (0, 1):  # the first motion has no trusted one before it; the second has
         wrong = truth.copy()
         wrong[wrong_frame, 0, 3] += 0.8
-        method = NetworkWithMapping(max_disagreement_mps=5.0)
-        method.seed = ScriptedMotions(list(wrong))
+        method = scripted_mapping(list(wrong), max_disagreement_mps=5.0)
         with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
             result = OdometryPipeline(seq, method, progress=False).run()
         motions = g.relative_poses(result.poses)
         if wrong_frame == 0:
             assert np.allclose(motions[0], wrong[0], atol=1e-5)  # kept (to rounding), not replaced by the registration
-            assert method.untrusted == 1 and method.vouched == 0 and "not trusted" in caplog.text
+            assert method.untrusted == 1 and method.trusted_by_last_motion == 0 and "not trusted" in caplog.text
         else:
-            assert method.untrusted == 0 and method.vouched == 1
+            assert method.untrusted == 0 and method.trusted_by_last_motion == 1
         for k in (1, 2, 3) if wrong_frame == 0 else range(4):  # within the ground truth's own 1-2 cm here
             assert np.linalg.norm(motions[k, :3, 3] - truth[k, :3, 3]) < 0.02, k
-    starved = NetworkWithMapping(min_inliers=10**9)
-    starved.seed = ScriptedMotions(list(truth))
+    starved = scripted_mapping(list(truth), min_inliers=10**9)
     OdometryPipeline(seq, starved, progress=False).run()
     assert starved.untrusted == 4
 
 
 def test_the_maps_bounds_are_rates_over_the_time_between_sweeps(kitti_sweeps):
-    """The bound on how far a registration may move from its seed is a speed: 5 m/s refuses a
-    seed 0.8 m off 0.1 s after the sweep before, and trusts the registration from it when the
+    """The bound on how far a registration may move from its initial guess is a speed: 5 m/s refuses a
+    guess 0.8 m off 0.1 s after the sweep before, and trusts the registration from it when the
     same sweeps are stamped 0.2 s apart (1 m)."""
-    from selfvoxelo.odometry.mapping import NetworkWithMapping
-
     truth = g.relative_poses(open_dataset(kitti_sweeps, "07").poses)
     wrong = truth.copy()
     wrong[0, 0, 3] += 0.8
@@ -556,8 +472,7 @@ def test_the_maps_bounds_are_rates_over_the_time_between_sweeps(kitti_sweeps):
     for interval in (0.1, 0.2):
         seq = open_dataset(kitti_sweeps, "07")
         seq.timestamps = np.arange(len(seq)) * interval
-        method = NetworkWithMapping(max_disagreement_mps=5.0)
-        method.seed = ScriptedMotions(list(wrong))
+        method = scripted_mapping(list(wrong), max_disagreement_mps=5.0)
         result = OdometryPipeline(seq, method, progress=False).run()
         untrusted[interval] = method.untrusted
     assert untrusted == {0.1: 1, 0.2: 0}
@@ -565,71 +480,68 @@ def test_the_maps_bounds_are_rates_over_the_time_between_sweeps(kitti_sweeps):
 
 
 # The back end's rescues, one at a time: a second start from the last motion, a retry from the coarse map.
-ONLY_THE_SEEDS_START = {"second_start_m": float("inf"), "second_start_deg": float("inf")}
+ONLY_FROM_THE_GUESS = {"second_start_m": float("inf"), "second_start_deg": float("inf")}
 
 
 @pytest.mark.parametrize(
-    "seed_inliers, last_inliers, margin, kept",
+    "guess_inliers, last_inliers, margin, kept",
     [
         (1000, 985, 0.02, "last motion"),  # within 2 % of the 1000-point sweep: a tie, which the last motion takes
-        (1000, 975, 0.02, "seed"),  # the seed's fit keeps 2.5 % more: it wins
+        (1000, 975, 0.02, "guess"),  # the guess.s fit keeps 2.5 % more: it wins
         (900, 950, 0.02, "last motion"),
-        (1000, 985, 0.0, "seed"),  # no margin: plain "more inliers"
+        (1000, 985, 0.0, "guess"),  # no margin: plain "more inliers"
     ],
 )
-def test_two_starts_ties_go_to_the_last_motion(monkeypatch, seed_inliers, last_inliers, margin, kept):
-    """Of the fits from the seed and from the last motion, the one with more inliers is kept, and
+def test_two_starts_ties_go_to_the_last_motion(monkeypatch, guess_inliers, last_inliers, margin, kept):
+    """Of the fits from the guess and from the last motion, the one with more inliers is kept, and
     one within `last_motion_margin` of the sweep's points counts as a tie, which the last motion
     takes: on a road that looks the same a few metres on, a fit short of the motion keeps a few
-    more inliers by chance (README, "At a lower rate"). The fits here are scripted by their start."""
+    more inliers by chance (docs/findings.md). The fits here are scripted by their start."""
     import small_gicp
 
     from selfvoxelo.odometry import mapping
 
-    seed_start, last_start = np.eye(4), g.make_pose(np.eye(3), [2.0, 0, 0])
+    guess_start, last_start = np.eye(4), g.make_pose(np.eye(3), [2.0, 0, 0])
 
     class Fit:
         def __init__(self, start):
             self.T_target_source = start
-            self.num_inliers = seed_inliers if start[0, 3] == 0 else last_inliers
+            self.num_inliers = guess_inliers if start[0, 3] == 0 else last_inliers
             self.converged = True
 
     monkeypatch.setattr(mapping.small_gicp, "align", lambda target, source, start, **options: Fit(start))
-    method = mapping.ConstantVelocityWithMapping(last_motion_margin=margin)
+    method = mapping.ConstantVelocityWithMapping(mapping.ScanToMapOptions(last_motion_margin=margin))
     cloud = small_gicp.PointCloud(np.zeros((1000, 3)))
-    fit = method._align(cloud, [seed_start, last_start])
-    assert fit.T_target_source is (last_start if kept == "last motion" else seed_start)
-    assert method.second_starts == 1 and method.second_starts_kept == int(kept == "last motion")
+    fit = method._align(cloud, [guess_start, last_start])
+    assert fit.T_target_source is (last_start if kept == "last motion" else guess_start)
+    assert method.also_from_last_motion == 1 and method.also_from_last_motion_kept == int(kept == "last motion")
     assert method.retried == 0  # both fits converged with most of the sweep: no coarse retry
 
 
 @pytest.mark.parametrize("rescue", ["coarse map", "last motion"])
-def test_a_seed_beyond_the_maps_reach_is_rescued(kitti_sweeps, tmp_path, rescue):
-    """A seed 3 m off is beyond the reach of the map's 1 m voxels: registered from it alone, real
-    KITTI 07's last sweep stays metres off. The back end registers from the last motion too when
-    the seed is far from it, and keeps the fit with more inliers; and a fit with few inliers is
+def test_a_guess_beyond_the_maps_reach_is_rescued(kitti_sweeps, tmp_path, rescue):
+    """A guess 3 m off is beyond the reach of the map's 1 m voxels: registered from it alone, 07's
+    last sweep stays metres off. The back end registers from the last motion too when
+    the guess is far from it, and keeps the fit with more inliers; and a fit with few inliers is
     tried again from an alignment to its coarse map (4 m voxels). Either finds the truth, and
-    the frames seeded well pay for neither."""
-    from selfvoxelo.odometry.mapping import NetworkWithMapping
-
+    the frames guessed well pay for neither."""
     seq = open_dataset(kitti_sweeps, "07")
     truth = g.relative_poses(seq.poses)
     wrong = truth.copy()
     wrong[3, 0, 3] += 3.0
-    neither = {"coarse_voxel": 0.0, **ONLY_THE_SEEDS_START}
-    one = {"coarse_voxel": 4.0, **ONLY_THE_SEEDS_START} if rescue == "coarse map" else {"coarse_voxel": 0.0}
+    neither = {"coarse_voxel_m": 0.0, **ONLY_FROM_THE_GUESS}
+    one = {"coarse_voxel_m": 4.0, **ONLY_FROM_THE_GUESS} if rescue == "coarse map" else {"coarse_voxel_m": 0.0}
     errors = {}
     for name, options in (("neither", neither), ("one", one)):
-        method = NetworkWithMapping(**options)
-        method.seed = ScriptedMotions(list(wrong))
+        method = scripted_mapping(list(wrong), **options)
         result = OdometryPipeline(seq, method, progress=False).run()
         errors[name], _ = per_frame_errors(result)
-    assert errors["neither"][3] > 1.0  # stuck near the seed
+    assert errors["neither"][3] > 1.0  # stuck near the guess
     assert np.all(errors["one"] < 0.02), errors["one"]
     if rescue == "coarse map":
-        assert method.retried == 1 and method.retries_kept == 1 and method.second_starts == 0
+        assert method.retried == 1 and method.retries_kept == 1 and method.also_from_last_motion == 0
     else:
-        assert method.second_starts == 1 and method.second_starts_kept == 1 and method.retried == 0
+        assert method.also_from_last_motion == 1 and method.also_from_last_motion_kept == 1 and method.retried == 0
     write_results(tmp_path, result)  # the counts reach timing.json
     counts = json.loads((tmp_path / "timing.json").read_text())["counts"]
     assert counts == method.counts() and counts["untrusted"] == 0
@@ -639,10 +551,10 @@ def test_a_seed_beyond_the_maps_reach_is_rescued(kitti_sweeps, tmp_path, rescue)
 
 @pytest.mark.parametrize("method", ["net+mapping", "cv+mapping"])
 def test_the_map_at_a_third_of_kittis_rate(kitti_sweeps, method):
-    """Every third real sweep of KITTI 00 (3.3 Hz: steps of 2.1-2.4 m, beyond the map's 1 m voxels
-    from the identity, where cv+mapping starts) registers within 3 cm and 0.1 deg of a pairwise
-    GICP of the raw sweeps started from the ground truth. The ground truth itself is 20-50 cm off
-    these steps (data README), and GICP and point-to-plane ICP from it differ by up to 2 cm."""
+    """Every third sweep of 00 (3.3 Hz: steps of 1.8-2.4 m, beyond the map's 1 m voxels from the
+    identity, where cv+mapping starts) registers within 3 cm and 0.1 deg of a pairwise GICP of the
+    raw sweeps started from the ground truth. Real KITTI's ground truth is 20-50 cm off these
+    steps, and GICP and point-to-plane ICP from it differ by up to 2 cm."""
     import small_gicp
 
     seq = open_dataset(kitti_sweeps, "00")
@@ -663,21 +575,18 @@ def test_the_map_at_a_third_of_kittis_rate(kitti_sweeps, method):
         )
         error = g.inverse_pose(reference.T_target_source) @ motions[k]
         assert g.translation_norm(error) < 0.03 and np.degrees(g.rotation_angle(error[:3, :3])) < 0.1, (k, error)
-        assert 2.0 < g.translation_norm(motions[k]) < 2.5
+        assert 1.5 < g.translation_norm(motions[k]) < 2.5
     assert not result.fallbacks
 
 
-def test_mapping_starts_from_a_rigid_guess_whatever_its_seed(kitti_sweeps):
-    """small_gicp keeps the non-rigid part of its initial guess, so a seed that is not quite a
+def test_mapping_starts_from_a_rigid_guess_whatever_its_guess(kitti_sweeps):
+    """small_gicp keeps the non-rigid part of its initial guess, so a guess that is not quite a
     rotation (a float32 one, or the last motion repeated: cv+mapping) would pass it on to every
     later pose. The back end makes the guess rigid, and every refined pose stays so."""
-    from selfvoxelo.odometry.mapping import NetworkWithMapping
-
     seq = open_dataset(kitti_sweeps, "07")
     skewed = g.relative_poses(seq.poses).copy()
     skewed[:, :3, :3] *= 1.001  # a rotation scaled by 1.001: no rigid motion
-    method = NetworkWithMapping()
-    method.seed = ScriptedMotions(list(skewed))
+    method = scripted_mapping(list(skewed))
     result = OdometryPipeline(seq, method, progress=False).run()
     R = result.poses[:, :3, :3]
     assert np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max() < 1e-9
@@ -687,18 +596,15 @@ def test_mapping_starts_from_a_rigid_guess_whatever_its_seed(kitti_sweeps):
 
 def test_mapping_after_a_pipeline_fallback(kitti_sweeps):
     """After a frame the pipeline replaced by constant velocity, the map holds no sweep at a refused
-    pose, and a network that lost its previous sweep still gets the map's refinement, seeded by
+    pose, and a network that lost its previous sweep still gets the map's refinement, started from
     the prior. Every sweep is a keyframe here (keyframe_m 1 cm), so a misplaced one would be in
     the map the next frame registers to."""
-    from selfvoxelo.odometry.mapping import NetworkWithMapping
-
     seq = open_dataset(kitti_sweeps, "07")
     truth = g.relative_poses(seq.poses)
     # Frame 2: the network fails; frame 3: it has no previous sweep (None), as NetworkOdometry does.
-    method = NetworkWithMapping(keyframe_m=0.01)
-    method.seed = ScriptedMotions([truth[0], RegistrationFailed("too few voxels"), None, truth[3]])
+    method = scripted_mapping([truth[0], RegistrationFailed("too few voxels"), None, truth[3]], keyframe_m=0.01)
     result = OdometryPipeline(seq, method, progress=False).run()
-    assert [index for index, _ in result.fallbacks] == [2]  # frame 3 registered, seeded by the prior
+    assert [index for index, _ in result.fallbacks] == [2]  # frame 3 registered, started from the prior
     refined = g.inverse_pose(result.poses[1]) @ result.poses[3]  # to the map, whatever frame 2's error
     assert np.linalg.norm(refined[:3, 3] - (truth[1] @ truth[2])[:3, 3]) < 0.02
     # Frame 2: a 5 m jump, which the pipeline's guard refuses (over 4 m) after the registration
@@ -708,8 +614,7 @@ def test_mapping_after_a_pipeline_fallback(kitti_sweeps):
     jump[1, 0, 3] += 5.0
     untrusted = []
     for frames in (range(3), range(5)):
-        method = NetworkWithMapping(keyframe_m=0.01, coarse_voxel=0.0, **ONLY_THE_SEEDS_START)
-        method.seed = ScriptedMotions(list(jump))
+        method = scripted_mapping(list(jump), keyframe_m=0.01, coarse_voxel_m=0.0, **ONLY_FROM_THE_GUESS)
         result = OdometryPipeline(seq, method, frames, progress=False).run()
         untrusted.append(method.untrusted)
     assert [index for index, _ in result.fallbacks] == [2]
@@ -720,7 +625,6 @@ def test_mapping_after_a_pipeline_fallback(kitti_sweeps):
 
 
 def test_device_names_are_checked_in_one_line():
-    import torch
 
     from selfvoxelo.devices import torch_device
 

@@ -7,43 +7,50 @@ from pathlib import Path
 import typer
 
 from ..cli import app, default_threads, split_values
+from .odometry import OPTION_HELP
+
+CLASSIC = ["constant-velocity", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp"]
 
 
 @app.command()
 def benchmark(
     data: Path = typer.Option(..., "--data", help="KITTI-layout root (or any layout `odometry` reads)"),
+    out: Path = typer.Option(..., "--out", help="output folder: table.md, results.json, config.yaml, plots/, runs/"),
     sequences: list[str] | None = typer.Option(
         None, "--sequences", help="sequences to run (default: all under --data)"
     ),
     methods: list[str] | None = typer.Option(
-        None, "--methods", help="methods to compare (default: every classic baseline)"
+        None, "--methods", help="methods to compare (default: the classic baselines and kiss-icp)"
     ),
-    out: Path = typer.Option(..., "--out", help="output folder: table.md, results.json, plots/, runs/"),
     checkpoint: Path | None = typer.Option(None, "--checkpoint", help="network checkpoint (net, net+mapping)"),
     frames: str | None = typer.Option(
-        None,
-        "--frames",
-        help="run a slice A:B of every sequence; a step (0:1200:3, ::3) runs every third sweep, as at a lower rate",
+        None, "--frames", help="run a slice A:B of every sequence; a step (0:1200:3, ::3) runs every third sweep"
     ),
-    init: str = typer.Option(
-        "identity", "--init", help="initial guess of the ICP baselines: identity or constant-velocity"
+    init: str | None = typer.Option(
+        None, "--init", help="initial guess of the ICP baselines: identity (default) or constant-velocity"
+    ),
+    option: list[str] | None = typer.Option(None, "--option", help=OPTION_HELP + "; METHOD.KEY=VALUE for one method"),
+    method_config: Path | None = typer.Option(
+        None, "--method-config", help="YAML of method options, e.g. a benchmark folder's config.yaml"
     ),
     threads: int = typer.Option(default_threads(), "--threads", help="CPU threads"),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda (network methods)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bars"),
 ):
-    """Run several methods on several sequences; write table.md, results.json and plots."""
+    """Run several methods on several sequences; write table.md, results.json, config.yaml and plots."""
     import torch
 
     from ..datasets import list_sequences
-    from ..odometry import make_method
+    from ..odometry import Runtime, make_method
     from ..odometry.benchmark import run_benchmark
+    from ..odometry.method_config import chosen_options
 
     torch.set_num_threads(threads)
     names = split_values(sequences) or list_sequences(data) or [None]
-    chosen = split_values(methods) or ["constant-velocity", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp"]
-    options = {"init": init, "threads": threads, "checkpoint": checkpoint, "device": device}
-    for method in chosen:  # fail on a bad method name before hours of running
-        make_method(method, **options)
-    run_benchmark(data, names, chosen, out, options, frames=frames, device=device, threads=threads, progress=not quiet)
+    chosen = split_values(methods) or CLASSIC
+    options = chosen_options(chosen, option, method_config, checkpoint=checkpoint, init=init)
+    runtime = Runtime(threads=threads, device=device)
+    for method in chosen:  # fail on a bad checkpoint or a missing extra before hours of running
+        make_method(method, options[method], runtime)
+    run_benchmark(data, names, chosen, out, options, frames=frames, runtime=runtime, progress=not quiet)
     typer.echo((out / "table.md").read_text())

@@ -8,40 +8,52 @@ import typer
 
 from ..cli import app, default_threads
 
+OPTION_HELP = "a method option KEY=VALUE (repeatable; `selfvoxelo methods` lists each method's)"
+
 
 @app.command()
 def odometry(
     data: Path = typer.Option(..., "--data", help="KITTI root, Apollo root/sequence, sweep folder or bag"),
-    method: str = typer.Option(
-        ..., "--method", help="net, net+mapping, cv+mapping, icp-po2po, icp-po2pl, gicp, kiss-icp, constant-velocity"
-    ),
     out: Path = typer.Option(..., "--out", help="results folder"),
+    method: str | None = typer.Option(
+        None, "--method", help="net, net+mapping, cv+mapping, icp-po2po, icp-po2pl, gicp, kiss-icp, constant-velocity"
+    ),
     sequence: str | None = typer.Option(None, "--sequence", help="sequence within a KITTI or Apollo root"),
     checkpoint: Path | None = typer.Option(None, "--checkpoint", help="network checkpoint (net, net+mapping)"),
     frames: str | None = typer.Option(
-        None,
-        "--frames",
-        help="run a slice A:B of the sequence; a step (0:1200:3, ::3) runs every third sweep, as at a lower rate",
+        None, "--frames", help="run a slice A:B of the sequence; a step (0:1200:3, ::3) runs every third sweep"
     ),
-    init: str = typer.Option(
-        "identity", "--init", help="initial guess of icp-po2po / icp-po2pl / gicp: identity or constant-velocity"
+    init: str | None = typer.Option(
+        None, "--init", help="initial guess of icp-po2po / icp-po2pl / gicp: identity (default) or constant-velocity"
+    ),
+    option: list[str] | None = typer.Option(None, "--option", help=OPTION_HELP),
+    method_config: Path | None = typer.Option(
+        None, "--method-config", help="YAML of method options, e.g. a results folder's config.yaml"
     ),
     topic: str | None = typer.Option(None, "--topic", help="PointCloud2 topic of a bag"),
     threads: int = typer.Option(default_threads(), "--threads", help="CPU threads"),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda (network methods)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ):
-    """Run one odometry method on one sequence; write NN.txt, NN_tum.txt, timing.json, metrics.json."""
+    """Run one odometry method on one sequence; write NN.txt, NN_tum.txt, timing.json, metrics.json, config.yaml."""
     import torch
 
     from ..datasets import open_dataset
+    from ..errors import ConfigError
     from ..evaluation import format_table
-    from ..odometry import OdometryPipeline, make_method, parse_frames, write_results
+    from ..odometry import OdometryPipeline, Runtime, make_method, parse_frames, write_results
+    from ..odometry.method_config import chosen_options, read_method_config
 
+    if method is None:
+        named = list(read_method_config(method_config)) if method_config else []
+        if len(named) != 1:
+            raise ConfigError("--method: name the method (or give a --method-config that names exactly one)")
+        method = named[0]
+    options = chosen_options([method], option, method_config, checkpoint=checkpoint, init=init)[method]
     torch.set_num_threads(threads)
+    runner = make_method(method, options, Runtime(threads=threads, device=device))  # its faults first
     seq = open_dataset(data, sequence, topic=topic)
     span = parse_frames(frames, len(seq))
-    runner = make_method(method, init=init, threads=threads, checkpoint=checkpoint, device=device)
     result = OdometryPipeline(seq, runner, span, progress=not quiet).run()
     metrics = write_results(out, result, {"data": str(data)}, device=device, threads=threads)
     summary = result.timer.summary(device, threads)["ms_per_frame"]

@@ -1,8 +1,9 @@
 """The benchmark: every method on every sequence, with the paper's Table 1 (t_rel / r_rel per
 sequence and their mean), a runtime table, results.json and plots.
 
-Layout of OUT: `table.md`, `results.json`, `plots/trajectories_NN.png`, `plots/errors_by_length.png`,
-and one results folder per method and sequence, `runs/<method>/<NN>/` (as `selfvoxelo odometry`).
+Layout of OUT: `table.md`, `results.json`, `config.yaml` (every method's options as run: a valid
+`--method-config`), `plots/trajectories_NN.png`, `plots/errors_by_length.png`, and one results
+folder per method and sequence, `runs/<method>/<NN>/` (as `selfvoxelo odometry`).
 """
 
 from __future__ import annotations
@@ -11,16 +12,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from .. import atomic
 from ..datasets import open_dataset
 from ..evaluation import SEGMENT_LENGTHS
 from ..evaluation.plots import LIDAR_PLANE, plot_errors_by_length, plot_trajectories
 from ..evaluation.report import format_figure
-from .method import make_method
+from .method import Runtime, make_method
 from .pipeline import OdometryPipeline, parse_frames
 from .results import file_stem, write_results
 from .results import timing as timing_json
+from .timing import STAGES
 
 
 @dataclass
@@ -34,20 +37,25 @@ def run_benchmark(
     sequences: list[str | None],
     methods: list[str],
     out: str | Path,
-    method_options: dict | None = None,
+    method_options: dict[str, dict] | None = None,
     frames: str | None = None,
-    device: str = "cpu",
-    threads: int = 2,
+    runtime: Runtime | None = None,
     progress: bool = True,
 ) -> dict:
+    """Run every method on every sequence; `method_options` maps a method to its options."""
     out = Path(out)
+    runtime = runtime or Runtime()
+    device, threads = runtime.device, runtime.threads
+    method_options = method_options or {}
     runs = {m: MethodRuns() for m in methods}
+    resolved = {}
     for name in sequences:
         seq = open_dataset(data, name)
         span = parse_frames(frames, len(seq))
         trajectories, gt = {}, None
         for method in methods:
-            runner = make_method(method, **(method_options or {}))
+            runner = make_method(method, method_options.get(method), runtime)
+            resolved[method] = runner.resolved_options()
             result = OdometryPipeline(seq, runner, span, progress=progress).run()
             folder = out / "runs" / method / file_stem(seq.name)
             metrics = write_results(folder, result, {"data": str(data)}, device=device, threads=threads)
@@ -63,6 +71,7 @@ def run_benchmark(
             title=f"sequence {seq.name} (LiDAR frame, top view)",
             plane=LIDAR_PLANE,
         )
+    atomic.write_text(out / "config.yaml", yaml.safe_dump({"data": str(data), "methods": resolved}, sort_keys=False))
     results = {m: _method_json(r) for m, r in runs.items()}
     atomic.write_json(out / "results.json", results)
     by_length = {m: r["all"].get("by_length", {}) for m, r in results.items() if r["all"]["segments"]}
@@ -75,7 +84,7 @@ def run_benchmark(
 
 
 def _method_json(runs: MethodRuns) -> dict:
-    """Per method: the metrics JSON of DESIGN.md (sequences + pooled `all`) plus timing."""
+    """Per method: the metrics JSON (docs/file_formats.md) (sequences + pooled `all`) plus timing."""
     pooled = {"t_rel": float("nan"), "r_rel": float("nan"), "segments": 0}
     seqs = runs.metrics
     total = sum(m["segments"] for m in seqs.values())
@@ -115,13 +124,15 @@ def format_benchmark(results: dict, sequences: list[str]) -> str:
         lines.append(f"| {method} | " + " | ".join(cells) + f" | {avg[0]} | {avg[1]} |")
     lines += [
         "",
-        "avg: mean of the sequences' figures, as the paper's table; results.json `all` pools every segment (devkit stats.txt).",
+        "avg: mean of the sequences' figures, as the paper's table; "
+        "results.json `all` pools every segment (devkit stats.txt).",
         "",
     ]
     lines += ["## Runtime per frame (ms; median of the per-frame totals, mean of each stage)", ""]
     lines += [
-        "| method | points/sweep | total (median) | voxelize | features | regression | mapping | frames/s | fallbacks |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| method | points/sweep | total (median) | voxelize | features | regression | registration | mapping "
+        "| frames/s | fallbacks |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     all_timings = [t for r in results.values() for t in r["timing"].values()]
     for method, r in results.items():
@@ -133,7 +144,7 @@ def format_benchmark(results: dict, sequences: list[str]) -> str:
             return float(np.average(values, weights=frames))
 
         median = mean_of("median_total_ms")
-        stages = [mean_of("ms_per_frame", s) for s in ("voxelize", "features", "regression", "mapping")]
+        stages = [mean_of("ms_per_frame", s) for s in STAGES]
         fallbacks = sum(len(t["fallback_frames"]) for t in timings)
         lines.append(
             f"| {method} | {mean_of('points_per_sweep'):.0f} | {median:.1f} | "

@@ -8,15 +8,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from .method import NOMINAL_INTERVAL_S, OdometryMethod, register_method
+from .method import NOMINAL_INTERVAL_S, MethodOptions, OdometryMethod, Runtime, register_method
 from .timing import StageTimer
 
 
-@register_method("constant-velocity")
+@register_method("constant-velocity", MethodOptions, "repeats the last motion; alone it never moves (the floor)")
 class ConstantVelocity(OdometryMethod):
     name = "constant-velocity"
 
-    def __init__(self, **_ignored):
+    def __init__(self, options: MethodOptions | None = None, runtime: Runtime | None = None):
+        super().__init__(options or MethodOptions(), runtime or Runtime())
         self._seen = False
 
     def reset(self) -> None:

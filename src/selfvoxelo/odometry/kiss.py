@@ -1,4 +1,5 @@
-"""KISS-ICP (the pip package) with its own defaults and its own local map; we read its poses.
+"""KISS-ICP (the pip package, the `[peers]` extra) with its own defaults and its own local map; we
+read its poses.
 
 Per-point timestamps are not passed, so it does not deskew (KITTI-layout sweeps are already
 motion-compensated), and KISS-ICP's KITTI-only vertical-angle correction is not applied.
@@ -7,18 +8,29 @@ motion-compensated), and KISS-ICP's KITTI-only vertical-angle correction is not 
 from __future__ import annotations
 
 import numpy as np
+from pydantic import Field
 
-from .method import NOMINAL_INTERVAL_S, OdometryMethod, register_method
+from ..extras import require
+from .method import NOMINAL_INTERVAL_S, MethodOptions, OdometryMethod, Runtime, register_method
 from .timing import StageTimer
 
 
-@register_method("kiss-icp")
+class KissIcpOptions(MethodOptions):
+    max_range_m: float | None = Field(
+        None,
+        gt=0.0,
+        description="points farther than this are dropped (None: KISS-ICP's 100 m); the map's voxel "
+        "is a hundredth of it",
+    )
+
+
+@register_method("kiss-icp", KissIcpOptions, "KISS-ICP with its own defaults and map (the kiss-icp package)")
 class KissIcpMethod(OdometryMethod):
     name = "kiss-icp"
 
-    def __init__(self, max_range: float | None = None, threads: int = 2, **_ignored):
-        self.max_range = max_range
-        self.threads = threads
+    def __init__(self, options: KissIcpOptions, runtime: Runtime):
+        super().__init__(options, runtime)
+        require("kiss_icp", "peers", "method kiss-icp")
         self.reset()
 
     def _config(self):
@@ -26,18 +38,18 @@ class KissIcpMethod(OdometryMethod):
         from kiss_icp.config.parser import load_config
 
         config = load_config(None)
-        if self.max_range is not None:
-            config = KISSConfig(
-                **{**config.model_dump(), "data": {**config.data.model_dump(), "max_range": self.max_range}}
-            )
-            config.mapping.voxel_size = float(self.max_range / 100.0)
-        config.registration.max_num_threads = self.threads
+        max_range = self.options.max_range_m
+        if max_range is not None:
+            data = {**config.data.model_dump(), "max_range": max_range}
+            config = KISSConfig(**{**config.model_dump(), "data": data})
+            config.mapping.voxel_size = float(max_range / 100.0)
+        config.registration.max_num_threads = self.runtime.threads
         return config
 
     def settings(self) -> dict:
         from importlib.metadata import version
 
-        return {"library": f"kiss-icp {version('kiss-icp')}", **self._config().model_dump()}
+        return {"library": f"kiss-icp {version('kiss-icp')}", "kiss_icp_config": self._config().model_dump()}
 
     def reset(self) -> None:
         from kiss_icp.kiss_icp import KissICP
@@ -53,7 +65,7 @@ class KissIcpMethod(OdometryMethod):
         interval_s: float = NOMINAL_INTERVAL_S,
     ) -> np.ndarray | None:
         before = self._odometry.last_pose.copy()
-        with timer.stage("regression"):
+        with timer.stage("registration"):
             self._odometry.register_frame(points[:, :3].astype(np.float64), np.empty(0))
         if not self._seen:
             self._seen = True

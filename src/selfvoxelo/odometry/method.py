@@ -1,15 +1,21 @@
-"""The interface every odometry method implements, and the registry the CLI chooses from.
+"""The interface every odometry method implements, its typed options, and the registry the CLI
+chooses from.
 
 A method sees the sweeps of a sequence in order and returns, for each sweep after the first, the
 relative motion inv(T_{i-1}) T_i (4x4, LiDAR frame: it maps points of sweep i into sweep i-1).
 It may keep state (the previous sweep's preprocessed cloud, a map, a cached network encoding).
+Each method declares a pydantic model of its options (`MethodOptions`): an unknown key or a bad
+value is a one-line error naming the method and the key. Threads and device are not options: they
+change how fast a method runs, not what it finds (`Runtime`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, ValidationError
 
 from ..errors import ConfigError, SelfVoxeLOError
 from .timing import StageTimer
@@ -22,12 +28,32 @@ class RegistrationFailed(SelfVoxeLOError):
     """A method could not produce a motion for this frame; the pipeline falls back and logs why."""
 
 
+class MethodOptions(BaseModel):
+    """Every setting of a method that changes its result; a method without settings has none."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+@dataclass(frozen=True)
+class Runtime:
+    threads: int = 2
+    device: str = "cpu"
+
+
 class OdometryMethod:
     name: str = ""
 
+    def __init__(self, options: MethodOptions | None = None, runtime: Runtime | None = None):
+        self.options = options if options is not None else MethodOptions()
+        self.runtime = runtime or Runtime()
+
     def settings(self) -> dict:
-        """Every setting that changes the result, written to the results folder."""
+        """What the results folder's config.yaml records beside the options: libraries and the like."""
         return {}
+
+    def resolved_options(self) -> dict:
+        """The options as run, every default filled in: `--method-config` with them repeats the run."""
+        return self.options.model_dump(mode="json")
 
     def reset(self) -> None:
         """Forget every sweep seen so far (a new sequence begins)."""
@@ -45,10 +71,9 @@ class OdometryMethod:
     ) -> np.ndarray | None:
         """Take the next sweep (float32 [N, 4]); return its motion from the previous sweep, or None
         for the first sweep. `prior` is the pipeline's constant-velocity guess (the last accepted
-        motion, carried on at its velocity over this interval), which a method may use as its
-        initial guess; `interval_s` the seconds since the
-        previous sweep (from the timestamps), for bounds that are rates. Raise RegistrationFailed
-        when the sweep cannot be registered."""
+        motion, carried on at its velocity over this interval), which a method may start from;
+        `interval_s` the seconds since the previous sweep, for bounds that are rates. Raise
+        RegistrationFailed when the sweep cannot be registered."""
         raise NotImplementedError
 
     def correct(self, motion: np.ndarray) -> None:
@@ -56,25 +81,61 @@ class OdometryMethod:
         (a map, an absolute pose) re-anchor on it. Stateless methods ignore it."""
 
 
-_REGISTRY: dict[str, Callable[..., OdometryMethod]] = {}
+@dataclass(frozen=True)
+class MethodSpec:
+    factory: Callable[[MethodOptions, Runtime], OdometryMethod]
+    options: type[MethodOptions]
+    summary: str
 
 
-def register_method(name: str):
+_REGISTRY: dict[str, MethodSpec] = {}
+# The order in which the CLI and the docs list the methods (whatever order they registered in).
+LISTED = ("net", "net+mapping", "cv+mapping", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp", "constant-velocity")
+
+
+def register_method(name: str, options: type[MethodOptions], summary: str):
+    """Register a factory (a class or a function of (options, runtime)) under `name`."""
+
     def decorate(factory):
-        _REGISTRY[name] = factory
+        _REGISTRY[name] = MethodSpec(factory, options, summary)
         return factory
 
     return decorate
 
 
-def available_methods() -> list[str]:
+def _load_all() -> None:
     from . import constant_velocity, kiss, mapping, network, scan_to_scan  # noqa: F401  (they register themselves)
 
-    return list(_REGISTRY)
+
+def available_methods() -> list[str]:
+    _load_all()
+    return sorted(_REGISTRY, key=lambda name: (LISTED.index(name) if name in LISTED else len(LISTED), name))
 
 
-def make_method(name: str, **options) -> OdometryMethod:
+def method_spec(name: str) -> MethodSpec:
     names = available_methods()
     if name not in _REGISTRY:
         raise ConfigError(f"unknown method {name!r}; available: {', '.join(names)}")
-    return _REGISTRY[name](**options)
+    return _REGISTRY[name]
+
+
+def method_options(name: str, values: dict | MethodOptions | None = None) -> MethodOptions:
+    """`values` validated as method `name`'s options (or one line naming the method and the key)."""
+    spec = method_spec(name)
+    if isinstance(values, spec.options):
+        return values
+    try:
+        return spec.options.model_validate(dict(values or {}))
+    except ValidationError as error:
+        first = error.errors()[0]
+        key = ".".join(str(part) for part in first["loc"]) or "(options)"
+        if first["type"] == "extra_forbidden":
+            known = ", ".join(spec.options.model_fields) or "none"
+            raise ConfigError(f"method {name}: unknown option {key!r} (its options: {known})") from None
+        raise ConfigError(f"method {name}: option {key}: {first['msg']}") from None
+
+
+def make_method(name: str, options: dict | MethodOptions | None = None, runtime: Runtime | None = None):
+    """Method `name` with these options (the rest at their defaults)."""
+    spec = method_spec(name)
+    return spec.factory(method_options(name, options), runtime or Runtime())

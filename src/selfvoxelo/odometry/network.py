@@ -1,129 +1,131 @@
 """Method `net`: the trained SelfVoxeLO network as a two-frame odometry method.
 
 Each sweep is preprocessed and encoded once; its bird's-eye-view encoding is kept for the next
-pair, so a frame costs one encoder pass and the regression head (with the flow-fit readout, also
-the flow heads and a 3 x 3 SVD: `model.motion_readout`), and each refinement pass
-(`model.refine_passes`) one more of both; with `model.mirror_average`, each sweep's voxels are
-also mirrored (y -> -y) and encoded in the same batch, and the pair read both ways. The network
-predicts x_t = R x_{t-1} + t; the pipeline's motion inv(T_{t-1}) T_t is its inverse.
+pair, so a frame costs one encoding and the readout (`selfvoxelo.inference`), and each further
+pass one more of both. The network predicts x_t = R x_{t-1} + t; the pipeline's motion
+inv(T_{t-1}) T_t is its inverse. The options name the checkpoint and may override any of its
+inference settings.
 """
 
 from __future__ import annotations
 
-import os
-import sysconfig
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Annotated
 
 import numpy as np
 import torch
+from pydantic import Field, ValidationError, create_model
 
+from ..config import InferenceConfig
 from ..devices import torch_device
 from ..errors import ConfigError
 from ..geometry import inverse_pose, make_pose
-from .method import NOMINAL_INTERVAL_S, OdometryMethod, RegistrationFailed, register_method
+from ..inference import EncodedSweep, MotionPredictor
+from ..model.network import SelfVoxeLONet
+from .method import NOMINAL_INTERVAL_S, MethodOptions, OdometryMethod, RegistrationFailed, Runtime, register_method
 from .timing import StageTimer
 
-if TYPE_CHECKING:
-    from ..preprocess import VoxelBatch
+# Fewer voxels than this inside the network's grid and a sweep says nothing of the motion.
+MIN_VOXELS = 10
 
-SHIPPED_MODEL = Path(__file__).resolve().parents[3] / "models" / "selfvoxelo-small-sim.pt"
-# A checkout (the editable install of `make venv`) reads the model from the repository; a wheel
-# carries it as a data file (pyproject's data-files), which pip puts under the install scheme's
-# data folder: the environment's prefix, /usr/local on Debian's system Python, or the user base.
-SHIPPED_MODEL_PLACES = (
-    SHIPPED_MODEL,
-    *(
-        Path(sysconfig.get_path("data", scheme)) / "share" / "selfvoxelo" / "models" / SHIPPED_MODEL.name
-        for scheme in (sysconfig.get_default_scheme(), f"{os.name}_user")
-    ),
+
+def inference_overrides(defaults: dict | None = None) -> dict:
+    """Pydantic field definitions: every inference setting as an option, None meaning the checkpoint's
+    (or `defaults`' value where it names the key)."""
+    defaults = defaults or {}
+    fields = {}
+    for key, field in InferenceConfig.model_fields.items():
+        default = defaults.get(key)
+        said = "None, the checkpoint's" if key not in defaults else repr(default)
+        constrained = Annotated[(field.annotation, *field.metadata)] if field.metadata else field.annotation
+        fields[key] = (constrained | None, Field(default, description=f"{field.description} [option default: {said}]"))
+    return fields
+
+
+NetOptions = create_model(
+    "NetOptions",
+    __base__=MethodOptions,
+    __doc__="The checkpoint, and inference settings that override its own.",
+    checkpoint=(Path | None, Field(None, description="network checkpoint (None: the shipped model)")),
+    **inference_overrides(),
 )
 
 
 def resolve_checkpoint(checkpoint: str | Path | None) -> Path:
-    if checkpoint:
-        return Path(checkpoint)
-    for place in SHIPPED_MODEL_PLACES:
-        if place.is_file():
-            return place
-    raise ConfigError(
-        f"method net needs --checkpoint (no shipped model found at {' or '.join(str(p) for p in SHIPPED_MODEL_PLACES)})"
-    )
+    from ..zoo import shipped_model
+
+    return Path(checkpoint) if checkpoint else shipped_model()
 
 
-def synchronize(device: torch.device) -> None:
-    """Wait for queued CUDA work so a stage's time is its own."""
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
+def predictor_for(options: MethodOptions, runtime: Runtime, net: SelfVoxeLONet | None = None) -> MotionPredictor:
+    """The network (loaded from `options.checkpoint`, or `net`) read with the checkpoint's inference
+    settings overridden by the options that are set; a bad combination is one line."""
+    from ..model.checkpoint import load_model
+
+    if net is None:
+        net = load_model(resolve_checkpoint(options.checkpoint), device=torch_device(runtime.device))
+    net.eval()
+    changes = {key: value for key in InferenceConfig.model_fields if (value := getattr(options, key)) is not None}
+    try:
+        return (
+            MotionPredictor(net, net.config.inference.model_copy(update=changes)) if changes else MotionPredictor(net)
+        )
+    except ValidationError as error:  # a combination the config refuses
+        message = error.errors()[0]["msg"].removeprefix("Value error, ")
+        raise ConfigError(f"inference options {changes}: {message}") from None
 
 
+@register_method("net", NetOptions, "the trained network alone, two frames at a time")
 class NetworkOdometry(OdometryMethod):
     name = "net"
 
-    def __init__(self, checkpoint: str | Path | None = None, device: str = "cpu", model=None, **_ignored):
-        from ..model.checkpoint import load_model
-
-        self.device = next(model.parameters()).device if model is not None else torch_device(device)
-        self.checkpoint = None if model is not None else resolve_checkpoint(checkpoint)
-        self.model = model if model is not None else load_model(self.checkpoint, device=self.device)
-        self.model.eval()
-        self._previous = None
+    def __init__(self, options: MethodOptions | None = None, runtime: Runtime | None = None, net=None):
+        super().__init__(options or NetOptions(), runtime or Runtime())
+        if net is not None and self.options.checkpoint is not None:
+            raise ConfigError("method net: give a checkpoint or a network in memory, not both")
+        self.checkpoint = None if net is not None else resolve_checkpoint(self.options.checkpoint)
+        self.predictor = predictor_for(self.options, self.runtime, net)
+        self._previous: EncodedSweep | None = None
 
     def settings(self) -> dict:
+        """The checkpoint and the inference settings the run read it with (so that config.yaml
+        reproduces the run even if the checkpoint's own settings change later)."""
         return {
             "checkpoint": str(self.checkpoint) if self.checkpoint else "(in memory)",
-            "config": self.model.config.to_dict(),
-            "device": str(self.device),
+            "inference": self.predictor.settings.model_dump(mode="json"),
+            "architecture": self.predictor.config.model.model_dump(mode="json"),
+        }
+
+    def resolved_options(self) -> dict:
+        """The options with every inference setting as read: what reproduces this run."""
+        return {
+            **self.options.model_dump(mode="json"),
+            "checkpoint": str(self.checkpoint) if self.checkpoint else None,
+            **self.predictor.settings.model_dump(mode="json"),
         }
 
     def reset(self) -> None:
         self._previous = None
 
     @torch.no_grad()
-    def encode(self, points: np.ndarray, timer: StageTimer) -> tuple[torch.Tensor, VoxelBatch]:
-        """BEV and voxels of the sweep's views (`SelfVoxeLONet.views`: with `model.mirror_average`,
-        the sweep and its mirror image, encoded as one batch)."""
-        with timer.stage("voxelize"):
-            batch = self.model.voxelize(points)
-            views = self.model.views(batch)
-            synchronize(self.device)
-        if batch.features.shape[0] < 10:
-            raise RegistrationFailed(f"only {batch.features.shape[0]} voxels inside the network's grid")
-        with timer.stage("features"):
-            bev = self.model.encode(views).bev
-            synchronize(self.device)
-        return bev, views
+    def encode(self, points: np.ndarray, timer: StageTimer) -> EncodedSweep:
+        voxels = self.predictor.voxels(points, timer)
+        if voxels.features.shape[0] < MIN_VOXELS * voxels.batch_size:
+            raise RegistrationFailed(
+                f"only {voxels.features.shape[0] // voxels.batch_size} voxels inside the network's grid"
+            )
+        return self.predictor.encode_voxels(points, voxels, timer)
 
-    @torch.no_grad()
-    def predict(self, previous: tuple, current: tuple, timer: StageTimer) -> np.ndarray:
-        """Pose-graph motion inv(T_{t-1}) T_t from the previous sweep's (raw points, BEV, voxels) and
-        the current sweep's (BEV, voxels) (`encode`). A refinement pass's encoding is timed as the
-        stages of a sweep's."""
-        points_prev, bev_prev, prev = previous
-        bev_curr, curr = current
-
-        def read(bev_a, bev_b, voxels_b, voxels_a):
-            with timer.stage("regression"):
-                return self.model.motion_from_bev(bev_a, bev_b, voxels_b, voxels_a)
-
-        R, t = self.model.refined_motion(
-            points_prev,
-            bev_prev,
-            bev_curr,
-            curr,
-            encode=lambda points: self.encode(points, timer),
-            read=read,
-            prev=prev,
-        )
+    def predict(self, previous: EncodedSweep, current: EncodedSweep, timer: StageTimer) -> np.ndarray:
+        """Pose-graph motion inv(T_{t-1}) T_t between two encoded sweeps."""
+        R, t = self.predictor.motion(previous, current, timer)
         return inverse_pose(make_pose(R, t))
 
     def pair_motion(self, points_prev: np.ndarray, points_curr: np.ndarray, timer: StageTimer):
-        """(pose-graph motion, previous voxels, current voxels) of a standalone pair of sweeps, outside
-        the sequence this method registers; RegistrationFailed where a sweep has hardly any voxels."""
-        bev_prev, prev = self.encode(points_prev, timer)
-        bev_curr, curr = self.encode(points_curr, timer)
-        motion = self.predict((points_prev, bev_prev, prev), (bev_curr, curr), timer)
-        return motion, prev.sweep(0), curr.sweep(0)
+        """(pose-graph motion, previous sweep's voxels, current sweep's voxels) of a standalone pair,
+        outside the sequence this method registers; RegistrationFailed where a sweep has hardly any voxels."""
+        previous, current = self.encode(points_prev, timer), self.encode(points_curr, timer)
+        return self.predict(previous, current, timer), previous.voxels.sweep(0), current.voxels.sweep(0)
 
     def register(
         self,
@@ -137,10 +139,7 @@ class NetworkOdometry(OdometryMethod):
         except RegistrationFailed:
             self._previous = None
             raise
-        previous, self._previous = self._previous, (points, *current)
+        previous, self._previous = self._previous, current
         if previous is None:
             return None
         return self.predict(previous, current, timer)
-
-
-register_method("net")(NetworkOdometry)

@@ -35,7 +35,7 @@ def sequence_score(result: OdometryResult) -> SequenceScore | None:
 
 
 def score(result: OdometryResult) -> dict | None:
-    """Metrics JSON (DESIGN.md) of one run."""
+    """Metrics JSON (docs/file_formats.md) of one run."""
     scored = sequence_score(result)
     return None if scored is None else metrics_json([scored])
 
@@ -76,7 +76,9 @@ def write_results(
         "sequence": result.sequence.name,
         "frames": [result.frames.start, result.frames.stop, result.frames.step],
         "method": result.method.name,
-        "settings": result.method.settings(),
+        "options": result.method.resolved_options(),
+        "details": result.method.settings(),
+        "runtime": {"device": device, "threads": threads or torch.get_num_threads()},
         "outputs": {
             f"{stem}.txt": "KITTI format, camera-0 frame (via Tr)",
             f"{stem}_tum.txt": "TUM format, LiDAR frame",

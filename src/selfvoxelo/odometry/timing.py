@@ -1,4 +1,4 @@
-"""Per-stage wall-clock timing of the odometry loop, summarised as DESIGN.md's timing.json."""
+"""Per-stage wall-clock timing of the odometry loop, summarised as timing.json (docs/file_formats.md)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,10 @@ from collections import defaultdict
 
 import numpy as np
 
-# The stages of timing.json; a method maps its own work onto them (a classic method's
-# downsampling is "voxelize", its normal/covariance estimation "features", its solver "regression").
-STAGES = ("voxelize", "features", "regression", "mapping")
+# The stages of timing.json; a method maps its own work onto them: the network's voxels, encoding and
+# readout are "voxelize", "features" and "regression"; a classic method's downsampling is "voxelize",
+# its normals or covariances "features", its solver "registration"; the scan-to-map back end "mapping".
+STAGES = ("voxelize", "features", "regression", "registration", "mapping")
 
 
 class StageTimer:

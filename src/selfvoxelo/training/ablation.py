@@ -16,6 +16,7 @@ from .. import atomic
 from ..config import Config
 from ..datasets import open_dataset
 from ..evaluation import metrics_json
+from ..odometry.method import Runtime
 from ..odometry.network import NetworkOdometry
 from ..odometry.pipeline import OdometryPipeline, parse_frames
 from ..odometry.results import sequence_score
@@ -49,7 +50,10 @@ def evaluate_checkpoint(model, data, sequences: list[str], frames: str | None, d
     for name in sequences:
         seq = open_dataset(data, name)
         result = OdometryPipeline(
-            seq, NetworkOdometry(model=model, device=device), parse_frames(frames, len(seq)), progress=False
+            seq,
+            NetworkOdometry(net=model, runtime=Runtime(device=device)),
+            parse_frames(frames, len(seq)),
+            progress=False,
         ).run()
         scored = sequence_score(result)
         if scored is not None:
@@ -135,7 +139,8 @@ def format_ablation(results: dict, minutes: float | None, max_steps: int | None 
             "|---|---|---|",
         ]
         lines += [
-            f"| {k.split('=')[1]} | {_cell(results[k]['test']['all']['t_rel'])} | {_cell(results[k]['test']['all']['r_rel'])} |"
+            f"| {k.split('=')[1]} | {_cell(results[k]['test']['all']['t_rel'])} "
+            f"| {_cell(results[k]['test']['all']['r_rel'])} |"
             for k in eps
         ]
         lines.append("")

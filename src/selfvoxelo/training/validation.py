@@ -5,18 +5,18 @@
   the mean per-frame translation error.
 - icp_drift (no ground truth read): the drift, in %, that the mean of point-to-plane ICP's
   corrections of the net's motions would make over a 450 m segment (evaluation/icp_agreement.py).
-  A net's drift is mostly a heading bias, which ICP sees and the losses hardly do; measured, this
-  ranked finished nets by their t_rel on another town where the loss did not, though the best.pt
-  it chose within a run did not beat the last checkpoint in any of three runs (docs/training_experiments.md).
+  A net's drift is mostly a heading bias, which ICP sees and the losses hardly do (docs/findings.md).
 - loss (no ground truth read): the self-supervised loss with every uncertainty weight at its initial
-  s = 0. The learnt s would not do: u(l) = exp(-s) l + s is mostly s itself (s ~ -1 against
-  l ~ 1e-4), and s falls as training goes on, so the trained objective falls whatever the net does.
+  s = 0. The learnt s would not do: u(l) = exp(-s) l + s is mostly s itself, and s falls as
+  training goes on, so the trained objective falls whatever the net does.
 - auto: t_rel where the sequence has poses, else icp_drift.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -24,10 +24,10 @@ import torch
 
 from ..config import Config
 from ..datasets import open_dataset
-from ..errors import ConfigError
+from ..errors import ConfigError, log
 from ..evaluation.icp_agreement import icp_correction, systematic_drift
 from ..losses import SelfSupervisedLoss
-from ..odometry.method import RegistrationFailed
+from ..odometry.method import RegistrationFailed, Runtime
 from ..odometry.network import NetworkOdometry
 from ..odometry.pipeline import OdometryPipeline
 from ..odometry.results import score as score_result
@@ -70,7 +70,7 @@ class Validator:
                 loss,
                 f"self-supervised loss {loss:.5g} at fixed weights over {len(self.pair_ends)} pairs (no ground truth)",
             )
-        method = NetworkOdometry(model=model.net, device=str(self.device))
+        method = NetworkOdometry(net=model.net, runtime=Runtime(device=str(self.device)))
         result = OdometryPipeline(self.sequence, method, self.frames, progress=False).run()
         metrics = score_result(result)["sequences"][self.name]
         if metrics["segments"]:
@@ -82,7 +82,7 @@ class Validator:
         ], f"per-frame translation error {metrics['rpe_m'] * 100:.1f} cm over {len(self.frames)} frames"
 
     def _icp_drift(self, model) -> tuple[float, str]:
-        method = NetworkOdometry(model=model.net, device=str(self.device))
+        method = NetworkOdometry(net=model.net, runtime=Runtime(device=str(self.device)))
         timer = StageTimer()
         corrections = []
         for t in self.pair_ends:
@@ -110,3 +110,35 @@ class Validator:
             curr = voxelize_sweeps([self.sequence[t]], self.config.preprocess, self.device)
             values.append(float(scored(prev, curr)["total"]))
         return float(np.mean(values))
+
+
+class Validations:
+    """When a run validates: it scores the held-out sequence (rank 0), keeps best.pt by the score
+    (without a validator best.pt follows last.pt), and times itself on every rank for the budget."""
+
+    def __init__(self, validator: Validator | None, dist, save_best):
+        self.validator = validator
+        self.dist = dist
+        self.save_best = save_best  # state -> None: writes best.pt
+        self.total_s, self.last_s = 0.0, None
+
+    def __call__(self, state: dict, model, average, why: str) -> None:
+        began = time.perf_counter()
+        if self.dist.is_main:
+            self._score_and_keep_best(state, model, average, why)
+        self.dist.barrier()
+        self.last_s = time.perf_counter() - began
+        self.total_s += self.last_s
+
+    def _score_and_keep_best(self, state: dict, model, average, why: str) -> None:
+        if self.validator is None:
+            self.save_best(state)
+            return
+        model.eval()
+        with average.swapped_into(model.net) if average else contextlib.nullcontext():
+            score, summary = self.validator.score(model)
+        model.train()
+        log.info("validation (%s) on %s: %s", why, self.validator.name, summary)
+        if state["best_score"] is None or score < state["best_score"]:
+            state["best_score"] = score
+            self.save_best(state)
