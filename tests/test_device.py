@@ -20,7 +20,7 @@ from selfvoxelo.geometry import relative_poses, rotation_angle
 from selfvoxelo.losses import SelfSupervisedLoss
 from selfvoxelo.model.checkpoint import build_model
 from selfvoxelo.model.sparse import SparseConv3d, SparseInverseConv3d, SparseSequential, SparseTensor, SubMConv3d
-from selfvoxelo.odometry import OdometryPipeline, make_method
+from selfvoxelo.odometry import OdometryPipeline, Runtime, make_method
 from selfvoxelo.preprocess import preprocess_sweep, voxelize_sweeps
 from selfvoxelo.training import Trainer
 from selfvoxelo.training.objective_module import SelfSupervisedModel
@@ -67,7 +67,7 @@ def test_preprocessing(kitti_sweeps, device):
 
 def test_sparse_convolutions_forward_and_backward(kitti_sweeps, device):
     """Both ways of convolving (the gather-GEMM at <= 32 channels, the gather-GEMM-scatter above)
-    and the strided and inverse maps, on the ~40k voxels of a real sweep."""
+    and the strided and inverse maps, on the ~40k voxels of a sweep."""
     (raw,) = sweeps(kitti_sweeps, 0)
     batch = voxelize_sweeps([raw], UNCAPPED)
     torch.manual_seed(0)
@@ -116,8 +116,7 @@ def test_training_runs_and_resumes(kitti_sweeps, tmp_path, device):
     shutil.copytree(kitti_sweeps / "sequences" / "00", root / "sequences" / "00")
     config_path = tmp_path / "tiny.yaml"
     config_path.write_text(
-        "base: small\ntrain:\n  batch_size: 1\n  checkpoint_every: 1\n  validate_every: 0\n"
-        "  workers: 0\n  own_bias_pairs: 0\n"
+        "base: small\ntrain:\n  batch_size: 1\n  checkpoint_every: 1\n  validate_every: 0\n  workers: 0\n"
     )
     config = load_config(config_path)
     summary = Trainer(config, root, ["00"], tmp_path / "run", max_steps=2, device=str(device), progress=False).run()
@@ -128,7 +127,7 @@ def test_training_runs_and_resumes(kitti_sweeps, tmp_path, device):
         config, root, ["00"], tmp_path / "run", max_steps=2, resume=True, device=str(device), progress=False
     )
     model, _, optimizer, scheduler = resumed._build()
-    resumed._restore(model, optimizer, scheduler)
+    resumed.checkpoints.restore(model, optimizer, scheduler, config)
     assert all(p.device.type == device.type for p in model.parameters())
     for state in optimizer.state.values():
         assert state["step"].device.type == "cpu" and state["exp_avg"].device.type == device.type
@@ -141,7 +140,7 @@ def test_net_odometry(kitti_sweeps, device):
     seq = open_dataset(kitti_sweeps, "07")
     motions = []
     for on in ("cpu", str(device)):
-        result = OdometryPipeline(seq, make_method("net", device=on), progress=False).run()
+        result = OdometryPipeline(seq, make_method("net", runtime=Runtime(device=on)), progress=False).run()
         motions.append(relative_poses(result.poses))
     cpu, dev = motions
     assert np.abs(dev[:, :3, 3] - cpu[:, :3, 3]).max() < 5e-3

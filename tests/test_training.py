@@ -14,16 +14,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import REPO, shared_path
+from conftest import REPO
 
 from selfvoxelo.config import load_config
 from selfvoxelo.errors import ConfigError, DataError, SelfVoxeLOError
 from selfvoxelo.model.checkpoint import load_checkpoint, load_model, set_inference
-from selfvoxelo.model.network import read_plainly
 from selfvoxelo.training import Trainer
+from selfvoxelo.training import budget as budget_module
+from selfvoxelo.training import nonfinite as nonfinite_module
 from selfvoxelo.training import trainer as trainer_module
-from selfvoxelo.training.own_bias import own_yaw_deg
-from selfvoxelo.training.pairs import SweepPairs, open_training_sequences
+from selfvoxelo.training import validation as validation_module
 from selfvoxelo.training.weight_average import WeightAverage
 
 TEST_CONFIG = """\
@@ -36,7 +36,6 @@ train:
   workers: {workers}
   validation_frames: 5
   ema_decay: {ema_decay}
-  own_bias_pairs: 3
 """
 
 
@@ -54,9 +53,9 @@ def linked_root(source: Path, root: Path, poses: bool = True) -> Path:
 
 
 @pytest.fixture(scope="module")
-def kitti_copy(tmp_path_factory):
-    """KITTI 00 (11 real sweeps) in a fresh root we may delete poses from."""
-    return linked_root(shared_path("kitti_sweeps"), tmp_path_factory.mktemp("kitti"))
+def kitti_copy(sim_kitti, tmp_path_factory):
+    """Sequence 00 of the simulated sample (11 sweeps at speed) in a fresh root we may delete poses from."""
+    return linked_root(sim_kitti, tmp_path_factory.mktemp("kitti"))
 
 
 def without_poses(root: Path, dest: Path) -> Path:
@@ -129,7 +128,7 @@ def test_resume_gives_the_same_loss_curve(kitti_copy, tmp_path, monkeypatch):
         if v.is_floating_point() and not torch.equal(v, states[0]["model"][k])
     ]
     assert averaged and all(torch.equal(read[k], states[0]["average"]["weights"][k]) for k in averaged)
-    set_inference(last, inference_weights="last")
+    set_inference(last, weights="last")
     assert all(torch.equal(load_model(last).state_dict()[k], states[0]["model"][k]) for k in averaged)
     assert (tmp_path / "resumed" / "config.yaml").read_text().startswith("name: test-small")
     assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "resumed" / "tb").iterdir())
@@ -147,9 +146,11 @@ def one_second_steps(monkeypatch):
             self.now += 1.0
             return self.now
 
-    monkeypatch.setattr(trainer_module, "time", Clock())
-    monkeypatch.setattr(trainer_module.budget, "TIMED_FROM", 1)
-    monkeypatch.setattr(trainer_module.budget, "FIRST_PLAN", 4)
+    clock = Clock()
+    monkeypatch.setattr(trainer_module, "time", clock)
+    monkeypatch.setattr(validation_module, "time", clock)
+    monkeypatch.setattr(budget_module, "TIMED_FROM", 1)
+    monkeypatch.setattr(budget_module, "FIRST_PLAN", 4)
 
 
 def test_a_time_budget_replans_the_schedule_from_the_runs_own_rate(kitti_copy, tmp_path, one_second_steps):
@@ -182,7 +183,9 @@ def test_a_machine_that_speeds_up_mid_run_gets_the_steps_its_budget_holds(
             self.now += 1.0 if self.now < 9 else 0.5
             return self.now
 
-    monkeypatch.setattr(trainer_module, "time", SpeedingClock())
+    clock = SpeedingClock()
+    monkeypatch.setattr(trainer_module, "time", clock)
+    monkeypatch.setattr(validation_module, "time", clock)
     config = config_file(tmp_path)
     config = config.model_copy(update={"train": config.train.model_copy(update={"pct_start": 0.5})})
     with caplog.at_level("INFO", logger="selfvoxelo"):
@@ -370,14 +373,16 @@ def test_trained_net_runs_as_odometry_method(kitti_copy, tmp_path):
     for stage in ("voxelize", "features", "regression"):
         assert timing["ms_per_frame"][stage] > 0
     assert (tmp_path / "odo" / "00.txt").is_file() and (tmp_path / "odo" / "metrics.json").is_file()
-    # the end of training wrote each checkpoint's own yaw, measured on the training pairs read once
-    for name in ("last.pt", "best.pt"):
-        path = run / "checkpoints" / name
-        stored = load_checkpoint(path)["config"]["model"]["own_yaw_bias_deg"]
-        measured, _ = own_yaw_deg(
-            read_plainly(load_model(path).eval()), SweepPairs(open_training_sequences(root, ["00"])), 3
-        )
-        assert stored != 0.0 and stored == pytest.approx(measured, abs=1e-5)
+    # the checkpoint says what trained it, and a fine-tune adds its own run to the record
+    runs = load_checkpoint(run / "checkpoints" / "last.pt")["runs"]
+    assert [(r["data"], r["sequences"], r["steps"], r["config"]) for r in runs] == [
+        (str(root), ["00"], 2, "test-small")
+    ]
+    tune = tmp_path / "tune"
+    Trainer(config, root, ["01"], tune, max_steps=1, progress=False, init_from=run / "checkpoints" / "last.pt").run()
+    runs = load_checkpoint(tune / "checkpoints" / "last.pt")["runs"]
+    assert [(r["sequences"], r["steps"]) for r in runs] == [(["00"], 2), (["01"], 1)]
+    assert runs[1]["init_from"] == str(run / "checkpoints" / "last.pt")
 
 
 def test_bad_input(kitti_copy, tmp_path, monkeypatch):
@@ -437,7 +442,7 @@ def test_a_non_finite_gradient_skips_the_update_and_many_stop_the_run(kitti_copy
     weights = torch.load(tmp_path / "one" / "checkpoints" / "last.pt", map_location="cpu", weights_only=False)["model"]
     assert all(torch.isfinite(w).all() for w in weights.values())
 
-    monkeypatch.setattr(trainer_module, "NONFINITE_LIMIT", 2)
+    monkeypatch.setattr(nonfinite_module, "NONFINITE_LIMIT", 2)
     poisoned.calls, poisoned.steps = 0, set(range(1, 100))
     with pytest.raises(SelfVoxeLOError, match="training diverged at step 2: 2 steps in a row had non-finite gradients"):
         Trainer(config, kitti_copy, ["00"], tmp_path / "all", max_steps=5, progress=False).run()
@@ -490,7 +495,9 @@ def test_cli_unknown_config_is_one_line(kitti_copy, tmp_path):
         text=True,
     )
     assert out.returncode == 2 and "Traceback" not in out.stderr
-    assert out.stderr.strip() == "error: huge: not a config file, nor a built-in config (paper, small)"
+    assert out.stderr.strip() == (
+        "error: huge: not a config file, nor a built-in config (paper, small, small_sim_highways)"
+    )
 
 
 def test_two_gloo_ranks_hold_identical_weights(kitti_copy, tmp_path):
@@ -604,20 +611,6 @@ def test_augmentation_keeps_the_pair_rigid_and_reverses_about_half():
     a, b = augment_pair(prev, curr, np.random.default_rng(0), augmentation())
     assert a is prev and b is curr
 
-    # The extra yaw of the current sweep adds to the pair's own 2 degrees about z, uniformly within
-    # +-3 degrees, and leaves the translation's length (it turns the sweep about the sensor).
-    yaws = []
-    for seed in range(200):
-        a, b = augment_pair(
-            prev, curr, np.random.default_rng(seed), augmentation(max_yaw_deg=5.0, relative_yaw_deg=3.0)
-        )
-        found = fitted(a[:, :3].astype(np.float64), b[:, :3].astype(np.float64))
-        yaws.append(np.degrees(np.arctan2(found[1, 0], found[0, 0])))
-        assert np.degrees(g.rotation_angle(found[:3, :3])) == pytest.approx(abs(yaws[-1]), abs=1e-3)
-        assert np.linalg.norm(found[:3, 3]) == pytest.approx(np.linalg.norm(motion[:3, 3]), abs=1e-4)
-    assert -1.0 - 1e-3 <= min(yaws) < -0.7 and 4.7 < max(yaws) <= 5.0 + 1e-3
-    assert 1.6 < np.mean(yaws) < 2.4
-
     # The shift of the current sweep adds to the translation alone, uniformly within +-1 m in x and
     # in y; the mirror turns the pair's 2 degree left turn into a right one and flips its y.
     shifts = []
@@ -669,7 +662,7 @@ def test_a_fine_tune_starts_from_another_runs_weights(kitti_copy, tmp_path):
     wider = config.model_copy(update={"preprocess": config.preprocess.model_copy(update={"max_voxels": 24000})})
     tune = Trainer(wider, kitti_copy, ["00"], tmp_path / "tune", max_steps=1, progress=False, init_from=start)
     model, _, _, _ = tune._build()
-    tune._start_from(model)
+    tune.checkpoints.start_from(model, wider)
     for name, value in model.net.state_dict().items():
         assert torch.equal(value, stored["model"][name]), name
     for name, value in model.loss.state_dict().items():

@@ -2,14 +2,12 @@
 
 A one-cycle schedule must know its length before it starts, but a step's time is only known once
 the run is going: loading, the optimiser, logs and checkpoints all count, and so does whatever else
-the machine is doing. A throwaway timing of three steps before the run missed by -28 % to +7 % of
-the budget (README). So the run starts on the config's `train.max_steps` and re-plans from its own
-measured rate: early (step 40, while the warm-up has hardly begun, so the change of its length
-moves the rate little), at the end of the warm-up, and at a quarter, half and three quarters of
-the anneal, each from the rate since the plan before. The machine's speed drifts within a run:
-one planned 1591 steps at 1.00 s a step at the end of its warm-up, then ran at 0.86 s and ended
-at 25.2 of its 30 minutes. From the end of the warm-up on, a new length keeps the rate where it
-is: the schedule's anneal is stretched or shrunk from the current step on (`pct_keeping_rate`).
+the machine is doing, and the machine's speed drifts within a run (docs/findings.md). So the run
+starts on the config's `train.max_steps` and re-plans from its own measured rate: early (step 40,
+while the warm-up has hardly begun, so the change of its length moves the rate little), at the end
+of the warm-up, and at a quarter, half and three quarters of the anneal, each from the rate since
+the plan before. From the end of the warm-up on, a new length keeps the rate where it is: the
+schedule's anneal is stretched or shrunk from the current step on (`pct_keeping_rate`).
 """
 
 from __future__ import annotations
@@ -17,6 +15,8 @@ from __future__ import annotations
 import math
 
 import torch
+
+from ..errors import log
 
 TIMED_FROM = 10  # steps left out of the rate: the loader and caches warm up
 FIRST_PLAN = 40  # step of the first re-plan
@@ -92,3 +92,100 @@ def next_plan(step: int, first_step: int, total_steps: int, peak: float, plans_d
     ]
     candidates = [c for c in candidates if step < c < total_steps - 1 and c > first_step + TIMED_FROM]
     return min(candidates, default=None)
+
+
+class BudgetPlanner:
+    """Re-plans a run's one-cycle schedule to its `--minutes` budget from its own measured rate.
+
+    `replanning` is off for a run without a budget, or whose `--max-steps` fixes its length; the
+    budget still stops such a run when it is spent."""
+
+    def __init__(self, minutes: float | None, replanning: bool, train_cfg, dist, device):
+        self.minutes = minutes
+        self.budget_s = minutes * 60.0 if minutes else math.inf
+        self.replanning = replanning
+        self.cfg = train_cfg
+        self.dist = dist
+        self.device = device
+
+    def scheduler(self, optimizer, total_steps: int, at_step: int = 0, pct_start: float | None = None):
+        cfg = self.cfg
+        pct = cfg.pct_start if pct_start is None else pct_start
+        return one_cycle(optimizer, [cfg.lr, cfg.uncertainty_lr], total_steps, pct, at_step)
+
+    def begin(self, state: dict, scheduler) -> None:
+        """A process (a new run or a resumed one) starts at `state`: it times its own steps."""
+        self.first_step = state["step"]
+        self.timed_from = None
+        self.plans_done = 0
+        self.replan_at = None
+        if self.replanning:
+            peak = warmup_end(scheduler)
+            self.replan_at = next_plan(self.first_step, self.first_step, state["total_steps"], peak, 0)
+
+    def out_of_time(self, state: dict) -> bool:
+        return state["elapsed_s"] >= self.budget_s
+
+    def after_step(self, state: dict, optimizer, scheduler, validations):
+        """The scheduler to go on with: this one, or a re-planned one at a planning step."""
+        step = state["step"]
+        if not self.replan_at:
+            return scheduler
+        if step == self.first_step + TIMED_FROM:
+            self.timed_from = (step, state["elapsed_s"], validations.total_s)
+        if step != self.replan_at:
+            return scheduler
+        self.plans_done = 1 if step == self.first_step + FIRST_PLAN else 2
+        scheduler = self._replanned(state, optimizer, scheduler, validations)
+        self.timed_from = (step, state["elapsed_s"], validations.total_s)  # the next plan's rate
+        self.replan_at = next_plan(step, self.first_step, state["total_steps"], warmup_end(scheduler), self.plans_done)
+        return scheduler
+
+    def _replanned(self, state: dict, optimizer, scheduler, validations):
+        """Within the warm-up (the early plan) the schedule starts afresh on the new length; from the
+        end of the warm-up on, the rate stays where it is and the rest of the anneal takes the new
+        length, with room left for the validations to come."""
+        step, total, peak = state["step"], state["total_steps"], warmup_end(scheduler)
+        if step < math.floor(peak):
+            state["total_steps"] = self._plan(state, validations.total_s)
+            return self.scheduler(optimizer, state["total_steps"], step)
+        share = max(anneal_share(step, total, peak), 0.0)
+        planned = self._plan(state, validations.total_s, validations.last_s or 0.0)
+        longest = longest_keeping_rate(step, share)
+        if planned > longest:
+            log.info(
+                "step %d: the anneal, %.0f %% done, stretches to %d steps at most without a jump in the rate",
+                step,
+                100 * share,
+                longest,
+            )
+        state["total_steps"] = min(planned, longest)
+        pct = pct_keeping_rate(step, share, state["total_steps"])
+        return self.scheduler(optimizer, state["total_steps"], step, pct)
+
+    def _plan(self, state: dict, validated_s: float, validation_s: float = 0.0) -> int:
+        """The run's new length from its own rate, validations left out of it (all ranks agree on the
+        shortest). A validation of `validation_s` is planned every validate_every steps and at the end."""
+        from_step, from_s, from_validated = self.timed_from
+        per_step = (state["elapsed_s"] - from_s - (validated_s - from_validated)) / (state["step"] - from_step)
+        cap, every = self.cfg.max_steps, self.cfg.validate_every
+        fit = steps_that_fit(state["step"], state["elapsed_s"], per_step, self.budget_s, math.inf, validation_s, every)
+        steps = self.dist.min(min(fit, cap), self.device)
+        log.info(
+            "step %d: %.2f s a step%s, planning %d steps for %.1f min",
+            state["step"],
+            per_step,
+            f" and {validation_s:.1f} s a validation" if validation_s else "",
+            steps,
+            self.budget_s / 60,
+        )
+        if fit > cap:  # say so, or a user reads the plan as filling the budget
+            minutes = (state["elapsed_s"] + (cap - state["step"]) * (per_step + validation_s / (every or 1))) / 60
+            log.warning(
+                "the budget would hold %d steps, but train.max_steps caps the run at %d (about %.0f min): "
+                "raise it in the config to use the whole budget",
+                fit,
+                cap,
+                minutes,
+            )
+        return steps

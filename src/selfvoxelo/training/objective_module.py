@@ -4,8 +4,7 @@
 The losses score the regression head's motion (the paper), or with `loss.motion: flow_fit` the
 rigid fit to the flow heads (model/flow_fit.py), whose gradient then reaches the flows through
 the fit: a yaw that each cell alone sees too faintly is judged on the evidence of all of them
-(the idea; measured on the training benchmark it changed the speed more than the yaw,
-docs/training_experiments.md)."""
+(the idea; how it did is in docs/lab/training_experiments.md)."""
 
 from __future__ import annotations
 

@@ -1,10 +1,9 @@
 """An exponential moving average of the network's weights over training (`train.ema_decay`).
 
-Not in the paper. Our 30-minute runs of one recipe score 12-31 % on the benchmark town from seed
-alone, and an average over the last hundreds of steps is the usual guard against ending on a noisy
-step; measured, it did not help there (docs/training_experiments.md), so `small` leaves it off. The
-average covers the float buffers too (batch-norm statistics), so that the averaged net
-is consistent with itself; integer buffers (batch counts) are copied. Early on, when the average
+Not in the paper: an average over the last hundreds of steps is the usual guard against ending a
+run on a noisy step. It did not help our runs, so `small` leaves it off (docs/findings.md). The
+average covers the float buffers too (batch-norm statistics), so that the averaged net is
+consistent with itself; integer buffers (batch counts) are copied. Early on, when the average
 would mostly remember the initial weights, the decay is (1 + n) / (10 + n) after n updates
 (whichever is smaller), so it follows the weights until it has seen enough of them.
 """

@@ -1,0 +1,129 @@
+"""A training run's checkpoints: `checkpoints/last.pt` and `best.pt`, what a run resumes from, and
+the checkpoint a fine-tune starts from.
+
+A checkpoint holds the network, the loss weights, the optimiser, the scheduler, the training state
+(step, epoch, position in the epoch, elapsed time), the random state and `runs`: each training run
+behind the weights (data, sequences, steps), the last one this run.
+"""
+
+from __future__ import annotations
+
+from datetime import date
+from pathlib import Path
+
+import torch
+
+from ..config import Config
+from ..errors import ConfigError, SelfVoxeLOError, log
+from ..model.checkpoint import (
+    code_version,
+    config_differences,
+    load_checkpoint,
+    save_checkpoint,
+    stored_config,
+    summarise,
+)
+
+
+class RunCheckpoints:
+    def __init__(self, out: Path, resume: bool, init_from: str | Path | None):
+        self.out = out
+        self.last = out / "checkpoints" / "last.pt"
+        self.best = out / "checkpoints" / "best.pt"
+        if self.last.exists() and not resume:
+            raise ConfigError(
+                f"{out}: already holds a training run; pass --resume to continue it or choose another --out"
+            )
+        if resume and not self.last.exists():
+            raise ConfigError(f"{self.last}: no checkpoint to resume from")
+        if init_from and resume:
+            raise ConfigError(f"--init-from {init_from}: a resumed run already has its weights; leave one out")
+        # Read to the host: every entry is copied into the device's tensors, and an optimiser state
+        # mapped to CUDA would keep AdamW's step counts there, a host sync per parameter every step.
+        self.resume_state = load_checkpoint(self.last) if resume else None
+        self.init_from = Path(init_from) if init_from else None
+        self.init_state = load_checkpoint(self.init_from) if init_from else None
+
+    def scheduled_steps(self, asked: int | None, default: int) -> int:
+        """The schedule's length: a resumed run keeps its own, and refuses another."""
+        if self.resume_state is None:
+            return asked or default
+        scheduled = self.resume_state["training"]["total_steps"]
+        if asked and asked != scheduled:
+            raise ConfigError(
+                f"{self.out}: this run's one-cycle schedule spans {scheduled} steps; resume with "
+                f"--max-steps {scheduled} (or leave it out), or start a new run"
+            )
+        return scheduled
+
+    def earlier_runs(self) -> list[dict]:
+        """The training runs behind the weights this run starts from."""
+        if self.resume_state is not None:
+            return self.resume_state.get("runs", [])[:-1]
+        if self.init_state is not None:
+            return self.init_state.get("runs", [])
+        return []
+
+    def save(self, path: Path, model, optimizer, scheduler, state: dict, run: dict, average=None) -> None:
+        """Write a checkpoint atomically; a failed write is one line, and the previous one stays."""
+        extra = {"average": average.state_dict()} if average else {}
+        runs = [
+            *self.earlier_runs(),
+            {**run, "steps": state["step"], "code_version": code_version(), "date": date.today().isoformat()},
+        ]
+        try:
+            save_checkpoint(
+                path,
+                model.net,
+                loss=model.loss.state_dict(),
+                optimizer=optimizer.state_dict(),
+                scheduler=scheduler.state_dict(),
+                training=state,
+                runs=runs,
+                rng={"torch": torch.get_rng_state()},
+                **extra,
+            )
+        except OSError as error:
+            raise SelfVoxeLOError(
+                f"{path}: could not save the checkpoint ({error.strerror or error}); the previous one is intact"
+            ) from None
+
+    def start_from(self, model, config: Config) -> None:
+        """Load `init_from`'s network and loss weights. Its architecture and voxel grid must be this
+        config's; the voxel cap may differ (it decides how many voxels a sweep keeps, not what one
+        means), so a fine-tune may keep more of a sweep than its start did."""
+        state, path = self.init_state, self.init_from
+        stored = stored_config(state, path)
+        differing = [key for key in config_differences(stored, config) if key != "preprocess.max_voxels"]
+        if differing:
+            raise ConfigError(
+                f"--init-from {path}: trained with config {stored.name!r}, which differs from config "
+                f"{config.name!r} in {summarise(differing)}"
+            )
+        model.net.load_state_dict(state["model"])
+        if "loss" in state:
+            model.loss.load_state_dict(state["loss"])
+        log.info("starting from %s (step %s of its run)", path, state.get("training", {}).get("step", "?"))
+
+    def restore(self, model, optimizer, scheduler, config: Config) -> dict:
+        """Continue the run in last.pt: the same config (a resumed run validates and reads as it
+        began), weights, optimiser, scheduler and random state; returns its training state."""
+        state = self.resume_state
+        stored = stored_config(state, self.last)
+        differing = config_differences(stored, config, ("preprocess", "model", "inference"))
+        if differing:
+            raise ConfigError(
+                f"{self.last}: checkpoint was trained with config {stored.name!r}, which differs "
+                f"from config {config.name!r} in {summarise(differing)}"
+            )
+        model.net.load_state_dict(state["model"])
+        model.loss.load_state_dict(state["loss"])
+        if len(state["optimizer"]["param_groups"]) != len(optimizer.param_groups):
+            raise ConfigError(
+                f"{self.last}: written by an older selfvoxelo whose optimiser had "
+                f"{len(state['optimizer']['param_groups'])} parameter group(s); start a new run"
+            )
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        torch.set_rng_state(state["rng"]["torch"])
+        return state["training"]
