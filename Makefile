@@ -4,14 +4,14 @@ VENV ?= .venv
 TORCH_SPEC ?= torch==2.13.0
 BIN := $(VENV)/bin
 
-.PHONY: venv test demo bench bench-train clean
+.PHONY: venv test lint format docs demo bench bench-train clean
 
 # The torch pin comes first so that no dependency pulls a multi-GB CUDA build;
 # CUDA users override it, e.g. `make venv TORCH_SPEC="torch==2.5.1 --index-url https://download.pytorch.org/whl/cu124"`.
 $(BIN)/selfvoxelo: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install $(TORCH_SPEC)
-	$(BIN)/python -m pip install -e ".[test]"
+	$(BIN)/python -m pip install -e ".[all,test,dev]"
 	touch $@
 
 venv: $(BIN)/selfvoxelo
@@ -19,8 +19,20 @@ venv: $(BIN)/selfvoxelo
 test: venv
 	$(BIN)/python -m pytest -q
 
+lint: venv
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+format: venv
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
+
+# docs/configuration.md is generated from the config models (a test fails when it is stale).
+docs: venv
+	$(BIN)/python -m selfvoxelo.config_docs > docs/configuration.md
+
 # A held-out simulated town (a seed no shipped model saw), the shipped network alone and with
-# mapping, the same map seeded by constant velocity, and two classic peers, scored and plotted in
+# mapping, the same map started from the last motion, and two classic peers, scored and plotted in
 # results/demo/.
 DEMO := results/demo
 demo: venv
@@ -31,7 +43,7 @@ demo: venv
 bench: venv
 	$(BIN)/python benchmarks/run_all.py
 
-# Issue 6's training benchmark: about 35 minutes on 2 cores (simulation, 30 min of training, scoring).
+# The training benchmark: about 35 minutes on 2 cores (simulation, 30 min of training, scoring).
 bench-train: venv
 	$(BIN)/python benchmarks/bench_training.py
 

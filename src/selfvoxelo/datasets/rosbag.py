@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError
+from ..extras import require
 from .point_files import INTENSITY_NAMES, stack_fields
 from .sequence import LidarSequence
 
@@ -46,6 +47,7 @@ def pointcloud2_to_array(msg, source: str) -> np.ndarray:
 
 class RosBag(LidarSequence):
     def __init__(self, path: str | Path, topic: str | None = None):
+        require("rosbags", "bags", f"{path}: reading a ROS bag")
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
 

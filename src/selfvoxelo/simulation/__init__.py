@@ -9,10 +9,14 @@ detection, noise, reflectance), `simulator` (one sequence, sweep by sweep) and `
 (the KITTI layout on disk).
 """
 
-from .profiles import PROFILES, Profile
-from .sensor import Hdl64, SensorConfig
-from .sequence_writer import KITTI_PROJECTIONS, KITTI_TR, refuse_existing, write_sequence
-from .simulator import SequenceSimulator, SimulationConfig, Sweep
+from ..extras import require
+
+require("trimesh", "sim", "the simulator")
+
+from .profiles import PROFILES, Profile  # noqa: E402
+from .sensor import Hdl64, SensorConfig  # noqa: E402
+from .sequence_writer import KITTI_PROJECTIONS, KITTI_TR, refuse_existing, write_sequence  # noqa: E402
+from .simulator import SequenceSimulator, SimulationConfig, Sweep  # noqa: E402
 
 __all__ = [
     "Hdl64",

@@ -25,7 +25,7 @@ CHUNK = 8192  # fewer rays are cast on the calling thread
 
 def require_embree() -> None:
     if not trimesh.ray.has_embree:
-        raise SelfVoxeLOError("the simulator needs Embree ray casting: pip install embreex (trimesh found no embreex)")
+        raise SelfVoxeLOError("the simulator needs Embree ray casting (embreex): pip install 'selfvoxelo[sim]'")
 
 
 class RayScene:
