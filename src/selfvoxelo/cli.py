@@ -61,24 +61,55 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-# Options that take several values after one flag (`--sequences 00 01 02`), as DESIGN.md's contract
+# Options that take several values after one flag (`--sequences 00 01 02`), as the CLI contract
 # writes them; click wants the flag repeated, so the words are regrouped before parsing.
 MULTI_OPTIONS = ("--sequences", "--methods", "--train", "--test", "--epsilons")
 
 
 def _expand_multi_options(argv: list[str]) -> list[str]:
+    """Regroup `--sequences 00 01` as `--sequences 00 --sequences 01`. A list that runs to the end
+    of the line gives its last word back to the command's positional argument where that is still
+    missing (`simulate --sequences 00 01 OUT`)."""
     out: list[str] = []
-    current = None
+    current, trailing = None, []
     for word in argv:
         if word in MULTI_OPTIONS:
             current = word
             continue
         if current and not word.startswith("-"):
             out += [current, word]
+            trailing.append(word)
             continue
-        current = None
+        current, trailing = None, []
         out.append(word)
+    if current and len(trailing) > 1 and _missing_positionals(out) > 0:
+        out = out[:-2] + [trailing[-1]]
     return out
+
+
+def _missing_positionals(argv: list[str]) -> int:
+    """How many required positional arguments the command in `argv` still lacks."""
+    import click
+
+    from . import commands  # noqa: F401  (registers every command on `app`)
+
+    group = typer.main.get_command(app)
+    command, words = group, list(argv)
+    while isinstance(command, click.Group) and words and words[0] in command.commands:
+        command = command.commands[words.pop(0)]
+    if isinstance(command, click.Group):
+        return 0
+    valued = {name for p in command.params if isinstance(p, click.Option) and not p.is_flag for name in p.opts}
+    needed = sum(1 for p in command.params if isinstance(p, click.Argument) and p.required)
+    given, skip = 0, False
+    for word in words:
+        if skip:
+            skip = False
+        elif word.startswith("-"):
+            skip = word in valued
+        else:
+            given += 1
+    return needed - given
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ prints the estimate's yaw against the truth (least-squares slope and offset, deg
 path length over the true one. Scored in the LiDAR frame (the benchmark scores in the camera
 frame; the figures differ in the second decimal). A diagnosis, not a method: it reads the ground truth.
 
-    PYTHONPATH=src python scripts/error_decomposition.py --data ROOT --sequence 03 --estimate RUN/03.txt
+    python research/error_decomposition.py --data ROOT --sequence 03 --estimate RUN/03.txt
 """
 
 from __future__ import annotations
@@ -19,14 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "src"))
-
-from selfvoxelo.datasets import open_dataset  # noqa: E402
-from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
-from selfvoxelo.evaluation.kitti_metric import segment_errors  # noqa: E402
-from selfvoxelo.geometry import accumulate  # noqa: E402
-from selfvoxelo.simulation.trajectory import rotation_zyx  # noqa: E402
+from selfvoxelo.datasets import open_dataset
+from selfvoxelo.errors import SelfVoxeLOError
+from selfvoxelo.evaluation.kitti_metric import segment_errors
+from selfvoxelo.geometry import accumulate
+from selfvoxelo.simulation.trajectory import rotation_zyx
 
 
 def frame_motions(poses: np.ndarray) -> np.ndarray:

@@ -1,15 +1,15 @@
 """What motion does a trained net see when a sweep is paired with itself moved by a known amount?
 
 Each probe moves a copy of the sweep by a shift along x or y or a yaw about the sensor's z axis
-and prints the motion the net reads (as its config's `model.motion_readout` says). A net that sees
+and prints the motion the net reads (as its `inference.motion_readout` says). A net that sees
 sideways motion finds the y shifts as well as the x shifts; one trained on forward drives alone
-does not (docs/training_experiments.md). With `--x-shifts`, it prints instead the mean t_x found
+does not (docs/lab/training_experiments.md). With `--x-shifts`, it prints instead the mean t_x found
 over the frames for each forward shift: how far a net reads a motion where a sequence's scenery
 shows it (a highway's guard rails and open verges show a forward motion poorly); `--one-pass`
 reads each pair once (one pass, not mirrored nor backwards), whatever the checkpoint's reading.
 
-    PYTHONPATH=src python scripts/displacement_probe.py CHECKPOINT --data ROOT --sequence 03 --frames 100 400 700
-    PYTHONPATH=src python scripts/displacement_probe.py CHECKPOINT --data ROOT --sequence 01 --x-shifts -2 -1 0 1 2
+    python research/displacement_probe.py CHECKPOINT --data ROOT --sequence 03 --frames 100 400 700
+    python research/displacement_probe.py CHECKPOINT --data ROOT --sequence 01 --x-shifts -2 -1 0 1 2
 """
 
 from __future__ import annotations
@@ -20,15 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "src"))
-
-from selfvoxelo.datasets import open_dataset  # noqa: E402
-from selfvoxelo.errors import SelfVoxeLOError  # noqa: E402
-from selfvoxelo.geometry import yaw_deg  # noqa: E402
-from selfvoxelo.model.checkpoint import load_model  # noqa: E402
-from selfvoxelo.model.network import reading_with  # noqa: E402
-from selfvoxelo.training.augment import rotate_about_z  # noqa: E402
+from selfvoxelo.datasets import open_dataset
+from selfvoxelo.errors import SelfVoxeLOError
+from selfvoxelo.geometry import yaw_deg
+from selfvoxelo.inference import MotionPredictor
+from selfvoxelo.model.checkpoint import load_model
+from selfvoxelo.training.augment import rotate_about_z
 
 PROBES = [
     ("x +0.5 m", (0.5, 0.0), 0.0),
@@ -49,7 +46,7 @@ def moved(points: np.ndarray, shift: tuple[float, float], yaw: float) -> np.ndar
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("checkpoint", type=Path)
+    parser.add_argument("checkpoint", type=Path, nargs="?", help="default: the shipped model")
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--sequence", default="03")
     parser.add_argument("--frames", type=int, nargs="+", default=[100, 400, 700])
@@ -59,16 +56,19 @@ def main() -> None:
     parser.add_argument("--one-pass", action="store_true", help="one pass, not mirrored nor backwards")
     args = parser.parse_args()
     try:
-        net = load_model(args.checkpoint).eval()
+        from selfvoxelo.zoo import shipped_model
+
+        checkpoint = args.checkpoint or shipped_model()
+        net = MotionPredictor(load_model(checkpoint).eval())
         if args.one_pass:
-            net = reading_with(net, refine_passes=1, mirror_average=False, reverse_average=False)
+            net = net.with_settings(refine_passes=1, mirror_average=False, reverse_average=False)
         sequence = open_dataset(args.data, args.sequence)
-        print(f"{args.checkpoint} ({net.config.model.motion_readout} readout), sequence {args.sequence}")
+        print(f"{checkpoint.name} ({net.settings.motion_readout} readout), sequence {args.sequence}")
         if args.x_shifts:
             print(f"frames {' '.join(map(str, args.frames))}\n| moved by x m | found t_x m (mean) |\n|---|---|")
             for shift in args.x_shifts:
                 found = [
-                    net.predict_motion(sweep, moved(sweep, (shift, 0.0), 0.0))[1][0]
+                    net.predict(sweep, moved(sweep, (shift, 0.0), 0.0))[1][0]
                     for sweep in (sequence[frame] for frame in args.frames)
                 ]
                 print(f"| {shift:+.2f} | {np.mean(found):+.3f} |")
@@ -77,7 +77,7 @@ def main() -> None:
         for frame in args.frames:
             sweep = sequence[frame]
             for name, shift, yaw in PROBES:
-                R, t = net.predict_motion(sweep, moved(sweep, shift, yaw))
+                R, t = net.predict(sweep, moved(sweep, shift, yaw))
                 print(f"| {frame} | {name} | {t[0]:.3f} | {t[1]:.3f} | {yaw_deg(R):.3f} |")
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")

@@ -1,6 +1,6 @@
 """Draw a simulated sweep beside a real KITTI sweep, bird's-eye, same scale and colouring.
 
-    PYTHONPATH=src python scripts/sim_vs_kitti.py [--out docs/images/sim_vs_kitti.png]
+    python research/sim_vs_kitti.py [--out docs/images/sim_vs_kitti.png]
         [--kitti ../shared/data/kitti_sweeps] [--profile urban] [--seed 7] [--frame 150]
 
 The simulated sweep is the default sensor in the default town (agents included); the real one is
@@ -10,22 +10,18 @@ KITTI 07's first sweep. Each panel shows 10 s of its trajectory where there is o
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "src"))
-
-from selfvoxelo.datasets import open_dataset  # noqa: E402
-from selfvoxelo.evaluation.birdseye import Panel, render  # noqa: E402
-from selfvoxelo.geometry import inverse_pose  # noqa: E402
-from selfvoxelo.simulation import SequenceSimulator, SimulationConfig  # noqa: E402
+from selfvoxelo.datasets import open_dataset
+from selfvoxelo.evaluation.birdseye import Panel, render
+from selfvoxelo.geometry import inverse_pose
+from selfvoxelo.simulation import SequenceSimulator, SimulationConfig
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, default=REPO / "docs" / "images" / "sim_vs_kitti.png")
-    parser.add_argument("--kitti", type=Path, default=REPO.parent / "shared" / "data" / "kitti_sweeps")
+    parser.add_argument("--out", type=Path, default=Path("docs/images/sim_vs_kitti.png"))
+    parser.add_argument("--kitti", type=Path, default=Path("../shared/data/kitti_sweeps"), help="the real KITTI sample")
     parser.add_argument("--profile", default="urban")
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--frame", type=int, default=150)
