@@ -1,3 +1,8 @@
+"""Shared fixtures. Every behaviour is tested on simulated sweeps, made once per test session; where
+the real KITTI sample is beside the checkout (../shared/data, or SELFVOXELO_SHARED_DATA), the same
+tests also run on it (the `real` parameter), with the tests that only real data can answer
+(`real_kitti`). Without it those are deselected, not skipped."""
+
 import os
 from pathlib import Path
 
@@ -7,9 +12,14 @@ import torch
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("SELFVOXELO_SHARED_DATA", REPO.parent / "shared" / "data"))
+HAS_REAL_KITTI = (SHARED_DATA / "kitti_sweeps").is_dir()
 
 # The project's target machine has 2 cores; races in parallel kernels show at >1 thread.
 torch.set_num_threads(2)
+
+# The simulated stand-in for the real sample: frames of one simulated town drive, as the real
+# sample's 07 (5 sweeps, pulling away at 0.09-0.17 m a frame) and 00 (11 sweeps at 0.6-0.75 m a frame).
+SIMULATED_SAMPLE = {"07": range(17, 22), "00": range(49, 60)}
 
 
 def pytest_addoption(parser):
@@ -20,6 +30,29 @@ def pytest_addoption(parser):
     )
 
 
+def pytest_configure(config):
+    config.addinivalue_line("markers", "real_kitti: reads the real KITTI sample (deselected where it is absent)")
+
+
+def pytest_report_header(config):
+    if HAS_REAL_KITTI:
+        return f"real KITTI sample: {SHARED_DATA}"
+    return f"real KITTI sample: absent ({SHARED_DATA}); its tests are deselected"
+
+
+def pytest_collection_modifyitems(config, items):
+    if HAS_REAL_KITTI:
+        return
+    real = [item for item in items if reads_real_kitti(item)]
+    if real:
+        config.hook.pytest_deselected(items=real)
+        items[:] = [item for item in items if not reads_real_kitti(item)]
+
+
+def reads_real_kitti(item) -> bool:
+    return item.get_closest_marker("real_kitti") is not None or "real_kitti" in getattr(item, "fixturenames", ())
+
+
 @pytest.fixture(scope="session")
 def device(request) -> torch.device:
     from selfvoxelo.devices import torch_device
@@ -28,15 +61,15 @@ def device(request) -> torch.device:
 
 
 def shared_path(*parts: str) -> Path:
-    """A path under ../shared/data, or skip the test where that data is absent."""
+    """A path under ../shared/data (a test that calls this is marked `real_kitti`)."""
     path = SHARED_DATA.joinpath(*parts)
-    if not path.exists():
-        pytest.skip(f"shared data not available: {path}")
+    assert path.exists(), f"shared data not available: {path}"
     return path
 
 
 @pytest.fixture
-def kitti_sweeps() -> Path:
+def real_kitti() -> Path:
+    """The real KITTI sample's root (a test that asks for it is deselected where it is absent)."""
     return shared_path("kitti_sweeps")
 
 
@@ -53,3 +86,49 @@ def sim_root(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("sim")
     write_sequence(root, "00", frames=60, seed=11, config=SimulationConfig(profile="urban"), labels=True)
     return root
+
+
+def sample_root(source: Path, root: Path, sample: dict[str, range]) -> Path:
+    """A KITTI-layout root whose sequences are slices of sequence 00 under `source` (sweeps linked)."""
+    folder = source / "sequences" / "00"
+    poses = (source / "poses" / "00.txt").read_text().splitlines()
+    times = (folder / "times.txt").read_text().splitlines()
+    (root / "poses").mkdir(parents=True)
+    for name, frames in sample.items():
+        target = root / "sequences" / name
+        (target / "velodyne").mkdir(parents=True)
+        for k, i in enumerate(frames):
+            (target / "velodyne" / f"{k:06d}.bin").symlink_to(folder / "velodyne" / f"{i:06d}.bin")
+        (target / "calib.txt").write_text((folder / "calib.txt").read_text())
+        (target / "times.txt").write_text("\n".join(times[i] for i in frames) + "\n")
+        (root / "poses" / f"{name}.txt").write_text("\n".join(poses[i] for i in frames) + "\n")
+    return root
+
+
+@pytest.fixture(scope="session")
+def sim_kitti(sim_root, tmp_path_factory) -> Path:
+    """The simulated stand-in for the real sample: sequences 07 (slow) and 00 (at speed)."""
+    return sample_root(sim_root, tmp_path_factory.mktemp("sim_kitti"), SIMULATED_SAMPLE)
+
+
+# Parameters of a fixture that gives the simulated sample, and the real one where it is present.
+SAMPLES = ["sim", pytest.param("real", marks=pytest.mark.real_kitti)]
+
+
+def sample_for(request) -> Path:
+    """The root of the sample a SAMPLES-parametrised fixture asks for."""
+    if request.param == "real":
+        return shared_path("kitti_sweeps")
+    return request.getfixturevalue("sim_kitti")
+
+
+def is_real(root: Path) -> bool:
+    """Whether a sample root is the real KITTI sample (bounds that real data sets differ)."""
+    return Path(root) == SHARED_DATA / "kitti_sweeps"
+
+
+@pytest.fixture(params=SAMPLES)
+def kitti_sweeps(request) -> Path:
+    """A KITTI-layout root with sequences 07 (5 slow sweeps) and 00 (11 sweeps at speed): simulated,
+    and the real sample where it is present."""
+    return sample_for(request)

@@ -32,8 +32,8 @@ def make_kitti(root, rng, n=4, sequence="03", poses=True):
 # ---- KITTI ---------------------------------------------------------------------------------
 
 
-def test_real_kitti_07_sweeps(kitti_sweeps):
-    seq = open_dataset(kitti_sweeps, "07")
+def test_real_kitti_07_sweeps(real_kitti):
+    seq = open_dataset(real_kitti, "07")
     assert len(seq) == 5
     for points in seq:
         assert points.dtype == np.float32 and points.shape[1] == 4
@@ -46,10 +46,25 @@ def test_real_kitti_07_sweeps(kitti_sweeps):
     assert np.allclose(seq.timestamps, np.arange(5) * 0.1)  # 07 here ships without times.txt
 
 
-def test_real_kitti_00_reads_times(kitti_sweeps):
-    seq = open_dataset(kitti_sweeps / "sequences" / "00")
+def test_real_kitti_00_reads_times(real_kitti):
+    seq = open_dataset(real_kitti / "sequences" / "00")
     assert seq.name == "00" and len(seq) == 11
     assert seq.timestamps[1] == pytest.approx(0.1037359)
+
+
+def test_the_simulated_sample_reads_as_the_real_one(sim_kitti):
+    """The simulated stand-in for the real sample: 07 pulls away slowly along +x, 00 drives at speed,
+    each sweep about as many points as a real one, with times read from times.txt."""
+    slow, fast = open_dataset(sim_kitti, "07"), open_dataset(sim_kitti / "sequences" / "00")
+    assert (len(slow), len(fast), fast.name) == (5, 11, "00")
+    for points in slow:
+        assert points.dtype == np.float32 and points.shape[1] == 4 and 100_000 < len(points) < 130_000
+        assert points[:, 3].min() >= 0 and points[:, 3].max() <= 1
+    assert np.all(
+        (np.diff(slow.poses[:, :3, 3], axis=0)[:, 0] > 0.08) & (np.diff(slow.poses[:, :3, 3], axis=0)[:, 0] < 0.2)
+    )
+    assert np.all(np.linalg.norm(np.diff(fast.poses[:, :3, 3], axis=0), axis=1) > 0.55)
+    assert np.allclose(np.diff(fast.timestamps), 0.1, atol=1e-6)
 
 
 def test_kitti_written_then_read_back(tmp_path, rng):
@@ -208,7 +223,7 @@ def test_folder_of_each_type(tmp_path, rng, suffix):
 
 def test_folder_natural_order_and_poses(tmp_path, rng):
     names = ["2.npy", "10.npy", "1.npy"]
-    for k, name in enumerate(names):
+    for name in names:
         np.save(tmp_path / name, np.full((5, 3), float(name.split(".")[0]), dtype=np.float32))
     poses = g.make_pose(np.tile(np.eye(3), (3, 1, 1)), np.arange(9.0).reshape(3, 3))
     g.write_tum_poses(tmp_path / "poses.tum", poses, np.array([5.0, 5.1, 5.2]))

@@ -21,6 +21,7 @@ from selfvoxelo.evaluation import (
 DEVKIT_IMLS = {"00": (0.5034, 0.1776, 3283), "05": (0.3190, 0.1343, 1806), "08": (0.7994, 0.1777, 2813)}
 
 
+@pytest.mark.real_kitti
 @pytest.mark.parametrize("seq", sorted(DEVKIT_IMLS))
 def test_reproduces_devkit_on_imls(seq):
     gt = g.read_kitti_poses(shared_path("kitti_poses", f"{seq}.txt"))
@@ -32,6 +33,7 @@ def test_reproduces_devkit_on_imls(seq):
     assert summary["r_rel"] == pytest.approx(r_rel, abs=5e-4)
 
 
+@pytest.mark.real_kitti
 def test_pooled_figure_is_mean_over_all_segments():
     gt_dir = shared_path("kitti_poses")
     scores = score_directories(gt_dir, shared_path("reference_results", "IMLS"), ["00", "05", "08"])
@@ -187,5 +189,6 @@ def test_cli_bad_dataset_path_one_line(tmp_path):
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert (
         out.stderr.strip()
-        == f"error: {tmp_path / 'x.bin'}: size 17 bytes is not a multiple of 16 (4 float32 per point): truncated or not a KITTI .bin"
+        == f"error: {tmp_path / 'x.bin'}: size 17 bytes is not a multiple of 16 (4 float32 per point): "
+        "truncated or not a KITTI .bin"
     )

@@ -152,13 +152,13 @@ def test_points_per_sweep_in_town(urban_sweeps):
         assert np.linalg.norm(sweep.points[:, :3], axis=1).max() <= 120.5
 
 
-def test_range_distribution_like_real_kitti(urban_sweeps, kitti_sweeps):
+def test_range_distribution_like_real_kitti(urban_sweeps, real_kitti):
     """Median range, share beyond 40 m and share within 10 m of simulated town sweeps against the
     16 real KITTI sweeps (00 and 07): inside the real spread widened by a stated tolerance."""
     real = np.array(
         [
             range_statistics(np.fromfile(f, np.float32).reshape(-1, 4))
-            for f in sorted(glob.glob(str(kitti_sweeps / "sequences/*/velodyne/*.bin")))
+            for f in sorted(glob.glob(str(real_kitti / "sequences/*/velodyne/*.bin")))
         ]
     )
     sim = np.array([range_statistics(s.points) for s in urban_sweeps.values()]).mean(0)
@@ -167,7 +167,8 @@ def test_range_distribution_like_real_kitti(urban_sweeps, kitti_sweeps):
     print("\n                    median m   >40 m    <10 m")
     print(f"KITTI (mean of {len(real)})   {real[:, 0].mean():7.2f}  {real[:, 1].mean():7.3f}  {real[:, 2].mean():7.3f}")
     print(
-        f"KITTI min..max      {real[:, 0].min():5.2f}..{real[:, 0].max():5.2f} {real[:, 1].min():.3f}..{real[:, 1].max():.3f} "
+        f"KITTI min..max      {real[:, 0].min():5.2f}..{real[:, 0].max():5.2f} "
+        f"{real[:, 1].min():.3f}..{real[:, 1].max():.3f} "
         f"{real[:, 2].min():.3f}..{real[:, 2].max():.3f}"
     )
     print(f"simulated (mean of 3) {sim[0]:5.2f}  {sim[1]:7.3f}  {sim[2]:7.3f}")
@@ -182,10 +183,10 @@ def laser_rings(points: np.ndarray) -> list[np.ndarray]:
     return np.split(np.arange(len(points)), cuts)
 
 
-def test_points_in_the_order_of_real_kitti_files(urban_sweeps, kitti_sweeps):
+def test_points_in_the_order_of_real_kitti_files(urban_sweeps, real_kitti):
     """Real KITTI .bin files hold 64 runs, one per laser from the top down, each by azimuth from
     0 to 360 deg; the simulator writes the same order."""
-    real = np.fromfile(kitti_sweeps / "sequences/07/velodyne/000000.bin", np.float32).reshape(-1, 4)
+    real = np.fromfile(real_kitti / "sequences/07/velodyne/000000.bin", np.float32).reshape(-1, 4)
     for points in (real, urban_sweeps[150].points):
         rings = laser_rings(points)
         assert len(rings) == 64

@@ -149,9 +149,9 @@ def test_gradients_equal_dense_autograd(rng):
     y = layers[1](layers[0](x))
     m0, m1 = occupancy(x), occupancy(y)
     dense_features = features.detach().clone().requires_grad_(True)
-    weights = [dense_weight(l).clone().requires_grad_(True) for l in layers[:3]]
+    weights = [dense_weight(layer).clone().requires_grad_(True) for layer in layers[:3]]
     weight_t = layers[3].weight.detach().view(3, 3, 3, 4, 2).permute(3, 4, 0, 1, 2).clone().requires_grad_(True)
-    biases = [l.bias.detach().clone().requires_grad_(True) for l in layers]
+    biases = [layer.bias.detach().clone().requires_grad_(True) for layer in layers]
     h = x.replace_feature(dense_features).dense()
     h = F.conv3d(h, weights[0], biases[0], padding=1) * m0
     h = F.conv3d(h, weights[1], biases[1], stride=2, padding=1) * m1

@@ -1,0 +1,148 @@
+"""The repository as a product: no machine's paths in it, generated docs up to date, a wheel that
+carries the shipped model and configs, and a smoke test of every script and research probe."""
+
+import os
+import re
+import subprocess
+import sys
+import zipfile
+
+import pytest
+from conftest import REPO
+
+# Absolute paths of a home or work folder: what a user's machine does not have.
+MACHINE_PATH = re.compile(r"(?<![\w.])/(?:work|root|home|Users|tmp)/[\w.-]+")
+TEXT_SUFFIXES = {".py", ".md", ".yaml", ".yml", ".toml", ".txt", ".sh", ".cfg", ""}
+
+
+def tracked_text_files() -> list:
+    names = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True).stdout.split()
+    return [REPO / name for name in names if (REPO / name).suffix in TEXT_SUFFIXES and (REPO / name).is_file()]
+
+
+def test_no_tracked_file_names_a_path_of_this_machine():
+    found = []
+    for path in tracked_text_files():
+        if path.name == "test_repository.py":
+            continue
+        for number, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+            found += [f"{path.relative_to(REPO)}:{number}: {m}" for m in MACHINE_PATH.findall(line)]
+    assert not found, "\n".join(found)
+
+
+def test_the_pattern_finds_machine_paths():
+    assert MACHINE_PATH.findall("see /work/data/bench and /root/x, not ../shared/data or results/demo")
+    assert not MACHINE_PATH.findall("results/tmp/x, src/selfvoxelo/home.py, https://example.org/home/page")
+
+
+def test_the_configuration_page_is_generated_from_the_config_models():
+    from selfvoxelo.config_docs import configuration_markdown
+
+    page = (REPO / "docs" / "configuration.md").read_text()
+    assert page == configuration_markdown(), "docs/configuration.md is stale: run `make docs`"
+    for key in ("refine_passes", "max_voxels", "downsampling_m", "max_range_m", "own_yaw_bias_deg"):
+        assert f"`{key}`" in page or f".{key}`" in page
+
+
+def test_the_readme_is_a_newcomers_page():
+    readme = (REPO / "README.md").read_text()
+    assert len(readme.splitlines()) <= 200
+    for link in re.findall(r"\]\(((?:docs|research)/[^)#]+)", readme):
+        assert (REPO / link).exists(), link
+
+
+@pytest.mark.slow
+def test_the_wheel_carries_the_shipped_model_and_the_configs(tmp_path):
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(tmp_path),
+            str(REPO),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    (wheel,) = tmp_path.glob("selfvoxelo-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    assert "selfvoxelo/zoo/selfvoxelo-small-sim.pt" in names
+    assert {f"selfvoxelo/configs/{n}.yaml" for n in ("paper", "small", "small_sim_highways")} <= names
+
+
+def run(*args, **kwargs):
+    return subprocess.run([*map(str, args)], capture_output=True, text=True, cwd=REPO, **kwargs)
+
+
+def test_device_check_runs_its_steps_and_keeps_their_logs(tmp_path):
+    """scripts/device_check.sh on the CPU, its device tests alone (they skip without a GPU)."""
+    env = {**os.environ, "OUT": str(tmp_path), "DEVICE": "cpu", "ONLY": "tests", "PYTHON": sys.executable}
+    out = run("bash", REPO / "scripts" / "device_check.sh", env=env)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "=== tests:" in out.stdout and (tmp_path / "tests.txt").is_file()
+
+
+def test_error_decomposition_probe(sim_kitti, tmp_path):
+    est = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "selfvoxelo",
+            "odometry",
+            "--data",
+            sim_kitti,
+            "--sequence",
+            "00",
+            "--method",
+            "gicp",
+            "--out",
+            tmp_path,
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert est.returncode == 0, est.stderr
+    out = run(
+        sys.executable,
+        "research/error_decomposition.py",
+        "--data",
+        sim_kitti,
+        "--sequence",
+        "00",
+        "--estimate",
+        tmp_path / "00.txt",
+    )
+    assert out.returncode == 0, out.stderr
+    assert "true rotation" in out.stdout
+
+
+def test_displacement_probe(sim_kitti):
+    out = run(
+        sys.executable,
+        "research/displacement_probe.py",
+        "--data",
+        sim_kitti,
+        "--sequence",
+        "00",
+        "--frames",
+        "3",
+        "--x-shifts",
+        "1",
+        "--one-pass",
+    )
+    assert out.returncode == 0, out.stderr
+    assert "| +1.00 |" in out.stdout
+
+
+def test_sim_vs_kitti_probe(sim_kitti, tmp_path):
+    png = tmp_path / "panels.png"
+    out = run(sys.executable, "research/sim_vs_kitti.py", "--out", png, "--kitti", sim_kitti, "--frame", "5")
+    assert out.returncode == 0, out.stderr
+    assert png.read_bytes()[:4] == b"\x89PNG"
