@@ -1,5 +1,5 @@
 """Sparse convolution on a real KITTI sweep: forward and backward ms per layer type, and the
-4-layer probe net of DESIGN.md against the probe's figures (230 ms fwd / 271 ms bwd).
+4-layer probe net of the design notes (docs/findings.md) against its figures (230 ms fwd / 271 ms bwd).
 
     python benchmarks/bench_sparse_conv.py [--threads 2] [--device cpu]
 """
@@ -98,7 +98,7 @@ def main() -> None:
         rows,
     )
 
-    # The probe of DESIGN.md: 4 submanifold layers 7->16->32->64->32 with BN and ReLU, maps built each run.
+    # The design notes' probe: 4 submanifold layers 7->16->32->64->32 with BN and ReLU, maps built each run.
     widths = [7, 16, 32, 64, 32]
     layers = []
     for c_in, c_out in zip(widths[:-1], widths[1:]):

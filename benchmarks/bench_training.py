@@ -1,4 +1,4 @@
-"""Training benchmark (issue 6): simulate five towns, train the `small` config on three of them
+"""Training benchmark: simulate five towns, train the `small` config on three of them
 for a fixed time on this machine, run it as odometry on the fourth, and print its KITTI t_rel /
 r_rel beside constant velocity and scan-to-scan point-to-point ICP (identity initial guess, the
 paper's baseline) on the same sequence. No ground truth is read in training, and none is used to

@@ -44,7 +44,7 @@ class PeakMemory:
 
     On Linux the kernel keeps the peak (VmHWM, reset on entry), at no cost to the block. Elsewhere a
     thread samples the RSS every ms; that thread takes the GIL and a core, which slows what is
-    being timed on 2 cores (2-5 ms on a 25 ms preprocessing step), hence the kernel's figure first.
+    being timed on 2 cores (docs/findings.md), hence the kernel's figure first.
     """
 
     def __init__(self, cuda: bool = False):
@@ -141,7 +141,8 @@ def machine_line() -> str:
 
     import torch
 
-    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads"
+    cpu = platform.processor() or platform.machine()
+    return f"{cpu}, {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads"
 
 
 def parse_args(doc: str | None, repeats: int, device: bool = True, extra: Callable | None = None):

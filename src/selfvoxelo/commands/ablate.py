@@ -26,7 +26,8 @@ def ablate(
     threads: int = typer.Option(default_threads(), "--threads", help="CPU threads"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bars"),
 ):
-    """Train the loss variants of the paper's Table 3 and an epsilon sweep, each for --minutes (or --max-steps); write their table."""
+    """Train the loss variants of the paper's Table 3 and an epsilon sweep, each for --minutes (or
+    --max-steps); write their table."""
     import torch
 
     from ..config import load_config

@@ -22,7 +22,7 @@ def show(
     extent: float = typer.Option(50.0, "--extent", metavar="M", help="half-width of the picture in metres"),
     topic: str | None = typer.Option(None, "--topic", help="PointCloud2 topic of a bag"),
 ):
-    """Draw one sweep from above, coloured by height or reflectance, with the ground-truth trajectory if there is one."""
+    """Draw one sweep from above, coloured by height or reflectance, with its ground-truth trajectory."""
     from ..datasets import open_dataset
     from ..evaluation.birdseye import COLOURINGS, Panel, render
     from ..geometry import inverse_pose

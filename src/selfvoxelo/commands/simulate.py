@@ -82,7 +82,7 @@ def simulate(
     flat: bool = typer.Option(False, "--flat", help="flat ground and no suspension motion"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace sequences that OUT already holds"),
 ):
-    """Simulate a Velodyne HDL-64E driving through procedural towns, written in the KITTI layout with exact ground truth.
+    """Simulate a Velodyne HDL-64E driving through procedural towns: KITTI layout, exact ground truth.
 
     Sweeps are motion-compensated (as KITTI's): each is what a perfectly deskewed sweep at its pose sees; the pose
     written for a sweep is the LiDAR pose when its beams face forward. Sweeps stream to disk, and the world is

@@ -13,9 +13,7 @@ from ..cli import app, default_threads, split_values
 def train(
     config: str = typer.Option(..., "--config", help="built-in config (paper, small) or a YAML file"),
     data: Path = typer.Option(..., "--data", help="KITTI-layout root (or any layout `odometry` reads)"),
-    sequences: list[str] | None = typer.Option(
-        None, "--sequences", help="training sequences (poses are never read)"
-    ),
+    sequences: list[str] | None = typer.Option(None, "--sequences", help="training sequences (poses are never read)"),
     out: Path = typer.Option(..., "--out", help="run folder: config.yaml, checkpoints/, log.csv, tb/"),
     max_steps: int | None = typer.Option(
         None, "--max-steps", help="optimiser steps (default: the config's train.max_steps)"
@@ -28,9 +26,7 @@ def train(
         help="fine-tune: a new run that starts from this "
         "checkpoint's weights (same architecture and grid; the voxel cap may differ)",
     ),
-    validation: str | None = typer.Option(
-        None, "--val-sequence", help="held-out sequence under --data for validation"
-    ),
+    validation: str | None = typer.Option(None, "--val-sequence", help="held-out sequence under --data for validation"),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
     threads: int = typer.Option(default_threads(), "--threads", help="CPU threads of the training process"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
@@ -62,7 +58,8 @@ def train(
     state = "interrupted" if summary.interrupted else "done"
     best = f", best validation score {summary.best_score:.4g}" if summary.best_score is not None else ""
     typer.echo(
-        f"{state}: {summary.steps} steps in {summary.elapsed_s / 60:.1f} min{best}; checkpoints in {summary.last.parent}"
+        f"{state}: {summary.steps} steps in {summary.elapsed_s / 60:.1f} min{best}; "
+        f"checkpoints in {summary.last.parent}"
     )
     if summary.interrupted:
         raise typer.Exit(130)

@@ -8,8 +8,7 @@ a frame make, over a segment of L metres driven at d metres a frame, a relative 
 |b| / d + h L / (2 d) (the heading's lateral error grows with the square of the distance). A
 heading bias of 0.06 deg a frame makes 36 % over KITTI's mean segment, 450 m, at 0.65 m a frame,
 and the losses hardly see it: in L_tr's |R* - R|_F^2 it is 2e-6 against 1e-2 for a 10 cm
-translation error. Measured on simulated-town checkpoints, the drift so estimated on one held-out
-town ranked the nets' t_rel on another (docs/training_experiments.md).
+translation error. How well the score ranks nets is in docs/findings.md.
 """
 
 from __future__ import annotations

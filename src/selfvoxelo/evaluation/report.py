@@ -1,4 +1,4 @@
-"""Scoring whole sequences: the metrics JSON of DESIGN.md and the printed table.
+"""Scoring whole sequences: the metrics JSON of docs/file_formats.md and the printed table.
 
 `{"sequences": {"07": {"t_rel", "r_rel", "segments", "ate", ...}}, "all": {"t_rel", "r_rel", "segments"}}`
 with t_rel in %, r_rel in deg/100 m, ate in metres (after SE(3) alignment); `all` pools every
@@ -86,11 +86,15 @@ def format_figure(value: float | None, digits: int = 4) -> str:
 
 def format_table(metrics: dict) -> str:
     """Fixed-width text table: one row per sequence and the pooled row."""
-    header = f"{'seq':>6} {'frames':>7} {'t_rel %':>9} {'r_rel deg/100m':>15} {'segments':>9} {'ATE m':>9} {'RPE m':>8} {'RPE deg':>8}"
+    header = (
+        f"{'seq':>6} {'frames':>7} {'t_rel %':>9} {'r_rel deg/100m':>15} {'segments':>9} {'ATE m':>9} "
+        f"{'RPE m':>8} {'RPE deg':>8}"
+    )
     lines = [header, "-" * len(header)]
     for name, m in metrics["sequences"].items():
         lines.append(
-            f"{name:>6} {m['frames']:>7d} {format_figure(m['t_rel']):>9} {format_figure(m['r_rel']):>15} {m['segments']:>9d} "
+            f"{name:>6} {m['frames']:>7d} {format_figure(m['t_rel']):>9} {format_figure(m['r_rel']):>15} "
+            f"{m['segments']:>9d} "
             f"{format_figure(m['ate'], 3):>9} {format_figure(m['rpe_m']):>8} {format_figure(m['rpe_deg']):>8}"
         )
     a = metrics["all"]

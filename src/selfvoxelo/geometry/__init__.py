@@ -30,6 +30,7 @@ from .rotations import (
 )
 
 __all__ = [
+    "MIRROR_Y",
     "accumulate",
     "camera_to_lidar",
     "canonical_quaternion",
@@ -38,6 +39,8 @@ __all__ = [
     "lidar_to_camera",
     "make_pose",
     "matrix_to_quat",
+    "mean_motion",
+    "mirror_y",
     "nearest_rotation",
     "quat_multiply",
     "quat_to_matrix",

@@ -5,11 +5,8 @@ chunked brute-force search on CUDA, where it is fast. Distances are then compute
 the indices, so they stay differentiable.
 
 The CPU tree is small_gicp's (nanoflann; already the mapping back end's dependency) rather than
-scipy's cKDTree, which DESIGN.md first chose. It finds the same neighbours (a test), and on two real
-KITTI sweeps of 40k voxels each, at 2 threads, builds and answers the 40k queries in 13-16 against
-30-38 ms across runs (cKDTree with the search bounded at 1.5 m; `benchmarks/bench_losses.py`).
-L_tr's ICP queries the tree once per Gauss-Newton step: with cKDTree a `paper` training step spent
-about a tenth of its time here.
+scipy's cKDTree, the first choice: it finds the same neighbours (a test) in less than half the
+time, and L_tr's ICP queries the tree once per Gauss-Newton step (docs/findings.md).
 """
 
 from __future__ import annotations

@@ -63,7 +63,7 @@ def range_image_normals(
     limit = (range2 * max_gap_rel**2).clamp_min_(max_gap_m**2)
     valid = (length2 <= limit) & (length2 > 0)
     # zero the invalid vectors (NaN where no neighbour): a multiply by a 0/1 float mask is several
-    # times faster on CPU than masked_fill_ with a broadcast boolean mask (3.3 against 0.5 ms here)
+    # times faster on CPU than masked_fill_ with a broadcast boolean mask (docs/findings.md)
     vectors.nan_to_num_(0.0).mul_(valid.to(vectors.dtype))
     h = vectors[:, 0] - vectors[:, 2]  # right - left
     v = vectors[:, 1] - vectors[:, 3]  # up - down

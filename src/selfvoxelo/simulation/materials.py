@@ -2,8 +2,9 @@
 
 A material sets the physics (`Response`: diffuse, vegetation that the beam penetrates, glass that
 mostly swallows it, retro-reflectors that shine whatever the angle) and a typical albedo range;
-labels follow SemanticKITTI's ids so label files read in its tools. Ground and sidewalk faces get
-facades get glass per hit where a window is (`returns.window_texture`).
+labels follow SemanticKITTI's ids so label files read in its tools. Every face carries its final
+material in the mesh, except that facades get glass per hit where a window is
+(`returns.window_texture`).
 """
 
 from __future__ import annotations

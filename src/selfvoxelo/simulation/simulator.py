@@ -155,7 +155,7 @@ class SequenceSimulator:
             origins = column_poses[columns, :3, 3]
         else:
             # einsum, not `@`: a BLAS call this large wakes OpenBLAS worker threads, which then spin on
-            # the core that the other sweep in flight and the ray casting need (a third of all CPU)
+            # the core that the other sweep in flight and the ray casting need (docs/findings.md)
             directions = np.einsum("nj,ij->ni", local, reference[:3, :3])
             origins = reference[:3, 3]  # one origin for every beam
         with self._world_lock:  # sweeps render in parallel; the tiled world is shared
