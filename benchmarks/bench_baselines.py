@@ -21,8 +21,6 @@ STAGES = ("voxelize", "features", "regression", "mapping")
 def main() -> None:
     args = parse_args(__doc__, repeats=3, device=False)
     root = kitti_sweeps()
-    if root is None:
-        return
     for name in ("00", "07"):
         seq = open_dataset(root, name)
         cached = [seq[i] for i in range(len(seq))]  # time the methods, not the disk

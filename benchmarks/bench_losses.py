@@ -78,8 +78,6 @@ def training_step(name: str, seq) -> tuple:
 def main() -> None:
     args = parse_args(__doc__, repeats=9, device=False)
     root = kitti_sweeps()
-    if root is None:
-        return
     seq = open_dataset(root, "07")
     prev, curr, net = pair_and_net("paper", seq)
     with torch.no_grad():

@@ -141,8 +141,6 @@ def main() -> None:
         __doc__, repeats=5, extra=lambda p: p.add_argument("--configs", nargs="+", default=["paper", "small"])
     )
     root = kitti_sweeps()
-    if root is None:
-        return
     rows = []
     spawn = multiprocessing.get_context("spawn")
     for name in args.configs:

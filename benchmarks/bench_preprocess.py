@@ -40,8 +40,6 @@ def numpy_voxel_means(points: np.ndarray, normals: np.ndarray, cfg: PreprocessCo
 def main() -> None:
     args = parse_args(__doc__, repeats=15)
     root = kitti_sweeps()
-    if root is None:
-        return
     device = torch.device(args.device)
     cuda = device.type == "cuda"
     sync = torch.cuda.synchronize if cuda else None

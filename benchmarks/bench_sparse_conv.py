@@ -68,8 +68,6 @@ def time_layer(x0: SparseTensor, layer: nn.Module, repeats: int, sync, cuda: boo
 def main() -> None:
     args = parse_args(__doc__, repeats=5)
     root = kitti_sweeps()
-    if root is None:
-        return
     device = torch.device(args.device)
     cuda = device.type == "cuda"
     sync = torch.cuda.synchronize if cuda else None

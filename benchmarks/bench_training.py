@@ -36,7 +36,7 @@ def selfvoxelo(*args: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--data", type=Path, default=REPO / "results" / "sim_train")
+    parser.add_argument("--data", type=Path, default=REPO / "results" / "bench_training" / "data")
     parser.add_argument("--out", type=Path, default=REPO / "results" / "bench_training")
     parser.add_argument("--minutes", type=float, default=30.0)
     parser.add_argument("--config", default="small")

@@ -164,10 +164,15 @@ def parse_args(doc: str | None, repeats: int, device: bool = True, extra: Callab
     return args
 
 
-def kitti_sweeps() -> Path | None:
-    """The real KITTI sweeps in ../shared/data, or None (having said so) where they are absent."""
+def kitti_sweeps() -> Path:
+    """The real KITTI sample in ../shared/data, or where it is absent its simulated stand-in
+    (sequences 07 and 00 alike, made once under results/benchmark_sample), having said which."""
     root = SHARED_DATA / "kitti_sweeps"
-    if not root.is_dir():
-        print(f"skipped: {root} not found")
-        return None
-    return root
+    if root.is_dir():
+        print(f"sweeps: the real KITTI sample, {root}")
+        return root
+    from selfvoxelo.simulation.sample import simulated_sample
+
+    sample = simulated_sample(REPO / "results" / "benchmark_sample")
+    print(f"sweeps: the simulated stand-in for the real KITTI sample ({root} not found), {sample}")
+    return sample

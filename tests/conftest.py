@@ -17,10 +17,6 @@ HAS_REAL_KITTI = (SHARED_DATA / "kitti_sweeps").is_dir()
 # The project's target machine has 2 cores; races in parallel kernels show at >1 thread.
 torch.set_num_threads(2)
 
-# The simulated stand-in for the real sample: frames of one simulated town drive, as the real
-# sample's 07 (5 sweeps, pulling away at 0.09-0.17 m a frame) and 00 (11 sweeps at 0.6-0.75 m a frame).
-SIMULATED_SAMPLE = {"07": range(17, 22), "00": range(49, 60)}
-
 
 def pytest_addoption(parser):
     parser.addoption(
@@ -80,35 +76,19 @@ def rng():
 
 @pytest.fixture(scope="session")
 def sim_root(tmp_path_factory) -> Path:
-    """A short simulated urban sequence "00" (KITTI layout, with per-point labels), made once per run."""
-    from selfvoxelo.simulation import SimulationConfig, write_sequence
+    """A short simulated urban sequence "00" (KITTI layout, with per-point labels), made once per run:
+    the drive the simulated sample is sliced from."""
+    from selfvoxelo.simulation.sample import simulate_drive
 
-    root = tmp_path_factory.mktemp("sim")
-    write_sequence(root, "00", frames=60, seed=11, config=SimulationConfig(profile="urban"), labels=True)
-    return root
-
-
-def sample_root(source: Path, root: Path, sample: dict[str, range]) -> Path:
-    """A KITTI-layout root whose sequences are slices of sequence 00 under `source` (sweeps linked)."""
-    folder = source / "sequences" / "00"
-    poses = (source / "poses" / "00.txt").read_text().splitlines()
-    times = (folder / "times.txt").read_text().splitlines()
-    (root / "poses").mkdir(parents=True)
-    for name, frames in sample.items():
-        target = root / "sequences" / name
-        (target / "velodyne").mkdir(parents=True)
-        for k, i in enumerate(frames):
-            (target / "velodyne" / f"{k:06d}.bin").symlink_to(folder / "velodyne" / f"{i:06d}.bin")
-        (target / "calib.txt").write_text((folder / "calib.txt").read_text())
-        (target / "times.txt").write_text("\n".join(times[i] for i in frames) + "\n")
-        (root / "poses" / f"{name}.txt").write_text("\n".join(poses[i] for i in frames) + "\n")
-    return root
+    return simulate_drive(tmp_path_factory.mktemp("sim"), labels=True)
 
 
 @pytest.fixture(scope="session")
 def sim_kitti(sim_root, tmp_path_factory) -> Path:
     """The simulated stand-in for the real sample: sequences 07 (slow) and 00 (at speed)."""
-    return sample_root(sim_root, tmp_path_factory.mktemp("sim_kitti"), SIMULATED_SAMPLE)
+    from selfvoxelo.simulation.sample import slice_sequences
+
+    return slice_sequences(sim_root, tmp_path_factory.mktemp("sim_kitti"))
 
 
 # Parameters of a fixture that gives the simulated sample, and the real one where it is present.

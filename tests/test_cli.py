@@ -59,18 +59,8 @@ def test_a_bad_option_is_one_line_and_a_run_repeats_from_its_config(sim_kitti, t
         "method gicp: option init: Input should be 'identity' or 'constant-velocity'",
     )
     assert not (tmp_path / "x").exists()
-    first = run_cli(
-        "odometry",
-        *common,
-        "--method",
-        "cv+mapping",
-        "--option",
-        "neighbors=8",
-        "--option",
-        "downsampling_m=0.3",
-        "--out",
-        tmp_path / "first",
-    )
+    options = ("--option", "neighbors=8", "--option", "downsampling_m=0.3")
+    first = run_cli("odometry", *common, "--method", "cv+mapping", *options, "--out", tmp_path / "first")
     assert first.returncode == 0, first.stderr
     config = yaml.safe_load((tmp_path / "first" / "config.yaml").read_text())
     assert config["method"] == "cv+mapping" and config["options"]["neighbors"] == 8
@@ -87,50 +77,22 @@ def test_a_bad_option_is_one_line_and_a_run_repeats_from_its_config(sim_kitti, t
 
 
 def test_a_benchmark_folder_is_a_method_config_too(sim_kitti, tmp_path):
-    out = run_cli(
-        "benchmark",
-        "--data",
-        sim_kitti,
-        "--sequences",
-        "07",
-        "--methods",
-        "gicp",
-        "icp-po2pl",
-        "--option",
-        "max_iterations=7",
-        "--option",
-        "gicp.neighbors=9",
-        "--out",
-        tmp_path / "a",
-        "--quiet",
-    )
+    common = ("benchmark", "--data", sim_kitti, "--sequences", "07", "--methods", "gicp", "icp-po2pl", "--quiet")
+    options = ("--option", "max_iterations=7", "--option", "gicp.neighbors=9")
+    out = run_cli(*common, *options, "--out", tmp_path / "a")
     assert out.returncode == 0, out.stderr
     methods = yaml.safe_load((tmp_path / "a" / "config.yaml").read_text())["methods"]
     assert methods["gicp"]["neighbors"] == 9 and methods["icp-po2pl"]["neighbors"] == 20
     assert methods["gicp"]["max_iterations"] == methods["icp-po2pl"]["max_iterations"] == 7
-    again = run_cli(
-        "benchmark",
-        "--data",
-        sim_kitti,
-        "--sequences",
-        "07",
-        "--methods",
-        "gicp",
-        "icp-po2pl",
-        "--method-config",
-        tmp_path / "a" / "config.yaml",
-        "--out",
-        tmp_path / "b",
-        "--quiet",
-    )
+    again = run_cli(*common, "--method-config", tmp_path / "a" / "config.yaml", "--out", tmp_path / "b")
     assert again.returncode == 0, again.stderr
     for method in ("gicp", "icp-po2pl"):
         a, b = (g.read_kitti_poses(tmp_path / run / "runs" / method / "07" / "07.txt") for run in ("a", "b"))
         assert np.allclose(a, b, rtol=0, atol=1e-12)
-    one_line_error(
-        run_cli("benchmark", "--data", sim_kitti, "--methods", "gicp", "--checkpoint", "m.pt", "--out", tmp_path / "c"),
-        "--checkpoint: none of the methods gicp takes it",
+    out = run_cli(
+        "benchmark", "--data", sim_kitti, "--methods", "gicp", "--checkpoint", "m.pt", "--out", tmp_path / "c"
     )
+    one_line_error(out, "--checkpoint: none of the methods gicp takes it")
 
 
 def test_checkpoint_show_and_set(tmp_path):

@@ -30,7 +30,7 @@ def describe(path: Path) -> str:
         "inference": config.inference.model_dump(mode="json"),
         "architecture": {
             "preprocess": config.preprocess.model_dump(mode="json"),
-            **config.model_dump(mode="json", include={"model"}),
+            "model": config.model.model_dump(mode="json"),
         },
         "entries": sorted(state),
     }

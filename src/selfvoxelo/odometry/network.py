@@ -51,26 +51,13 @@ NetOptions = create_model(
 )
 
 
-def resolve_checkpoint(checkpoint: str | Path | None) -> Path:
-    from ..zoo import shipped_model
-
-    return Path(checkpoint) if checkpoint else shipped_model()
-
-
-def predictor_for(options: MethodOptions, runtime: Runtime, net: SelfVoxeLONet | None = None) -> MotionPredictor:
-    """The network (loaded from `options.checkpoint`, or `net`) read with the checkpoint's inference
-    settings overridden by the options that are set; a bad combination is one line."""
-    from ..model.checkpoint import load_model
-
-    if net is None:
-        net = load_model(resolve_checkpoint(options.checkpoint), device=torch_device(runtime.device))
-    net.eval()
+def read_with(net: SelfVoxeLONet, options: MethodOptions) -> MotionPredictor:
+    """The network read with its checkpoint's inference settings, overridden by the options that
+    are set; a combination the config refuses is one line."""
     changes = {key: value for key in InferenceConfig.model_fields if (value := getattr(options, key)) is not None}
     try:
-        return (
-            MotionPredictor(net, net.config.inference.model_copy(update=changes)) if changes else MotionPredictor(net)
-        )
-    except ValidationError as error:  # a combination the config refuses
+        return MotionPredictor(net.eval()).with_settings(**changes)
+    except ValidationError as error:
         message = error.errors()[0]["msg"].removeprefix("Value error, ")
         raise ConfigError(f"inference options {changes}: {message}") from None
 
@@ -81,10 +68,16 @@ class NetworkOdometry(OdometryMethod):
 
     def __init__(self, options: MethodOptions | None = None, runtime: Runtime | None = None, net=None):
         super().__init__(options or NetOptions(), runtime or Runtime())
-        if net is not None and self.options.checkpoint is not None:
+        from ..model.checkpoint import load_model
+        from ..zoo import shipped_model
+
+        self.checkpoint = None  # a network given in memory
+        if net is None:
+            self.checkpoint = Path(self.options.checkpoint) if self.options.checkpoint else shipped_model()
+            net = load_model(self.checkpoint, device=torch_device(self.runtime.device))
+        elif self.options.checkpoint is not None:
             raise ConfigError("method net: give a checkpoint or a network in memory, not both")
-        self.checkpoint = None if net is not None else resolve_checkpoint(self.options.checkpoint)
-        self.predictor = predictor_for(self.options, self.runtime, net)
+        self.predictor = read_with(net, self.options)
         self._previous: EncodedSweep | None = None
 
     def settings(self) -> dict:
