@@ -4,7 +4,7 @@ VENV ?= .venv
 TORCH_SPEC ?= torch==2.13.0
 BIN := $(VENV)/bin
 
-.PHONY: venv test lint format docs demo bench bench-train clean
+.PHONY: venv test lint format docs demo heldout bench bench-train clean
 
 # The torch pin comes first so that no dependency pulls a multi-GB CUDA build;
 # CUDA users override it, e.g. `make venv TORCH_SPEC="torch==2.5.1 --index-url https://download.pytorch.org/whl/cu124"`.
@@ -39,6 +39,17 @@ demo: venv
 	$(BIN)/selfvoxelo simulate $(DEMO)/data --sequences 00 --frames 400 --seed 2026 --profile urban --overwrite
 	$(BIN)/selfvoxelo show $(DEMO)/data --sequence 00 --frame 200 --out $(DEMO)/sweep_200.png
 	$(BIN)/selfvoxelo benchmark --data $(DEMO)/data --sequences 00 --methods net net+mapping cv+mapping gicp kiss-icp --out $(DEMO) --quiet
+
+# The README's table: two held-out simulated towns (about 37 min on 2 cores), and the real KITTI
+# sample's 07 where it is beside the checkout.
+METHODS := net net+mapping cv+mapping icp-po2pl gicp kiss-icp
+KITTI_SAMPLE ?= ../shared/data/kitti_sweeps
+heldout: venv
+	$(BIN)/selfvoxelo simulate results/bench --sequences 00 --frames 1200 --seed 7 --profile urban --overwrite
+	$(BIN)/selfvoxelo simulate results/bench --sequences 01 --frames 1200 --seed 7 --profile highway --overwrite
+	$(BIN)/selfvoxelo benchmark --data results/bench --sequences 00 01 --methods $(METHODS) --out results/heldout --quiet
+	if [ -d $(KITTI_SAMPLE) ]; then $(BIN)/selfvoxelo benchmark --data $(KITTI_SAMPLE) --sequences 07 \
+	    --methods $(METHODS) --out results/kitti07 --quiet; fi
 
 bench: venv
 	$(BIN)/python benchmarks/run_all.py
