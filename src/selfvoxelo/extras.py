@@ -7,13 +7,6 @@ from importlib.util import find_spec
 
 from .errors import SelfVoxeLOError
 
-EXTRAS = {
-    "sim": "the simulator (trimesh, embreex)",
-    "bags": "ROS bags (rosbags)",
-    "peers": "the peer methods (kiss-icp)",
-    "tb": "TensorBoard events (tensorboard)",
-}
-
 
 class MissingExtra(SelfVoxeLOError):
     """An optional dependency is not installed."""

@@ -43,9 +43,11 @@ def build_model(config: Config | str | Path, device: torch.device | str = "cpu")
     return SelfVoxeLONet(config).to(device)
 
 
-def save_checkpoint(path: str | Path, model: SelfVoxeLONet, **extra) -> None:
-    """Atomically write the model, its config and the code version (plus `extra` entries)."""
-    state = {"config": model.config.to_dict(), "code_version": code_version(), "model": model.state_dict(), **extra}
+def save_checkpoint(path: str | Path, model: SelfVoxeLONet, version: str | None = None, **extra) -> None:
+    """Atomically write the model, its config and the code version (`version`, else read from git
+    now), plus `extra` entries."""
+    version = version or code_version()
+    state = {"config": model.config.to_dict(), "code_version": version, "model": model.state_dict(), **extra}
     write_with(path, lambda tmp: torch.save(state, tmp))
 
 

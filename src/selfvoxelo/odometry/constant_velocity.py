@@ -17,7 +17,7 @@ class ConstantVelocity(OdometryMethod):
     name = "constant-velocity"
 
     def __init__(self, options: MethodOptions | None = None, runtime: Runtime | None = None):
-        super().__init__(options or MethodOptions(), runtime or Runtime())
+        super().__init__(options, runtime)
         self._seen = False
 
     def reset(self) -> None:

@@ -81,16 +81,11 @@ class NetworkOdometry(OdometryMethod):
         self._previous: EncodedSweep | None = None
 
     def settings(self) -> dict:
-        """The checkpoint and the inference settings the run read it with (so that config.yaml
-        reproduces the run even if the checkpoint's own settings change later)."""
-        return {
-            "checkpoint": str(self.checkpoint) if self.checkpoint else "(in memory)",
-            "inference": self.predictor.settings.model_dump(mode="json"),
-            "architecture": self.predictor.config.model.model_dump(mode="json"),
-        }
+        return {"architecture": self.predictor.config.model.model_dump(mode="json")}
 
     def resolved_options(self) -> dict:
-        """The options with every inference setting as read: what reproduces this run."""
+        """The options with every inference setting as read: what reproduces this run, even if the
+        checkpoint's own settings change later."""
         return {
             **self.options.model_dump(mode="json"),
             "checkpoint": str(self.checkpoint) if self.checkpoint else None,

@@ -43,6 +43,7 @@ class RunCheckpoints:
         self.resume_state = load_checkpoint(self.last) if resume else None
         self.init_from = Path(init_from) if init_from else None
         self.init_state = load_checkpoint(self.init_from) if init_from else None
+        self.code_version = code_version()  # once: each save would ask git again
 
     def scheduled_steps(self, asked: int | None, default: int) -> int:
         """The schedule's length: a resumed run keeps its own, and refuses another."""
@@ -69,12 +70,13 @@ class RunCheckpoints:
         extra = {"average": average.state_dict()} if average else {}
         runs = [
             *self.earlier_runs(),
-            {**run, "steps": state["step"], "code_version": code_version(), "date": date.today().isoformat()},
+            {**run, "steps": state["step"], "code_version": self.code_version, "date": date.today().isoformat()},
         ]
         try:
             save_checkpoint(
                 path,
                 model.net,
+                self.code_version,
                 loss=model.loss.state_dict(),
                 optimizer=optimizer.state_dict(),
                 scheduler=scheduler.state_dict(),
