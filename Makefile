@@ -38,7 +38,7 @@ DEMO := results/demo
 demo: venv
 	$(BIN)/selfvoxelo simulate $(DEMO)/data --sequences 00 --frames 400 --seed 2026 --profile urban --overwrite
 	$(BIN)/selfvoxelo show $(DEMO)/data --sequence 00 --frame 200 --out $(DEMO)/sweep_200.png
-	$(BIN)/selfvoxelo benchmark --data $(DEMO)/data --sequences 00 --methods net net+mapping cv+mapping gicp kiss-icp --out $(DEMO) --quiet
+	$(BIN)/selfvoxelo benchmark --data $(DEMO)/data --sequences 00 --methods net net+mapping cv+mapping gicp kiss-icp --out $(DEMO) --quiet --overwrite
 
 # The README's table: two held-out simulated towns (about 37 min on 2 cores), and the real KITTI
 # sample's 07 where it is beside the checkout.
@@ -47,9 +47,9 @@ KITTI_SAMPLE ?= ../shared/data/kitti_sweeps
 heldout: venv
 	$(BIN)/selfvoxelo simulate results/bench --sequences 00 --frames 1200 --seed 7 --profile urban --overwrite
 	$(BIN)/selfvoxelo simulate results/bench --sequences 01 --frames 1200 --seed 7 --profile highway --overwrite
-	$(BIN)/selfvoxelo benchmark --data results/bench --sequences 00 01 --methods $(METHODS) --out results/heldout --quiet
+	$(BIN)/selfvoxelo benchmark --data results/bench --sequences 00 01 --methods $(METHODS) --out results/heldout --quiet --overwrite
 	if [ -d $(KITTI_SAMPLE) ]; then $(BIN)/selfvoxelo benchmark --data $(KITTI_SAMPLE) --sequences 07 \
-	    --methods $(METHODS) --out results/kitti07 --quiet; fi
+	    --methods $(METHODS) --out results/kitti07 --quiet --overwrite; fi
 
 bench: venv
 	$(BIN)/python benchmarks/run_all.py

@@ -93,7 +93,7 @@ def main() -> None:
         "03",
         "--methods",
         "net",
-        "constant-velocity",
+        "zero-motion",
         "icp-po2po",
         "--checkpoint",
         str(checkpoints / "last.pt"),

@@ -148,7 +148,7 @@ def test_plot_draws_runs_of_different_commands(sim_kitti, tmp_path):
 def test_methods_lists_every_method_and_its_options():
     out = run_cli("methods")
     assert out.returncode == 0, out.stderr
-    for name in ("net", "net+mapping", "cv+mapping", "gicp", "kiss-icp", "constant-velocity"):
+    for name in ("net", "net+mapping", "cv+mapping", "gicp", "kiss-icp", "zero-motion"):
         assert f"\n{name}: " in f"\n{out.stdout}"
     assert "    neighbors = 20: points a normal or covariance is estimated from" in out.stdout
     assert "    refine_passes = 1: " in out.stdout  # net+mapping's plain reading

@@ -10,6 +10,7 @@ from selfvoxelo import geometry as g
 from selfvoxelo.errors import DataError, SelfVoxeLOError
 from selfvoxelo.evaluation import (
     absolute_trajectory_error,
+    format_table,
     metrics_json,
     relative_pose_errors,
     score_directories,
@@ -192,3 +193,28 @@ def test_cli_bad_dataset_path_one_line(tmp_path):
         == f"error: {tmp_path / 'x.bin'}: size 17 bytes is not a multiple of 16 (4 float32 per point): "
         "truncated or not a KITTI .bin"
     )
+
+
+def test_an_estimate_that_stands_still_is_drawn_as_a_marker(tmp_path, monkeypatch):
+    """A zero-motion run is a point under the start marker; it is drawn as a marker above it."""
+    from selfvoxelo.evaluation import plots
+
+    drawn = {}
+    monkeypatch.setattr(plots, "_save", lambda fig, path: drawn.update(fig=fig))
+    gt = np.stack([g.make_pose(np.eye(3), [i, 0.0, 0.0]) for i in range(20)])
+    still = np.stack([np.eye(4)] * 20)
+    plots.plot_trajectories(tmp_path / "t.png", gt, {"zero-motion": still, "moving": gt}, plane=(0, 1))
+    lines = {line.get_label(): line for line in drawn["fig"].axes[0].get_lines()}
+    marker = lines["zero-motion (stays at the start)"]
+    assert marker.get_marker() == "X" and marker.get_zorder() > lines["start"].get_zorder()
+    assert len(lines["moving"].get_xdata()) == 20
+
+
+def test_without_a_100_m_segment_the_table_says_to_read_ate_and_rpe():
+    gt = np.stack([g.make_pose(np.eye(3), [0.5 * i, 0.0, 0.0]) for i in range(40)])
+    metrics = metrics_json([score_sequence("07", gt, gt)])
+    assert metrics["sequences"]["07"]["path_m"] == pytest.approx(19.5)
+    table = format_table(metrics)
+    assert "t_rel and r_rel need a path of at least 100 m, which 07 (20 m) lacks: read ATE and RPE" in table
+    long = np.stack([g.make_pose(np.eye(3), [1.0 * i, 0.0, 0.0]) for i in range(200)])
+    assert "need a path" not in format_table(metrics_json([score_sequence("00", long, long)]))

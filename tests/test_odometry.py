@@ -23,8 +23,9 @@ from selfvoxelo.odometry import (
     parse_frames,
     write_results,
 )
+from selfvoxelo.odometry.method import SweepUnusable
 
-CLASSIC = ["constant-velocity", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp"]
+CLASSIC = ["zero-motion", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp"]
 
 
 def per_frame_errors(result):
@@ -72,7 +73,7 @@ def test_every_method_writes_a_trajectory_the_evaluator_reads(kitti_sweeps, tmp_
     }
     assert timing["threads"] >= 1 and timing["device"] == "cpu"
     steps = np.linalg.norm(np.diff(result.poses[:, :3, 3], axis=0), axis=1)
-    if method == "constant-velocity":
+    if method == "zero-motion":
         assert np.allclose(steps, 0)  # no measurement: it never moves
     elif is_real(kitti_sweeps):
         # real 00 moves 0.7-0.8 m a frame (its ground truth is loose there: no tighter check)
@@ -219,15 +220,81 @@ def test_constant_velocity_carries_the_last_motion_over_the_time_between_sweeps(
     assert [f for f, _ in result.fallbacks] == [2, 3]
 
 
-def test_too_few_points_falls_back_and_recovers(kitti_sweeps, caplog):
+class SteadyMethod(OdometryMethod):
+    """Reads 1 m forward a sweep from the last sweep it was given: a span of k sweeps is k m. It
+    refuses sweeps of fewer than 200 points (a method's own check) before changing its state."""
+
+    name = "steady"
+
+    def reset(self):
+        self.last, self.priors, self.intervals = None, [], []
+
+    def register(self, points, timer, prior=None, interval_s=0.1):
+        if len(points) < 200:
+            raise SweepUnusable(f"only {len(points)} points")
+        index = int(points[0, 3])
+        previous, self.last = self.last, index
+        self.priors.append(prior)
+        self.intervals.append(interval_s)
+        if previous is None:
+            return None
+        return g.make_pose(np.eye(3), [float(index - previous), 0, 0])
+
+
+def test_an_unusable_sweep_is_one_fallback_and_the_next_spans_it(rng, caplog):
+    """Sweeps 2 (10 points: the pipeline's floor) and 4 (150: the method's own check) are skipped:
+    one warning and one fallback each, and the sweep after each is registered from the sweep
+    before it, its motion the span less the fallback's. The trajectory is 1 m a sweep throughout."""
+    sweeps = []
+    for i, n in enumerate([500, 500, 10, 500, 150, 500, 500]):
+        cloud = rng.normal(size=(n, 4)).astype(np.float32)
+        cloud[:, 3] = i  # the sweep's index, read by SteadyMethod
+        sweeps.append(cloud)
+    method = SteadyMethod()
+    with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
+        result = OdometryPipeline(FakeSequence(sweeps), method, progress=False).run()
+    assert [f for f, _ in result.fallbacks] == [2, 4]
+    assert "only 10 points in the sweep (need 100)" in caplog.text and "only 150 points" in caplog.text
+    assert len([r for r in caplog.records if r.levelno == logging.WARNING]) == 2
+    assert np.allclose(result.poses[:, 0, 3], np.arange(7.0))
+    step = g.make_pose(np.eye(3), [1.0, 0, 0])
+    assert np.allclose(method.priors[2], step @ step) and np.isclose(method.intervals[2], 0.2)
+
+
+@pytest.mark.parametrize("method", ["net", "net+mapping", "cv+mapping", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp"])
+def test_a_near_empty_sweep_is_one_fallback_in_every_method(kitti_sweeps, method, caplog, capfd):
+    """A 40-point sweep in the middle of 07: one fallback, one warning and no third-party message;
+    the sweep after it is registered from the sweep before. Where a method reads 07's steps well,
+    the drive ends where it does without the fault: within 2 cm (the fallback's constant velocity
+    is close on a slow drive), 5 cm for the network alone, which reads a two-sweep span less well;
+    counting the span whole would put the end a step (13 cm) further. ICP from the identity and
+    KISS-ICP read a fraction of each step that changes with the span, so they are not compared."""
     real = open_dataset(kitti_sweeps, "07")
     sweeps = [real[i] for i in range(5)]
-    sweeps[2] = sweeps[2][:40]  # a near-empty sweep in the middle
-    seq = FakeSequence(sweeps)
+    whole = OdometryPipeline(FakeSequence(sweeps), make_method(method), progress=False).run()
+    sweeps[2] = sweeps[2][:40]
+    capfd.readouterr()
     with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
-        result = OdometryPipeline(seq, make_method("gicp"), progress=False).run()
-    frames = [f for f, _ in result.fallbacks]
-    assert frames == [2, 3]  # the sparse sweep, then the sweep with nothing sound to register against
+        result = OdometryPipeline(FakeSequence(sweeps), make_method(method), progress=False).run()
+    assert [f for f, _ in result.fallbacks] == [2]
+    assert len([r for r in caplog.records if r.levelno == logging.WARNING]) == 1
+    assert "only 40 points in the sweep" in caplog.text
+    assert "too small" not in capfd.readouterr().err
+    bound = {"net": 0.05, "net+mapping": 0.02, "cv+mapping": 0.02, "gicp": 0.02}.get(method)
+    if bound is not None:
+        assert np.linalg.norm(result.poses[-1][:3, 3] - whole.poses[-1][:3, 3]) < bound
+
+
+def test_a_sweep_that_fails_the_methods_own_check_is_one_fallback(kitti_sweeps, caplog):
+    """500 points in a 1 m patch pass the pipeline's floor; GICP's downsampling refuses them, and
+    the next sweep still registers (from the sweep before)."""
+    real = open_dataset(kitti_sweeps, "07")
+    sweeps = [real[i] for i in range(5)]
+    patch = sweeps[2][np.linalg.norm(sweeps[2][:, :3] - sweeps[2][0, :3], axis=1) < 1.0][:500]
+    sweeps[2] = np.repeat(patch, max(1, 500 // max(len(patch), 1)), axis=0)
+    with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
+        result = OdometryPipeline(FakeSequence(sweeps), make_method("gicp"), progress=False).run()
+    assert [f for f, _ in result.fallbacks] == [2]
     assert "points after 0.25 m downsampling" in caplog.text
     assert np.all(np.isfinite(result.poses))
 

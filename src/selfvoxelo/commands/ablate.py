@@ -25,15 +25,18 @@ def ablate(
     device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
     threads: int = typer.Option(default_threads(), "--threads", help="CPU threads"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bars"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace the results --out already holds"),
 ):
     """Train the loss variants of the paper's Table 3 and an epsilon sweep, each for --minutes (or
     --max-steps); write their table."""
     import torch
 
     from ..config import load_config
+    from ..output_folder import ABLATION, prepare_output
     from ..training.ablation import EPSILONS, run_ablation
 
     torch.set_num_threads(threads)
+    prepare_output(out, ABLATION, overwrite)
     values = tuple(float(e) for e in split_values(epsilons)) if epsilons else EPSILONS
     run_ablation(
         load_config(config),

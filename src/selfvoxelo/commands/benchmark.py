@@ -9,7 +9,7 @@ import typer
 from ..cli import app, default_threads, split_values
 from .odometry import OPTION_HELP, VERTICAL_HELP
 
-CLASSIC = ["constant-velocity", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp"]
+CLASSIC = ["zero-motion", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp"]
 
 
 @app.command()
@@ -37,22 +37,30 @@ def benchmark(
     threads: int = typer.Option(default_threads(), "--threads", help="CPU threads"),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda (network methods)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bars"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace the results --out already holds"),
 ):
     """Run several methods on several sequences; write table.md, results.json, config.yaml and plots."""
     import torch
 
     from ..datasets import list_sequences
+    from ..errors import ConfigError
     from ..odometry import Runtime, make_method
     from ..odometry.benchmark import run_benchmark
+    from ..odometry.method import canonical_names
     from ..odometry.method_config import chosen_options
+    from ..output_folder import BENCHMARK, prepare_output
 
     torch.set_num_threads(threads)
     names = split_values(sequences) or list_sequences(data) or [None]
-    chosen = split_values(methods) or CLASSIC
+    chosen = canonical_names(split_values(methods) or CLASSIC)
+    twice = sorted({name for name in chosen if chosen.count(name) > 1})
+    if twice:
+        raise ConfigError(f"--methods: {', '.join(twice)} named twice (constant-velocity is zero-motion)")
     options = chosen_options(chosen, option, method_config, checkpoint=checkpoint, init=init)
     runtime = Runtime(threads=threads, device=device)
     for method in chosen:  # fail on a bad checkpoint or a missing extra before hours of running
         make_method(method, options[method], runtime)
+    prepare_output(out, BENCHMARK, overwrite)
     run_benchmark(
         data,
         names,

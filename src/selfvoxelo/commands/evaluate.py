@@ -25,7 +25,12 @@ def evaluate(
     from .. import atomic
     from ..evaluation import format_table, metrics_json, score_directories
     from ..evaluation.plots import plot_errors_by_length, plot_trajectories
+    from ..output_folder import writable_file, writable_folder
 
+    if json_path:
+        writable_file(json_path, "--json")
+    if plots:
+        writable_folder(plots, "--plots")
     scores = score_directories(gt_dir, est_dir, split_values(sequences))
     metrics = metrics_json(scores)
     typer.echo(format_table(metrics))

@@ -17,7 +17,7 @@ def odometry(
     data: Path = typer.Option(..., "--data", help="KITTI root, Apollo root/sequence, sweep folder or bag"),
     out: Path = typer.Option(..., "--out", help="results folder"),
     method: str | None = typer.Option(
-        None, "--method", help="net, net+mapping, cv+mapping, icp-po2po, icp-po2pl, gicp, kiss-icp, constant-velocity"
+        None, "--method", help="net, net+mapping, cv+mapping, icp-po2po, icp-po2pl, gicp, kiss-icp, zero-motion"
     ),
     sequence: str | None = typer.Option(None, "--sequence", help="sequence within a KITTI or Apollo root"),
     checkpoint: Path | None = typer.Option(None, "--checkpoint", help="network checkpoint (net, net+mapping)"),
@@ -36,6 +36,7 @@ def odometry(
     threads: int = typer.Option(default_threads(), "--threads", help="CPU threads"),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda (network methods)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace the results --out already holds"),
 ):
     """Run one odometry method on one sequence; write NN.txt, NN_tum.txt, timing.json, metrics.json, config.yaml."""
     import torch
@@ -44,18 +45,22 @@ def odometry(
     from ..errors import ConfigError
     from ..evaluation import format_table
     from ..odometry import OdometryPipeline, Runtime, make_method, parse_frames, write_results
+    from ..odometry.method import canonical_names
     from ..odometry.method_config import chosen_options, read_method_config
+    from ..output_folder import ODOMETRY, prepare_output
 
     if method is None:
         named = list(read_method_config(method_config)) if method_config else []
         if len(named) != 1:
             raise ConfigError("--method: name the method (or give a --method-config that names exactly one)")
         method = named[0]
+    (method,) = canonical_names([method])
     options = chosen_options([method], option, method_config, checkpoint=checkpoint, init=init)[method]
     torch.set_num_threads(threads)
     runner = make_method(method, options, Runtime(threads=threads, device=device))  # its faults first
     seq = open_dataset(data, sequence, topic=topic, vertical_correction_deg=vertical_correction)
-    span = parse_frames(frames, len(seq))
+    span = parse_frames(frames, len(seq), f"sequence {seq.name}" if seq.name else str(data))
+    prepare_output(out, ODOMETRY, overwrite)  # every fault is found before a frame is run
     result = OdometryPipeline(seq, runner, span, progress=not quiet).run()
     source = {"data": str(data)} | ({"vertical_correction_deg": vertical_correction} if vertical_correction else {})
     metrics = write_results(out, result, source, device=device, threads=threads)

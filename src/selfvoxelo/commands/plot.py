@@ -21,7 +21,9 @@ def plot(
     from ..datasets import open_dataset
     from ..errors import ConfigError
     from ..evaluation.plots import LIDAR_PLANE, plot_trajectories
+    from ..output_folder import writable_file
 
+    writable_file(out)
     seq = open_dataset(data, sequence)
     estimates = {}
     for run in runs:

@@ -26,6 +26,7 @@ def show(
     from ..datasets import open_dataset
     from ..evaluation.birdseye import COLOURINGS, Panel, render
     from ..geometry import inverse_pose
+    from ..output_folder import writable_file
 
     if color not in COLOURINGS:
         raise ConfigError(f"--color: unknown colouring '{color}' (choose from {', '.join(COLOURINGS)})")
@@ -38,7 +39,7 @@ def show(
     if seq.poses is not None:
         trajectory = inverse_pose(seq.poses[frame]) @ seq.poses  # the whole drive in this sweep's frame
     name = seq.name or Path(path).name
-    out = out or Path(f"show_{name}_{frame:06d}.png")
+    out = writable_file(out or Path(f"show_{name}_{frame:06d}.png"))
     points = seq[frame]
     render(
         out, [Panel(points, f"{name} sweep {frame}: {len(points)} points", trajectory)], colour_by=color, extent=extent

@@ -119,6 +119,7 @@ def simulate(
     """
     from tqdm import tqdm
 
+    from ..output_folder import writable_folder
     from ..simulation import PROFILES, SensorConfig, SimulationConfig, refuse_existing, write_sequence
 
     names = sequence_names(sequences)
@@ -152,6 +153,7 @@ def simulate(
         terrain=not flat,
         suspension=not flat,
     )
+    writable_folder(out, "OUT")
     refuse_existing(out, names, overwrite)
     typer.echo(f"sensor: {', '.join(sensor.effects_on()).replace('_', ' ') or 'exact (--ideal)'}")
     for name in names:

@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import os
+import time
 from pathlib import Path
 
 import typer
 
 from ..cli import app, default_threads, split_values
+
+
+def duration(seconds: float) -> str:
+    """`seconds` as a person reads it: 42 s, 3.5 min, 2.1 h."""
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.1f} min" if seconds < 7200 else f"{seconds / 3600:.1f} h"
 
 
 @app.command()
@@ -29,17 +38,32 @@ def train(
     validation: str | None = typer.Option(None, "--val-sequence", help="held-out sequence under --data for validation"),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
     threads: int = typer.Option(default_threads(), "--threads", help="CPU threads of the training process"),
+    seed: int | None = typer.Option(None, "--seed", help="the run's random seed (default: the config's train.seed)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+    overwrite: bool = typer.Option(
+        False, "--overwrite", help="start afresh in an --out that holds a run (its checkpoints, log and events go)"
+    ),
 ):
     """Train SelfVoxeLO without ground truth; checkpoints, log.csv and TensorBoard events go to --out."""
     import torch
 
     from ..config import load_config
     from ..datasets import list_sequences, sequence_name
+    from ..errors import ConfigError
+    from ..output_folder import TRAINING, prepare_output, writable_folder
     from ..training import Trainer
 
+    if resume and overwrite:
+        raise ConfigError("--resume continues the run in --out and --overwrite replaces it: choose one")
+    began = time.monotonic()
     torch.set_num_threads(threads)
     cfg = load_config(config)
+    if seed is not None:
+        if resume:
+            raise ConfigError("--seed: a resumed run keeps the seed it began with; leave --seed out")
+        cfg = cfg.model_copy(update={"train": cfg.train.model_copy(update={"seed": seed})})
+    if int(os.environ.get("RANK", "0")) == 0:  # under torchrun, rank 0 alone writes
+        writable_folder(out) if resume else prepare_output(out, TRAINING, overwrite)
     held_out = sequence_name(validation) if validation else None
     names = split_values(sequences) or [s for s in list_sequences(data) if s != held_out] or [None]
     summary = Trainer(
@@ -57,9 +81,10 @@ def train(
     ).run()
     state = "interrupted" if summary.interrupted else "done"
     best = f", best validation score {summary.best_score:.4g}" if summary.best_score is not None else ""
+    sessions = " over every session of the run" if resume else ""
     typer.echo(
-        f"{state}: {summary.steps} steps in {summary.elapsed_s / 60:.1f} min{best}; "
-        f"checkpoints in {summary.last.parent}"
+        f"{state}: {summary.steps} steps, {duration(summary.elapsed_s)} of training{sessions}; "
+        f"the command took {duration(time.monotonic() - began)}{best}; checkpoints in {summary.last.parent}"
     )
     if summary.interrupted:
         raise typer.Exit(130)

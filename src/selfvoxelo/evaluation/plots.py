@@ -22,6 +22,10 @@ def _save(fig, path: Path) -> None:
     plt.close(fig)
 
 
+# An estimate that moves less than this is drawn as one marker where it ends.
+STILL_M = 0.5
+
+
 def plot_trajectories(
     path: str | Path,
     gt: np.ndarray | None,
@@ -36,7 +40,11 @@ def plot_trajectories(
         ax.plot(gt[:, a, 3], gt[:, b, 3], color="black", lw=2.0, label="ground truth")
         ax.plot(gt[0, a, 3], gt[0, b, 3], "ks", ms=6, label="start")
     for name, poses in estimates.items():
-        ax.plot(poses[:, a, 3], poses[:, b, 3], lw=1.2, label=name)
+        x, y = poses[:, a, 3], poses[:, b, 3]
+        if max(np.ptp(x), np.ptp(y)) < STILL_M:  # a line this short hides under the start marker
+            ax.plot(x[-1], y[-1], "X", ms=11, mec="white", zorder=5, label=f"{name} (stays at the start)")
+        else:
+            ax.plot(x, y, lw=1.2, label=name)
     names = "xyz"
     ax.set_xlabel(f"{names[a]} [m]")
     ax.set_ylabel(f"{names[b]} [m]")

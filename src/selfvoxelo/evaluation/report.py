@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import DataError, SelfVoxeLOError
 from ..geometry import read_kitti_poses
-from .kitti_metric import SegmentErrors, check_trajectories, segment_errors
+from .kitti_metric import SEGMENT_LENGTHS, SegmentErrors, check_trajectories, segment_errors
 from .trajectory_errors import absolute_trajectory_error, relative_pose_errors
 
 
@@ -34,6 +34,7 @@ class SequenceScore:
         out["rpe_m"] = float(self.rpe_m.mean()) if len(self.rpe_m) else float("nan")
         out["rpe_deg"] = float(self.rpe_deg.mean()) if len(self.rpe_deg) else float("nan")
         out["frames"] = len(self.gt)
+        out["path_m"] = float(np.linalg.norm(np.diff(self.gt[:, :3, 3], axis=0), axis=1).sum())
         out["by_length"] = {f"{int(L)}": v for L, v in self.segments.by_length().items()}
         return out
 
@@ -102,4 +103,16 @@ def format_table(metrics: dict) -> str:
     lines.append(
         f"{'all':>6} {'':>7} {format_figure(a['t_rel']):>9} {format_figure(a['r_rel']):>15} {a['segments']:>9d}"
     )
-    return "\n".join(lines)
+    note = no_segment_note(metrics["sequences"])
+    return "\n".join(lines + ([note] if note else []))
+
+
+def no_segment_note(sequences: dict[str, dict]) -> str | None:
+    """Why t_rel and r_rel are blank for sequences without a 100 m segment, or None if none is."""
+    short = [f"{name} ({m['path_m']:.0f} m)" for name, m in sequences.items() if not m["segments"] and "path_m" in m]
+    if not short:
+        return None
+    return (
+        f"t_rel and r_rel need a path of at least {SEGMENT_LENGTHS[0]:.0f} m, which {', '.join(short)} "
+        "lacks: read ATE and RPE there"
+    )

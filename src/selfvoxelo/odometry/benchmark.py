@@ -18,7 +18,7 @@ from .. import atomic
 from ..datasets import open_dataset
 from ..evaluation import SEGMENT_LENGTHS
 from ..evaluation.plots import LIDAR_PLANE, plot_errors_by_length, plot_trajectories
-from ..evaluation.report import format_figure
+from ..evaluation.report import format_figure, no_segment_note
 from .method import Runtime, make_method
 from .pipeline import OdometryPipeline, parse_frames
 from .results import file_stem, write_results
@@ -51,9 +51,9 @@ def run_benchmark(
     method_options = method_options or {}
     runs = {m: MethodRuns() for m in methods}
     resolved = {}
-    for name in sequences:
-        seq = open_dataset(data, name, vertical_correction_deg=vertical_correction_deg)
-        span = parse_frames(frames, len(seq))
+    opened = [open_dataset(data, name, vertical_correction_deg=vertical_correction_deg) for name in sequences]
+    spans = [parse_frames(frames, len(seq), f"sequence {seq.name}") for seq in opened]  # every fault first
+    for seq, span in zip(opened, spans):
         trajectories, gt = {}, None
         for method in methods:
             runner = make_method(method, method_options.get(method), runtime)
@@ -108,6 +108,24 @@ def _method_json(runs: MethodRuns) -> dict:
     return {"sequences": seqs, "all": pooled, "timing": runs.timing}
 
 
+def _trajectory_errors(results: dict, sequences: list[str]) -> list[str]:
+    """Markdown lines: ATE and RPE of every method and sequence, which exist for any path length."""
+    if not any(results[m]["sequences"] for m in results):
+        return []
+    lines = ["## Trajectory errors (ATE m after SE(3) alignment, RPE m per frame)", ""]
+    lines += ["| method | " + " | ".join(f"{s} ATE | {s} RPE" for s in sequences) + " |"]
+    lines += ["|" + "---|" * (2 * len(sequences) + 1)]
+    for method, r in results.items():
+        cells = []
+        for s in sequences:
+            m = r["sequences"].get(s, {})
+            cells += [format_figure(m.get("ate"), 3), format_figure(m.get("rpe_m"), 4)]
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    first = next(r["sequences"] for r in results.values() if r["sequences"])
+    note = no_segment_note(first)
+    return lines + (["", note] if note else []) + [""]
+
+
 def format_benchmark(results: dict, sequences: list[str]) -> str:
     """Markdown: the accuracy table in the layout of the paper's Table 1, then the runtime table."""
     lines = ["## Accuracy (KITTI metric: t_rel %, r_rel deg/100 m over 100-800 m segments)", ""]
@@ -130,6 +148,7 @@ def format_benchmark(results: dict, sequences: list[str]) -> str:
         "results.json `all` pools every segment (devkit stats.txt).",
         "",
     ]
+    lines += _trajectory_errors(results, sequences)
     lines += ["## Runtime per frame (ms; median of the per-frame totals, mean of each stage)", ""]
     lines += [
         "| method | points/sweep | total (median) | deskew | voxelize | features | regression | registration "

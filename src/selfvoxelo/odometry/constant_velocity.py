@@ -1,7 +1,8 @@
-"""Constant velocity: each motion repeats the last one, the first is the identity.
+"""The zero-motion baseline, and the constant-velocity guess the back end starts from.
 
-Alone it never moves (it has no measurement); it is the floor every method must beat and the
-fallback the pipeline uses for a degenerate frame.
+`zero-motion` stands still: every motion is the identity. It has no measurement, so it is the
+floor every method must beat. `ConstantVelocity` repeats the pipeline's last motion; it is the
+guess of `cv+mapping`, not a method on its own (alone it would never move either).
 """
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ from .method import NOMINAL_INTERVAL_S, MethodOptions, OdometryMethod, Runtime, 
 from .timing import StageTimer
 
 
-@register_method("constant-velocity", MethodOptions, "repeats the last motion; alone it never moves (the floor)")
 class ConstantVelocity(OdometryMethod):
     name = "constant-velocity"
 
@@ -34,3 +34,17 @@ class ConstantVelocity(OdometryMethod):
             self._seen = True
             return None
         return np.eye(4) if prior is None else prior.copy()
+
+
+@register_method("zero-motion", MethodOptions, "stands still: every motion the identity (the floor)")
+class ZeroMotion(ConstantVelocity):
+    name = "zero-motion"
+
+    def register(
+        self,
+        points: np.ndarray,
+        timer: StageTimer,
+        prior: np.ndarray | None = None,
+        interval_s: float = NOMINAL_INTERVAL_S,
+    ) -> np.ndarray | None:
+        return super().register(points, timer, None, interval_s)  # no guess: the identity

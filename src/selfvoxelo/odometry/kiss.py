@@ -14,8 +14,11 @@ from pydantic import Field
 
 from ..extras import require
 from .deskew import SWEEP_PERIOD_S
-from .method import NOMINAL_INTERVAL_S, DeskewOptions, OdometryMethod, Runtime, register_method
+from .method import NOMINAL_INTERVAL_S, DeskewOptions, OdometryMethod, Runtime, SweepUnusable, register_method
 from .timing import StageTimer
+
+# Fewer occupied voxels of KISS-ICP's map grid than this, and KISS-ICP returns a guess as a result.
+MIN_MAP_VOXELS = 100
 
 
 class KissIcpOptions(DeskewOptions):
@@ -59,7 +62,9 @@ class KissIcpMethod(OdometryMethod):
     def reset(self) -> None:
         from kiss_icp.kiss_icp import KissICP
 
-        self._odometry = KissICP(self._config())
+        config = self._config()
+        self._odometry = KissICP(config)
+        self._voxel_m = float(config.mapping.voxel_size)
         self._seen = False
 
     def register(
@@ -70,10 +75,16 @@ class KissIcpMethod(OdometryMethod):
         interval_s: float = NOMINAL_INTERVAL_S,
         times: np.ndarray | None = None,
     ) -> np.ndarray | None:
+        import small_gicp
+
+        xyz = points[:, :3].astype(np.float64)
+        voxels = small_gicp.voxelgrid_sampling(xyz, self._voxel_m, self.runtime.threads).size()
+        if voxels < MIN_MAP_VOXELS:  # checked before KISS-ICP sees the sweep, so its map stays as it was
+            raise SweepUnusable(f"only {voxels} occupied {self._voxel_m:g} m voxels (need {MIN_MAP_VOXELS})")
         before = self._odometry.last_pose.copy()
         share = np.empty(0) if times is None else np.clip(times / SWEEP_PERIOD_S + 0.5, 0.0, 1.0)
         with timer.stage("registration"):
-            self._odometry.register_frame(points[:, :3].astype(np.float64), share.astype(np.float64))
+            self._odometry.register_frame(xyz, share.astype(np.float64))
         if not self._seen:
             self._seen = True
             return None

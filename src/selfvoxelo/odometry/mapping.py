@@ -24,7 +24,15 @@ from ..errors import log
 from ..geometry import inverse_pose, nearest_rotation, rotation_angle, translation_norm
 from .constant_velocity import ConstantVelocity
 from .guard import MotionGuard
-from .method import NOMINAL_INTERVAL_S, DeskewOptions, MethodOptions, OdometryMethod, Runtime, register_method
+from .method import (
+    NOMINAL_INTERVAL_S,
+    DeskewOptions,
+    MethodOptions,
+    OdometryMethod,
+    Runtime,
+    SweepUnusable,
+    register_method,
+)
 from .network import NetOptions, NetworkOdometry, inference_overrides
 from .timing import StageTimer
 
@@ -143,10 +151,13 @@ class ScanToMap(OdometryMethod):
         interval_s: float = NOMINAL_INTERVAL_S,
     ) -> np.ndarray | None:
         o = self.options
+        cloud = self._cloud(points, timer)
+        if cloud.size() < o.min_inliers:  # before the guess's register: no state has changed yet
+            raise SweepUnusable(f"only {cloud.size()} points after {o.downsampling_m} m downsampling")
         self._origin = self.pose
         self._last_cloud = None
         predicted = self.guess.register(points, timer, prior, interval_s)
-        cloud = self._last_cloud = self._cloud(points, timer)
+        self._last_cloud = cloud
         if predicted is None and self.keyframe is None:  # the first sweep starts the map
             self.pose = np.eye(4)
             with timer.stage("mapping"):

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from ..errors import ConfigError, SelfVoxeLOError
+from ..errors import ConfigError, SelfVoxeLOError, log
 from .timing import StageTimer
 
 # KITTI's 10 Hz: the interval where a sequence's timestamps do not say (or do not increase).
@@ -26,6 +26,11 @@ NOMINAL_INTERVAL_S = 0.1
 
 class RegistrationFailed(SelfVoxeLOError):
     """A method could not produce a motion for this frame; the pipeline falls back and logs why."""
+
+
+class SweepUnusable(RegistrationFailed):
+    """The sweep itself is unusable (too few points): the method raised before changing its state,
+    so the next sweep registers against the last usable one and the pipeline counts one fallback."""
 
 
 class MethodOptions(BaseModel):
@@ -106,7 +111,9 @@ class MethodSpec:
 
 _REGISTRY: dict[str, MethodSpec] = {}
 # The order in which the CLI and the docs list the methods (whatever order they registered in).
-LISTED = ("net", "net+mapping", "cv+mapping", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp", "constant-velocity")
+LISTED = ("net", "net+mapping", "cv+mapping", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp", "zero-motion")
+# Published names stay accepted: an old name runs the method under its new one, with a note.
+ALIASES = {"constant-velocity": "zero-motion"}
 
 
 def register_method(name: str, options: type[MethodOptions], summary: str):
@@ -130,9 +137,18 @@ def available_methods() -> list[str]:
 
 def method_spec(name: str) -> MethodSpec:
     names = available_methods()
+    name = ALIASES.get(name, name)
     if name not in _REGISTRY:
         raise ConfigError(f"unknown method {name!r}; available: {', '.join(names)}")
     return _REGISTRY[name]
+
+
+def canonical_names(names: list[str]) -> list[str]:
+    """`names` with each old name replaced by the method's name now (a note says so)."""
+    for name in names:
+        if name in ALIASES:
+            log.info("method %s is named %s now (it stands still: no measurement moves it)", name, ALIASES[name])
+    return [ALIASES.get(name, name) for name in names]
 
 
 def method_options(name: str, values: dict | MethodOptions | None = None) -> MethodOptions:

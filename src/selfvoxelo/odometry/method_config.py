@@ -13,7 +13,7 @@ from pathlib import Path
 import yaml
 
 from ..errors import ConfigError, DataError
-from .method import method_options, method_spec
+from .method import canonical_names, method_options, method_spec
 
 
 def read_method_config(path: str | Path) -> dict[str, dict]:
@@ -35,7 +35,7 @@ def read_method_config(path: str | Path) -> dict[str, dict]:
         method_spec(str(name))  # an unknown method is one line
         if not isinstance(options, dict):
             raise DataError(path, f"the options of method {name} are not a mapping")
-    return {str(name): dict(options) for name, options in methods.items()}
+    return dict(zip(canonical_names([str(name) for name in methods]), (dict(o) for o in methods.values())))
 
 
 def parse_assignment(text: str) -> tuple[str | None, str, object]:

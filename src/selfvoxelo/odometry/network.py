@@ -27,8 +27,8 @@ from .method import (
     DeskewOptions,
     MethodOptions,
     OdometryMethod,
-    RegistrationFailed,
     Runtime,
+    SweepUnusable,
     register_method,
 )
 from .timing import StageTimer
@@ -107,7 +107,7 @@ class NetworkOdometry(OdometryMethod):
     def encode(self, points: np.ndarray, timer: StageTimer) -> EncodedSweep:
         voxels = self.predictor.voxels(points, timer)
         if voxels.features.shape[0] < MIN_VOXELS * voxels.batch_size:
-            raise RegistrationFailed(
+            raise SweepUnusable(
                 f"only {voxels.features.shape[0] // voxels.batch_size} voxels inside the network's grid"
             )
         return self.predictor.encode_voxels(points, voxels, timer)
@@ -119,7 +119,7 @@ class NetworkOdometry(OdometryMethod):
 
     def pair_motion(self, points_prev: np.ndarray, points_curr: np.ndarray, timer: StageTimer):
         """(pose-graph motion, previous sweep's voxels, current sweep's voxels) of a standalone pair,
-        outside the sequence this method registers; RegistrationFailed where a sweep has hardly any voxels."""
+        outside the sequence this method registers; SweepUnusable where a sweep has hardly any voxels."""
         previous, current = self.encode(points_prev, timer), self.encode(points_curr, timer)
         return self.predict(previous, current, timer), previous.voxels.sweep(0), current.voxels.sweep(0)
 
@@ -130,11 +130,7 @@ class NetworkOdometry(OdometryMethod):
         prior: np.ndarray | None = None,
         interval_s: float = NOMINAL_INTERVAL_S,
     ) -> np.ndarray | None:
-        try:
-            current = self.encode(points, timer)
-        except RegistrationFailed:
-            self._previous = None
-            raise
+        current = self.encode(points, timer)
         previous, self._previous = self._previous, current
         if previous is None:
             return None

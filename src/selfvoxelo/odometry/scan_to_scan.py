@@ -15,7 +15,15 @@ import numpy as np
 import small_gicp
 from pydantic import Field
 
-from .method import NOMINAL_INTERVAL_S, MethodOptions, OdometryMethod, RegistrationFailed, Runtime, register_method
+from .method import (
+    NOMINAL_INTERVAL_S,
+    MethodOptions,
+    OdometryMethod,
+    RegistrationFailed,
+    Runtime,
+    SweepUnusable,
+    register_method,
+)
 from .timing import StageTimer
 
 SMALL_GICP_TYPES = {"icp-po2po": "ICP", "icp-po2pl": "PLANE_ICP", "gicp": "GICP"}
@@ -55,7 +63,7 @@ class ScanToScan(OdometryMethod):
         with timer.stage("voxelize"):
             cloud = small_gicp.voxelgrid_sampling(points[:, :3].astype(np.float64), o.downsampling_m, threads)
         if cloud.size() < o.min_points:
-            raise RegistrationFailed(
+            raise SweepUnusable(
                 f"only {cloud.size()} points after {o.downsampling_m} m downsampling (need {o.min_points})"
             )
         with timer.stage("features"):
@@ -73,11 +81,7 @@ class ScanToScan(OdometryMethod):
         prior: np.ndarray | None = None,
         interval_s: float = NOMINAL_INTERVAL_S,
     ) -> np.ndarray | None:
-        try:
-            source = self._prepare(points, timer)
-        except RegistrationFailed:
-            self._target = None  # the next sweep has nothing sound to register against
-            raise
+        source = self._prepare(points, timer)
         target, self._target = self._target, source
         if target is None:
             return None
