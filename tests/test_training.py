@@ -682,3 +682,66 @@ def test_a_fine_tune_starts_from_another_runs_weights(kitti_copy, tmp_path):
         "config 'test-small' in preprocess.voxel_size",
     ):
         Trainer(config, kitti_copy, ["00"], tmp_path / "r3", max_steps=1, init_from=other, progress=False).run()
+
+
+def test_checkpoints_by_wall_time_as_well_as_by_steps(kitti_copy, tmp_path, monkeypatch):
+    """With checkpoint_every far off, last.pt is still written once `checkpoint_minutes` have gone."""
+    saved = []
+    original = trainer_module.RunCheckpoints.save
+    monkeypatch.setattr(
+        trainer_module.RunCheckpoints,
+        "save",
+        lambda self, path, *a, **k: (saved.append((path.name, a[3]["step"])), original(self, path, *a, **k)),
+    )
+    base = config_file(tmp_path)
+    train = base.train.model_copy(update={"checkpoint_every": 1000, "checkpoint_minutes": 1e-9})
+    config = base.model_copy(update={"train": train})
+    Trainer(config, kitti_copy, ["00"], tmp_path / "timed", max_steps=3, progress=False).run()
+    assert [step for name, step in saved if name == "last.pt"] == [1, 2, 3, 3]
+    saved.clear()
+    train = train.model_copy(update={"checkpoint_minutes": 0.0})
+    Trainer(
+        base.model_copy(update={"train": train}), kitti_copy, ["00"], tmp_path / "steps", max_steps=3, progress=False
+    ).run()
+    assert [step for name, step in saved if name == "last.pt"] == [3]  # by steps only: the end
+
+
+def test_a_corrupt_last_checkpoint_falls_back_on_the_one_before(kitti_copy, tmp_path, caplog):
+    config = config_file(tmp_path)
+    run = tmp_path / "run"
+    Trainer(config, kitti_copy, ["00"], run, max_steps=3, progress=False).run()
+    last, previous = run / "checkpoints" / "last.pt", run / "checkpoints" / "previous.pt"
+    assert load_checkpoint(previous)["training"]["step"] == 3  # the end writes step 3 again
+    (run / "checkpoints" / "last.pt").write_bytes(last.read_bytes()[:1000])  # a write cut short
+    with caplog.at_level("WARNING", logger="selfvoxelo"):
+        summary = Trainer(config, kitti_copy, ["00"], run, max_steps=3, resume=True, progress=False).run()
+    assert "last.pt: not a readable checkpoint" in caplog.text and "resuming from previous.pt (step 3)" in caplog.text
+    assert summary.steps == 3 and load_checkpoint(last)["training"]["step"] == 3
+    last.write_bytes(b"garbage")
+    previous.write_bytes(b"garbage")
+    with pytest.raises(
+        DataError, match="neither last.pt .* nor previous.pt .* is readable: start afresh with --overwrite"
+    ):
+        Trainer(config, kitti_copy, ["00"], run, max_steps=3, resume=True, progress=False)
+    previous.unlink()
+    with pytest.raises(DataError, match="no previous.pt to fall back on: start afresh with --overwrite"):
+        Trainer(config, kitti_copy, ["00"], run, max_steps=3, resume=True, progress=False)
+
+
+def test_weights_that_do_not_fit_their_config_are_one_line(tmp_path):
+    from selfvoxelo.zoo import shipped_model
+
+    state = torch.load(shipped_model(), weights_only=True)
+    first = next(iter(state["model"]))
+    state["model"][first] = torch.zeros(3)
+    bad = tmp_path / "bad.pt"
+    torch.save(state, bad)
+    with pytest.raises(DataError, match="bad.pt: its weights do not fit its stored config \\(size mismatch for "):
+        load_model(bad)
+    out = subprocess.run(
+        [sys.executable, "-m", "selfvoxelo", "odometry", "--data", str(tmp_path), "--method", "net"]
+        + ["--checkpoint", str(bad), "--out", str(tmp_path / "run")],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "do not fit its stored config" in out.stderr

@@ -158,6 +158,9 @@ class TrainConfig(Section):
     )
     workers: int = Field(1, ge=0, description="DataLoader workers doing the CPU preprocessing")
     checkpoint_every: int = Field(100, ge=1, description="steps between last.pt writes")
+    checkpoint_minutes: float = Field(
+        3.0, ge=0.0, description="minutes between last.pt writes as well, so a crash loses at most these (0: off)"
+    )
     validate_every: int = Field(500, ge=0, description="steps between validations (also at each epoch end)")
     validation_frames: int = Field(300, ge=2, description="frames of the held-out sequence scored")
     validation_score: Literal["auto", "t_rel", "icp_drift", "loss"] = Field(

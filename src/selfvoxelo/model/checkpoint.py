@@ -88,8 +88,21 @@ def load_model(
             )
         stored = wanted
     model = SelfVoxeLONet(stored).to(device)
-    model.load_state_dict(inference_weights(state, stored))
+    load_weights(model, inference_weights(state, stored), path)
     return model
+
+
+def load_weights(module: torch.nn.Module, weights: dict, path: str | Path) -> None:
+    """`weights` into `module`, or one line: weights that do not fit the config stored beside them
+    mean a file altered or written by another program, which no setting can mend."""
+    try:
+        module.load_state_dict(weights)
+    except (RuntimeError, KeyError, TypeError) as error:
+        lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+        detail = lines[1] if len(lines) > 1 else (lines[0] if lines else type(error).__name__)
+        raise DataError(
+            path, f"its weights do not fit its stored config ({detail[:160]}); use another checkpoint or retrain"
+        ) from None
 
 
 def inference_weights(state: dict, config: Config) -> dict:

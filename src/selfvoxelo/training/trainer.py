@@ -179,6 +179,7 @@ class Trainer:
             total=self.max_steps, initial=state["step"], unit="step", disable=not self.progress, dynamic_ncols=True
         )
         start = time.perf_counter() - state["elapsed_s"]
+        self._saved_at = time.monotonic()
         self.budget.begin(state, scheduler)
         if self.budget.replan_at and self.validator and self.train_cfg.validate_every:
             validate(state, model, average, why="start")  # timed for the plan
@@ -199,7 +200,7 @@ class Trainer:
                     pairs_per_s = self.train_cfg.batch_size * self.dist.world_size / max(now - tick, 1e-9)
                     tick = now
                     self._report(losses, state, scheduler, pairs_per_s, logger, bar)
-                    if self.dist.is_main and state["step"] % self.train_cfg.checkpoint_every == 0:
+                    if self.dist.is_main and self._checkpoint_due(state["step"]):
                         save(self.last_path, state)
                     if self.train_cfg.validate_every and state["step"] % self.train_cfg.validate_every == 0:
                         validate(state, model, average, why=f"step {state['step']}")
@@ -234,6 +235,15 @@ class Trainer:
         return TrainSummary(
             state["step"], stop.requested, state["elapsed_s"], state["best_score"], self.last_path, self.best_path
         )
+
+    def _checkpoint_due(self, step: int) -> bool:
+        """Every `checkpoint_every` steps, and `checkpoint_minutes` after the last write."""
+        cfg, now = self.train_cfg, time.monotonic()
+        due = step % cfg.checkpoint_every == 0
+        due = due or (cfg.checkpoint_minutes > 0 and now - self._saved_at >= 60 * cfg.checkpoint_minutes)
+        if due:
+            self._saved_at = now
+        return due
 
     def _step(self, wrapped, model, optimizer, average, nonfinite, prev, curr, state) -> dict:
         """One optimiser step on a batch of pairs (skipped where the gradient is not finite)."""
