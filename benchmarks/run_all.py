@@ -12,8 +12,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 # Run only when named: training trains for half an hour (`make bench-train`), calibration simulates
-# and scores eleven sequences per sensor (`make bench-calibration`, about 40 minutes).
-ON_REQUEST = {"training", "calibration"}
+# and scores eleven sequences per sensor (`make bench-calibration`, about 40 minutes), load loads
+# the machine on purpose (minutes), long_runs runs 4000 frames and a long training (half an hour).
+ON_REQUEST = {"training", "calibration", "load", "long_runs"}
 
 
 def main(names: list[str]) -> int:

@@ -189,3 +189,13 @@ sys.exit(main(sys.argv[1:]))
     bag.write_bytes(b"\0" * 64)
     one_line_error(hidden("info", bag), "pip install 'selfvoxelo[bags]'")
     assert hidden("methods").returncode == 0
+
+
+def test_options_that_would_do_nothing_are_refused(sim_kitti, tmp_path):
+    """A GPU for methods that run on the CPU, a topic for a folder that is not a bag, a checkpoint
+    for a classic method: each is one line, not a run that ignores it."""
+    args = ["odometry", "--data", sim_kitti, "--sequence", "07", "--out", tmp_path / "run", "--quiet"]
+    one_line_error(run_cli(*args, "--method", "gicp", "--device", "cuda"), "gicp run(s) on the CPU only")
+    one_line_error(run_cli(*args, "--method", "gicp", "--topic", "/points"), "only a bag has topics")
+    one_line_error(run_cli(*args, "--method", "kiss-icp", "--checkpoint", "m.pt"), "none of the methods kiss-icp")
+    assert not (tmp_path / "run").exists()

@@ -41,6 +41,9 @@ def default_threads() -> int:
     return max(1, min(os.cpu_count() or 1, 8))
 
 
+THREADS_HELP = "CPU threads (default: every free core up to 8, fewer while other programs keep cores busy)"
+
+
 def split_values(values: list[str] | None) -> list[str] | None:
     """Accept `--sequences 00 01` (typer gives one per flag) as well as `--sequences 00,01`."""
     if not values:

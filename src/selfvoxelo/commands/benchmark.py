@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from ..cli import app, default_threads, split_values
+from ..cli import THREADS_HELP, app, default_threads, split_values
 from .odometry import OPTION_HELP, VERTICAL_HELP
 
 CLASSIC = ["zero-motion", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp"]
@@ -34,23 +34,23 @@ def benchmark(
         None, "--method-config", help="YAML of method options, e.g. a benchmark folder's config.yaml"
     ),
     vertical_correction: float = typer.Option(0.0, "--vertical-correction", metavar="DEG", help=VERTICAL_HELP),
-    threads: int = typer.Option(default_threads(), "--threads", help="CPU threads"),
+    threads: int | None = typer.Option(None, "--threads", min=1, help=THREADS_HELP),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda (network methods)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bars"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace the results --out already holds"),
 ):
     """Run several methods on several sequences; write table.md, results.json, config.yaml and plots."""
-    import torch
-
     from ..datasets import list_sequences
     from ..errors import ConfigError
     from ..odometry import Runtime, make_method
     from ..odometry.benchmark import run_benchmark
-    from ..odometry.method import canonical_names
+    from ..odometry.method import canonical_names, refuse_unused_device
     from ..odometry.method_config import chosen_options
     from ..output_folder import BENCHMARK, prepare_output
+    from ..threads import choose_threads
 
-    torch.set_num_threads(threads)
+    policy = choose_threads(threads, default_threads())
+    threads = policy.threads
     names = split_values(sequences) or list_sequences(data) or [None]
     chosen = canonical_names(split_values(methods) or CLASSIC)
     twice = sorted({name for name in chosen if chosen.count(name) > 1})
@@ -58,8 +58,8 @@ def benchmark(
         raise ConfigError(f"--methods: {', '.join(twice)} named twice (constant-velocity is zero-motion)")
     options = chosen_options(chosen, option, method_config, checkpoint=checkpoint, init=init)
     runtime = Runtime(threads=threads, device=device)
-    for method in chosen:  # fail on a bad checkpoint or a missing extra before hours of running
-        make_method(method, options[method], runtime)
+    # fail on a bad checkpoint, a missing extra or a device no method uses before hours of running
+    refuse_unused_device(device, [make_method(method, options[method], runtime) for method in chosen])
     prepare_output(out, BENCHMARK, overwrite)
     run_benchmark(
         data,
@@ -71,5 +71,6 @@ def benchmark(
         runtime=runtime,
         progress=not quiet,
         vertical_correction_deg=vertical_correction,
+        thread_policy=policy,
     )
     typer.echo((out / "table.md").read_text())

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from ..cli import app, default_threads
+from ..cli import THREADS_HELP, app, default_threads
 
 OPTION_HELP = "a method option KEY=VALUE (repeatable; `selfvoxelo methods` lists each method's)"
 VERTICAL_HELP = "raise every point of a KITTI-layout sequence by DEG (0.205 for KITTI, as KISS-ICP reads it)"
@@ -33,21 +33,20 @@ def odometry(
     ),
     topic: str | None = typer.Option(None, "--topic", help="PointCloud2 topic of a bag"),
     vertical_correction: float = typer.Option(0.0, "--vertical-correction", metavar="DEG", help=VERTICAL_HELP),
-    threads: int = typer.Option(default_threads(), "--threads", help="CPU threads"),
+    threads: int | None = typer.Option(None, "--threads", min=1, help=THREADS_HELP),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda (network methods)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace the results --out already holds"),
 ):
     """Run one odometry method on one sequence; write NN.txt, NN_tum.txt, timing.json, metrics.json, config.yaml."""
-    import torch
-
     from ..datasets import open_dataset
     from ..errors import ConfigError
     from ..evaluation import format_table
     from ..odometry import OdometryPipeline, Runtime, make_method, parse_frames, write_results
-    from ..odometry.method import canonical_names
+    from ..odometry.method import canonical_names, refuse_unused_device
     from ..odometry.method_config import chosen_options, read_method_config
     from ..output_folder import ODOMETRY, prepare_output
+    from ..threads import choose_threads
 
     if method is None:
         named = list(read_method_config(method_config)) if method_config else []
@@ -56,12 +55,14 @@ def odometry(
         method = named[0]
     (method,) = canonical_names([method])
     options = chosen_options([method], option, method_config, checkpoint=checkpoint, init=init)[method]
-    torch.set_num_threads(threads)
+    policy = choose_threads(threads, default_threads())
+    threads = policy.threads
     runner = make_method(method, options, Runtime(threads=threads, device=device))  # its faults first
+    refuse_unused_device(device, [runner])
     seq = open_dataset(data, sequence, topic=topic, vertical_correction_deg=vertical_correction)
     span = parse_frames(frames, len(seq), f"sequence {seq.name}" if seq.name else str(data))
     prepare_output(out, ODOMETRY, overwrite)  # every fault is found before a frame is run
-    result = OdometryPipeline(seq, runner, span, progress=not quiet).run()
+    result = OdometryPipeline(seq, runner, span, progress=not quiet, thread_policy=policy).run()
     source = {"data": str(data)} | ({"vertical_correction_deg": vertical_correction} if vertical_correction else {})
     metrics = write_results(out, result, source, device=device, threads=threads)
     summary = result.timer.summary(device, threads)["ms_per_frame"]

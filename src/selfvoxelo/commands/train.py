@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from ..cli import app, default_threads, split_values
+from ..cli import THREADS_HELP, app, default_threads, split_values
 
 
 def duration(seconds: float) -> str:
@@ -37,7 +37,7 @@ def train(
     ),
     validation: str | None = typer.Option(None, "--val-sequence", help="held-out sequence under --data for validation"),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
-    threads: int = typer.Option(default_threads(), "--threads", help="CPU threads of the training process"),
+    threads: int | None = typer.Option(None, "--threads", min=1, help=THREADS_HELP),
     seed: int | None = typer.Option(None, "--seed", help="the run's random seed (default: the config's train.seed)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
     overwrite: bool = typer.Option(
@@ -45,18 +45,18 @@ def train(
     ),
 ):
     """Train SelfVoxeLO without ground truth; checkpoints, log.csv and TensorBoard events go to --out."""
-    import torch
 
     from ..config import load_config
     from ..datasets import list_sequences, sequence_name
     from ..errors import ConfigError
     from ..output_folder import TRAINING, prepare_output, writable_folder
+    from ..threads import choose_threads
     from ..training import Trainer
 
     if resume and overwrite:
         raise ConfigError("--resume continues the run in --out and --overwrite replaces it: choose one")
     began = time.monotonic()
-    torch.set_num_threads(threads)
+    policy = choose_threads(threads, default_threads())
     cfg = load_config(config)
     if seed is not None:
         if resume:
@@ -78,6 +78,7 @@ def train(
         validation=validation,
         progress=not quiet,
         init_from=init_from,
+        thread_policy=policy,
     ).run()
     state = "interrupted" if summary.interrupted else "done"
     best = f", best validation score {summary.best_score:.4g}" if summary.best_score is not None else ""

@@ -68,6 +68,8 @@ def open_dataset(
         raise DataError(path, "the vertical-angle correction applies to KITTI-layout sweeps only")
     if is_bag(path):
         return RosBag(path, topic=topic)
+    if topic is not None:
+        raise DataError(path, f"--topic {topic}: only a bag has topics, and this is not one")
     if path.is_file():
         raise DataError(path, f"is a single file; expected {LAYOUTS}")
     if (path / "sequences").is_dir():

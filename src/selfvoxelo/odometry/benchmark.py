@@ -19,6 +19,7 @@ from ..datasets import open_dataset
 from ..evaluation import SEGMENT_LENGTHS
 from ..evaluation.plots import LIDAR_PLANE, plot_errors_by_length, plot_trajectories
 from ..evaluation.report import format_figure, no_segment_note
+from ..threads import ThreadPolicy
 from .method import Runtime, make_method
 from .pipeline import OdometryPipeline, parse_frames
 from .results import file_stem, write_results
@@ -42,9 +43,10 @@ def run_benchmark(
     runtime: Runtime | None = None,
     progress: bool = True,
     vertical_correction_deg: float = 0.0,
+    thread_policy: ThreadPolicy | None = None,
 ) -> dict:
     """Run every method on every sequence; `method_options` maps a method to its options; the
-    sweeps are read with the KITTI loader's `vertical_correction_deg`."""
+    sweeps are read with the KITTI loader's `vertical_correction_deg`; `thread_policy` follows the load."""
     out = Path(out)
     runtime = runtime or Runtime()
     device, threads = runtime.device, runtime.threads
@@ -58,7 +60,7 @@ def run_benchmark(
         for method in methods:
             runner = make_method(method, method_options.get(method), runtime)
             resolved[method] = runner.resolved_options()
-            result = OdometryPipeline(seq, runner, span, progress=progress).run()
+            result = OdometryPipeline(seq, runner, span, progress=progress, thread_policy=thread_policy).run()
             folder = out / "runs" / method / file_stem(seq.name)
             metrics = write_results(folder, result, {"data": str(data)}, device=device, threads=threads)
             runs[method].timing[seq.name] = timing_json(result, device, threads)

@@ -36,6 +36,9 @@ from .method import (
 from .network import NetOptions, NetworkOdometry, inference_overrides
 from .timing import StageTimer
 
+# A downsampled sweep with fewer points is unusable: no registration of it could be trusted.
+MIN_CLOUD_POINTS = 100
+
 
 class ScanToMapOptions(DeskewOptions):
     downsampling_m: float = Field(0.25, gt=0.0, description="voxel grid each sweep is downsampled on")
@@ -79,6 +82,10 @@ NetWithMappingOptions = create_model(
 
 class ScanToMap(OdometryMethod):
     """The scan-to-map back end around a guess method, whose motion starts each registration."""
+
+    @property
+    def uses_device(self) -> bool:
+        return self.guess.uses_device
 
     def __init__(self, guess: OdometryMethod, options: ScanToMapOptions, runtime: Runtime):
         super().__init__(options, runtime)
@@ -152,7 +159,7 @@ class ScanToMap(OdometryMethod):
     ) -> np.ndarray | None:
         o = self.options
         cloud = self._cloud(points, timer)
-        if cloud.size() < o.min_inliers:  # before the guess's register: no state has changed yet
+        if cloud.size() < MIN_CLOUD_POINTS:  # before the guess's register: no state has changed yet
             raise SweepUnusable(f"only {cloud.size()} points after {o.downsampling_m} m downsampling")
         self._origin = self.pose
         self._last_cloud = None

@@ -58,6 +58,7 @@ class Runtime:
 class OdometryMethod:
     name: str = ""
     deskews_itself: bool = False  # True: given raw sweeps, the method deskews them (`times` in register)
+    uses_device: bool = False  # True: `Runtime.device` (a GPU) runs part of the method
 
     def __init__(self, options: MethodOptions | None = None, runtime: Runtime | None = None):
         self.options = options if options is not None else MethodOptions()
@@ -165,6 +166,13 @@ def method_options(name: str, values: dict | MethodOptions | None = None) -> Met
             known = ", ".join(spec.options.model_fields) or "none"
             raise ConfigError(f"method {name}: unknown option {key!r} (its options: {known})") from None
         raise ConfigError(f"method {name}: option {key}: {first['msg']}") from None
+
+
+def refuse_unused_device(device: str, methods: list[OdometryMethod]) -> None:
+    """`--device` other than the CPU for methods that never use it is an error, not a CPU run."""
+    if device != "cpu" and not any(m.uses_device for m in methods):
+        names = ", ".join(m.name for m in methods)
+        raise ConfigError(f"--device {device}: {names} run(s) on the CPU only; a GPU serves net and net+mapping")
 
 
 def make_method(name: str, options: dict | MethodOptions | None = None, runtime: Runtime | None = None):

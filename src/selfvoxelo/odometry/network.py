@@ -73,6 +73,7 @@ def read_with(net: SelfVoxeLONet, options: MethodOptions) -> MotionPredictor:
 @register_method("net", NetOptions, "the trained network alone, two frames at a time")
 class NetworkOdometry(OdometryMethod):
     name = "net"
+    uses_device = True
 
     def __init__(self, options: MethodOptions | None = None, runtime: Runtime | None = None, net=None):
         super().__init__(options or NetOptions(), runtime or Runtime())

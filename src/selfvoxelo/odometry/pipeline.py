@@ -18,6 +18,7 @@ from tqdm import tqdm
 from ..datasets import LidarSequence
 from ..errors import ConfigError, log
 from ..geometry import inverse_pose, se3_exp, se3_log
+from ..threads import ThreadPolicy
 from .deskew import azimuth_times, deskew
 from .guard import MotionGuard
 from .method import NOMINAL_INTERVAL_S, OdometryMethod, RegistrationFailed, SweepUnusable
@@ -95,8 +96,10 @@ class OdometryPipeline:
         frames: range | None = None,
         guard: MotionGuard | None = None,
         progress: bool = True,
+        thread_policy: ThreadPolicy | None = None,
     ):
         self.sequence = sequence
+        self.thread_policy = thread_policy
         self.method = method
         self.frames = frames if frames is not None else range(len(sequence))
         self.guard = guard or MotionGuard()
@@ -120,6 +123,8 @@ class OdometryPipeline:
         )
         skipped, skipped_s = np.eye(4), 0.0  # fallback motion since the last sweep the method used
         for k, index in enumerate(bar):
+            if self.thread_policy is not None:
+                self.thread_policy.poll()
             with timer.stage("read"):
                 sweep = self.sequence[index]
             points += len(sweep)

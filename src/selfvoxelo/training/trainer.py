@@ -31,6 +31,7 @@ from ..devices import torch_device
 from ..errors import ConfigError, log
 from ..losses import SelfSupervisedLoss
 from ..model.network import SelfVoxeLONet
+from ..threads import ThreadPolicy
 from .batches import CollatePairs, PreprocessedPairs, raise_worker_errors, worker_init
 from .budget import BudgetPlanner
 from .distributed import Distributed
@@ -69,6 +70,7 @@ class Trainer:
         validation: str | None = None,
         progress: bool = True,
         init_from: str | Path | None = None,
+        thread_policy: ThreadPolicy | None = None,
     ):
         self.config = config
         self.train_cfg = config.train
@@ -80,6 +82,7 @@ class Trainer:
             torch.cuda.set_device(self.device)
         self.dist = Distributed(self.device)
         self.resume = resume
+        self.thread_policy = thread_policy
         self.progress = progress and self.dist.is_main
         self.checkpoints = RunCheckpoints(self.out, resume, init_from)
         self.last_path, self.best_path = self.checkpoints.last, self.checkpoints.best
@@ -179,7 +182,7 @@ class Trainer:
             total=self.max_steps, initial=state["step"], unit="step", disable=not self.progress, dynamic_ncols=True
         )
         start = time.perf_counter() - state["elapsed_s"]
-        self._saved_at = time.monotonic()
+        self._saved_at = start + state["elapsed_s"]  # the same reading of the clock
         self.budget.begin(state, scheduler)
         if self.budget.replan_at and self.validator and self.train_cfg.validate_every:
             validate(state, model, average, why="start")  # timed for the plan
@@ -189,6 +192,8 @@ class Trainer:
                 sampler.set_position(state["epoch"], state["position"] * self.train_cfg.batch_size)
                 tick = time.perf_counter()
                 for prev, curr in raise_worker_errors(self._loader(sampler)):
+                    if self.thread_policy is not None:
+                        self.thread_policy.poll()
                     losses = self._step(wrapped, model, optimizer, average, nonfinite, prev, curr, state)
                     scheduler.step()
                     state["step"] += 1
@@ -200,7 +205,7 @@ class Trainer:
                     pairs_per_s = self.train_cfg.batch_size * self.dist.world_size / max(now - tick, 1e-9)
                     tick = now
                     self._report(losses, state, scheduler, pairs_per_s, logger, bar)
-                    if self.dist.is_main and self._checkpoint_due(state["step"]):
+                    if self.dist.is_main and self._checkpoint_due(state["step"], now):
                         save(self.last_path, state)
                     if self.train_cfg.validate_every and state["step"] % self.train_cfg.validate_every == 0:
                         validate(state, model, average, why=f"step {state['step']}")
@@ -236,9 +241,10 @@ class Trainer:
             state["step"], stop.requested, state["elapsed_s"], state["best_score"], self.last_path, self.best_path
         )
 
-    def _checkpoint_due(self, step: int) -> bool:
-        """Every `checkpoint_every` steps, and `checkpoint_minutes` after the last write."""
-        cfg, now = self.train_cfg, time.monotonic()
+    def _checkpoint_due(self, step: int, now: float) -> bool:
+        """Every `checkpoint_every` steps, and `checkpoint_minutes` after the last write (`now` and
+        the last write on the loop's clock)."""
+        cfg = self.train_cfg
         due = step % cfg.checkpoint_every == 0
         due = due or (cfg.checkpoint_minutes > 0 and now - self._saved_at >= 60 * cfg.checkpoint_minutes)
         if due:
