@@ -25,7 +25,7 @@ from selfvoxelo.odometry import (
 )
 from selfvoxelo.odometry.method import SweepUnusable
 
-CLASSIC = ["zero-motion", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp"]
+CLASSIC = ["zero-motion", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp", "genz-icp"]
 
 
 def per_frame_errors(result):
@@ -43,6 +43,22 @@ def test_gicp_on_07_within_a_centimetre_or_two(kitti_sweeps):
     assert len(t_err) == 4 and np.all(t_err < (0.01 if is_real(kitti_sweeps) else 0.025)), t_err
     assert np.all(r_err < 0.1), r_err
     assert not result.fallbacks
+
+
+def test_genz_icp_on_07_and_its_options(kitti_sweeps):
+    """GenZ-ICP with its authors' KITTI parameters: within 2 cm and 0.1 deg a frame of real 07's
+    ground truth, 5 cm of the simulated sample's (3.8 cm at most, measured; its steps grow from
+    standstill to 0.17 m, so a wrong frame or time convention would be off by a whole step). Its
+    options are typed like every method's."""
+    seq = open_dataset(kitti_sweeps, "07")
+    result = OdometryPipeline(seq, make_method("genz-icp"), progress=False).run()
+    t_err, r_err = per_frame_errors(result)
+    assert np.all(t_err < (0.02 if is_real(kitti_sweeps) else 0.05)), t_err
+    assert np.all(r_err < 0.1), r_err
+    assert not result.fallbacks
+    with pytest.raises(ConfigError, match="method genz-icp: option preset: Input should be 'default', 'kitti'"):
+        make_method("genz-icp", {"preset": "mars"})
+    assert make_method("genz-icp", {"preset": "default"}).settings()["genz_icp_config"]["mapping"]["voxel_size"] == 0.3
 
 
 @pytest.mark.parametrize("method", CLASSIC)
@@ -261,7 +277,9 @@ def test_an_unusable_sweep_is_one_fallback_and_the_next_spans_it(rng, caplog):
     assert np.allclose(method.priors[2], step @ step) and np.isclose(method.intervals[2], 0.2)
 
 
-@pytest.mark.parametrize("method", ["net", "net+mapping", "cv+mapping", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp"])
+@pytest.mark.parametrize(
+    "method", ["net", "net+mapping", "cv+mapping", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp", "genz-icp"]
+)
 def test_a_near_empty_sweep_is_one_fallback_in_every_method(kitti_sweeps, method, caplog, capfd):
     """A 40-point sweep in the middle of 07: one fallback, one warning and no third-party message;
     the sweep after it is registered from the sweep before. Where a method reads 07's steps well,
@@ -743,15 +761,20 @@ def test_raw_sweeps_are_deskewed_and_the_back_end_gains(raw_town, sim_root):
     assert result.timer.summary("cpu", 2)["ms_per_frame"].get("deskew", 0.0) == 0
 
 
-def test_kiss_icp_gets_the_point_times_of_raw_sweeps(raw_town, monkeypatch):
-    from kiss_icp.kiss_icp import KissICP
+@pytest.mark.parametrize("method", ["kiss-icp", "genz-icp"])
+def test_the_peers_get_the_point_times_of_raw_sweeps(raw_town, monkeypatch, method):
+    """KISS-ICP and GenZ-ICP deskew raw sweeps themselves, from times in [0, 1] of the revolution."""
+    if method == "kiss-icp":
+        from kiss_icp.kiss_icp import KissICP as Peer
+    else:
+        from genz_icp.genz_icp import GenZICP as Peer
 
     seen = []
-    original = KissICP.register_frame
-    monkeypatch.setattr(KissICP, "register_frame", lambda self, f, t: (seen.append(t), original(self, f, t))[1])
-    OdometryPipeline(open_dataset(raw_town, "00"), make_method("kiss-icp"), range(100, 103), progress=False).run()
+    original = Peer.register_frame
+    monkeypatch.setattr(Peer, "register_frame", lambda self, f, t: (seen.append(t), original(self, f, t))[1])
+    OdometryPipeline(open_dataset(raw_town, "00"), make_method(method), range(100, 103), progress=False).run()
     assert len(seen) == 3 and all(len(t) > 1000 and 0 <= t.min() and t.max() <= 1 for t in seen)
     seen.clear()
-    method = make_method("kiss-icp", {"deskew": False})
-    OdometryPipeline(open_dataset(raw_town, "00"), method, range(100, 103), progress=False).run()
+    unskewed = make_method(method, {"deskew": False})
+    OdometryPipeline(open_dataset(raw_town, "00"), unskewed, range(100, 103), progress=False).run()
     assert all(len(t) == 0 for t in seen)

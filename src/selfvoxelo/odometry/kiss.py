@@ -30,6 +30,26 @@ class KissIcpOptions(DeskewOptions):
     )
 
 
+def usable_points(points: np.ndarray, voxel_m: float, threads: int) -> np.ndarray:
+    """The sweep's xyz as float64, or SweepUnusable where it occupies too few of the map's voxels.
+    Checked before the peer sees the sweep, so its map stays as it was."""
+    import small_gicp
+
+    xyz = points[:, :3].astype(np.float64)
+    voxels = small_gicp.voxelgrid_sampling(xyz, voxel_m, threads).size()
+    if voxels < MIN_MAP_VOXELS:
+        raise SweepUnusable(f"only {voxels} occupied {voxel_m:g} m voxels (need {MIN_MAP_VOXELS})")
+    return xyz
+
+
+def revolution_share(times: np.ndarray | None) -> np.ndarray:
+    """Point times (seconds from the sweep's reference) as KISS-ICP and its forks take them: the
+    share of the revolution in [0, 1], 0.5 at the reference; empty where the sweep has none."""
+    if times is None:
+        return np.empty(0)
+    return np.clip(times / SWEEP_PERIOD_S + 0.5, 0.0, 1.0).astype(np.float64)
+
+
 @register_method("kiss-icp", KissIcpOptions, "KISS-ICP with its own defaults and map (the kiss-icp package)")
 class KissIcpMethod(OdometryMethod):
     name = "kiss-icp"
@@ -75,16 +95,10 @@ class KissIcpMethod(OdometryMethod):
         interval_s: float = NOMINAL_INTERVAL_S,
         times: np.ndarray | None = None,
     ) -> np.ndarray | None:
-        import small_gicp
-
-        xyz = points[:, :3].astype(np.float64)
-        voxels = small_gicp.voxelgrid_sampling(xyz, self._voxel_m, self.runtime.threads).size()
-        if voxels < MIN_MAP_VOXELS:  # checked before KISS-ICP sees the sweep, so its map stays as it was
-            raise SweepUnusable(f"only {voxels} occupied {self._voxel_m:g} m voxels (need {MIN_MAP_VOXELS})")
+        xyz = usable_points(points, self._voxel_m, self.runtime.threads)
         before = self._odometry.last_pose.copy()
-        share = np.empty(0) if times is None else np.clip(times / SWEEP_PERIOD_S + 0.5, 0.0, 1.0)
         with timer.stage("registration"):
-            self._odometry.register_frame(xyz, share.astype(np.float64))
+            self._odometry.register_frame(xyz, revolution_share(times))
         if not self._seen:
             self._seen = True
             return None
