@@ -778,3 +778,24 @@ def test_the_peers_get_the_point_times_of_raw_sweeps(raw_town, monkeypatch, meth
     unskewed = make_method(method, {"deskew": False})
     OdometryPipeline(open_dataset(raw_town, "00"), unskewed, range(100, 103), progress=False).run()
     assert all(len(t) == 0 for t in seen)
+
+
+def test_the_paper_layout_averages_training_and_test_sequences(kitti_sweeps, tmp_path):
+    """Table 1's columns: the training sequences' mean, each test sequence, the test mean."""
+    from selfvoxelo.odometry.benchmark import PaperSplit, format_benchmark, span_label
+
+    timing = {"frames": 10, "median_total_ms": 5.0, "ms_per_frame": {}, "points_per_sweep": 100.0}
+    timing |= {"fallback_frames": [], "device": "cpu", "threads": 2}
+    figures = {"00": (2.0, 1.0), "01": (4.0, 3.0), "07": (1.0, 0.5), "08": (3.0, 1.5)}
+    sequences = {s: {"t_rel": t, "r_rel": r, "segments": 5, "ate": 1.0, "rpe_m": 0.1} for s, (t, r) in figures.items()}
+    results = {"m": {"sequences": sequences, "timing": {s: timing for s in figures}}}
+    table = format_benchmark(results, list(figures), PaperSplit(("00", "01"), ("07", "08")))
+    assert "| method | 00-01 (train) t_rel | 00-01 (train) r_rel | 07 t_rel | 07 r_rel | 08 t_rel |" in table
+    assert "| m | 3.00 | 2.00 | 1.00 | 0.50 | 3.00 | 1.50 | 2.00 | 1.00 |" in table
+    assert span_label(("00", "01", "02", "03", "04", "05", "06")) == "00-06" and span_label(("00", "02")) == "00,02"
+    args = ["benchmark", "--data", str(kitti_sweeps), "--methods", "zero-motion", "--quiet", "--out", str(tmp_path)]
+    out = run_cli(*args, "--layout", "paper", "--train-sequences", "00", "--test-sequences", "07")
+    assert out.returncode == 0, out.stderr
+    assert "| 00 (train) t_rel | 00 (train) r_rel | 07 t_rel | 07 r_rel | 07 (test) t_rel |" in out.stdout
+    out = run_cli(*args, "--layout", "paper", "--sequences", "07", "--overwrite")
+    assert out.returncode == 2 and "leave out --sequences" in out.stderr

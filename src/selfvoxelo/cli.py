@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
 
 # Options that take several values after one flag (`--sequences 00 01 02`), as the CLI contract
 # writes them; click wants the flag repeated, so the words are regrouped before parsing.
-MULTI_OPTIONS = ("--sequences", "--methods", "--train", "--test", "--epsilons")
+MULTI_OPTIONS = ("--sequences", "--methods", "--train", "--test", "--epsilons", "--train-sequences", "--test-sequences")
 
 
 def _expand_multi_options(argv: list[str]) -> list[str]:
@@ -91,19 +91,18 @@ def _expand_multi_options(argv: list[str]) -> list[str]:
 
 
 def _missing_positionals(argv: list[str]) -> int:
-    """How many required positional arguments the command in `argv` still lacks."""
-    import click
-
+    """How many required positional arguments the command in `argv` still lacks. The command tree
+    is read by duck typing: newer typer releases vendor click, so `click` may not be importable."""
     from . import commands  # noqa: F401  (registers every command on `app`)
 
-    group = typer.main.get_command(app)
-    command, words = group, list(argv)
-    while isinstance(command, click.Group) and words and words[0] in command.commands:
+    command, words = typer.main.get_command(app), list(argv)
+    while hasattr(command, "commands") and words and words[0] in command.commands:
         command = command.commands[words.pop(0)]
-    if isinstance(command, click.Group):
+    if hasattr(command, "commands"):
         return 0
-    valued = {name for p in command.params if isinstance(p, click.Option) and not p.is_flag for name in p.opts}
-    needed = sum(1 for p in command.params if isinstance(p, click.Argument) and p.required)
+    params = command.params
+    valued = {name for p in params if p.param_type_name == "option" and not p.is_flag for name in p.opts}
+    needed = sum(1 for p in params if p.param_type_name == "argument" and p.required)
     given, skip = 0, False
     for word in words:
         if skip:

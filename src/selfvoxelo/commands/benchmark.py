@@ -12,6 +12,27 @@ from .odometry import OPTION_HELP, VERTICAL_HELP
 CLASSIC = ["zero-motion", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp"]
 
 
+def paper_split(layout: str, sequences, train: list[str] | None, test: list[str] | None):
+    """The paper's split for `--layout paper` (None for `sequences`), or one line for a mix-up."""
+    from ..datasets import sequence_name
+    from ..errors import ConfigError
+    from ..odometry.benchmark import PaperSplit
+
+    if layout not in ("sequences", "paper"):
+        raise ConfigError(f"--layout: unknown layout '{layout}' (choose sequences or paper)")
+    if layout == "sequences":
+        if train or test:
+            raise ConfigError("--train-sequences and --test-sequences belong to --layout paper")
+        return None
+    if sequences:
+        raise ConfigError("--layout paper runs --train-sequences and --test-sequences; leave out --sequences")
+    default = PaperSplit()
+    return PaperSplit(
+        tuple(sequence_name(s) for s in train) if train else default.train,
+        tuple(sequence_name(s) for s in test) if test else default.test,
+    )
+
+
 @app.command()
 def benchmark(
     data: Path = typer.Option(..., "--data", help="KITTI-layout root (or any layout `odometry` reads)"),
@@ -38,6 +59,15 @@ def benchmark(
     device: str = typer.Option("cpu", "--device", help="cpu or cuda (network methods)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bars"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace the results --out already holds"),
+    layout: str = typer.Option(
+        "sequences", "--layout", help="table.md's accuracy table: sequences (one column each) or paper (Table 1)"
+    ),
+    train_sequences: list[str] | None = typer.Option(
+        None, "--train-sequences", help="--layout paper: the training sequences, averaged (default 00-06)"
+    ),
+    test_sequences: list[str] | None = typer.Option(
+        None, "--test-sequences", help="--layout paper: the test sequences, each and averaged (default 07-10)"
+    ),
 ):
     """Run several methods on several sequences; write table.md, results.json, config.yaml and plots."""
     from ..datasets import list_sequences
@@ -51,7 +81,8 @@ def benchmark(
 
     policy = choose_threads(threads, default_threads())
     threads = policy.threads
-    names = split_values(sequences) or list_sequences(data) or [None]
+    split = paper_split(layout, sequences, split_values(train_sequences), split_values(test_sequences))
+    names = split.sequences if split else split_values(sequences) or list_sequences(data) or [None]
     chosen = canonical_names(split_values(methods) or CLASSIC)
     twice = sorted({name for name in chosen if chosen.count(name) > 1})
     if twice:
@@ -72,5 +103,6 @@ def benchmark(
         progress=not quiet,
         vertical_correction_deg=vertical_correction,
         thread_policy=policy,
+        split=split,
     )
     typer.echo((out / "table.md").read_text())

@@ -44,9 +44,11 @@ def run_benchmark(
     progress: bool = True,
     vertical_correction_deg: float = 0.0,
     thread_policy: ThreadPolicy | None = None,
+    split: PaperSplit | None = None,
 ) -> dict:
-    """Run every method on every sequence; `method_options` maps a method to its options; the
-    sweeps are read with the KITTI loader's `vertical_correction_deg`; `thread_policy` follows the load."""
+    """Run every method on every sequence; `method_options` maps a method to its options. The
+    sweeps are read with the KITTI loader's `vertical_correction_deg`; `thread_policy` follows the
+    load; with `split`, table.md is in the paper's layout."""
     out = Path(out)
     runtime = runtime or Runtime()
     device, threads = runtime.device, runtime.threads
@@ -83,7 +85,7 @@ def run_benchmark(
         plot_errors_by_length(
             out / "plots" / "errors_by_length.png", by_length, title="error against segment length, all sequences"
         )
-    atomic.write_text(out / "table.md", format_benchmark(results, [s for s in runs[methods[0]].timing]))
+    atomic.write_text(out / "table.md", format_benchmark(results, [s for s in runs[methods[0]].timing], split))
     return results
 
 
@@ -128,28 +130,79 @@ def _trajectory_errors(results: dict, sequences: list[str]) -> list[str]:
     return lines + (["", note] if note else []) + [""]
 
 
-def format_benchmark(results: dict, sequences: list[str]) -> str:
-    """Markdown: the accuracy table in the layout of the paper's Table 1, then the runtime table."""
+@dataclass(frozen=True)
+class PaperSplit:
+    """The split of the paper's Table 1: the training sequences' mean, each test sequence, and the
+    test sequences' mean (KITTI: 00-06 and 07-10)."""
+
+    train: tuple[str, ...] = ("00", "01", "02", "03", "04", "05", "06")
+    test: tuple[str, ...] = ("07", "08", "09", "10")
+
+    @property
+    def sequences(self) -> list[str]:
+        return [*self.train, *(s for s in self.test if s not in self.train)]
+
+
+def span_label(names: tuple[str, ...]) -> str:
+    """`00-06` for a run of consecutive sequence numbers, else the names joined by commas."""
+    numbers = [int(n) for n in names] if all(n.isdigit() for n in names) else []
+    if len(names) > 1 and numbers == list(range(numbers[0], numbers[0] + len(numbers))):
+        return f"{names[0]}-{names[-1]}"
+    return ",".join(names)
+
+
+def _figures(r: dict, sequence: str) -> tuple[float | None, float | None]:
+    m = r["sequences"].get(sequence)
+    return (m["t_rel"], m["r_rel"]) if m and m["segments"] else (None, None)
+
+
+def _mean_figures(r: dict, sequences) -> tuple[str, str]:
+    """The mean of the sequences' t_rel and r_rel, as the paper's table (over those with a segment)."""
+    scored = [f for f in (_figures(r, s) for s in sequences) if f[0] is not None]
+    if not scored:
+        return "-", "-"
+    return format_figure(np.mean([t for t, _ in scored]), 2), format_figure(np.mean([q for _, q in scored]), 2)
+
+
+def _accuracy(results: dict, sequences: list[str]) -> list[str]:
     lines = ["## Accuracy (KITTI metric: t_rel %, r_rel deg/100 m over 100-800 m segments)", ""]
     header = "| method | " + " | ".join(f"{s} t_rel | {s} r_rel" for s in sequences) + " | avg t_rel | avg r_rel |"
     lines += [header, "|" + "---|" * (2 * len(sequences) + 3)]
     for method, r in results.items():
-        cells, t_all, r_all = [], [], []
-        for s in sequences:
-            m = r["sequences"].get(s)
-            t, rr = (m["t_rel"], m["r_rel"]) if m and m["segments"] else (None, None)
-            cells += [format_figure(t, 2), format_figure(rr, 2)]
-            if t is not None:
-                t_all.append(t)
-                r_all.append(rr)
-        avg = (format_figure(np.mean(t_all), 2), format_figure(np.mean(r_all), 2)) if t_all else ("-", "-")
-        lines.append(f"| {method} | " + " | ".join(cells) + f" | {avg[0]} | {avg[1]} |")
-    lines += [
+        cells = [format_figure(v, 2) for s in sequences for v in _figures(r, s)]
+        lines.append(f"| {method} | " + " | ".join(cells + list(_mean_figures(r, sequences))) + " |")
+    return lines + [
         "",
         "avg: mean of the sequences' figures, as the paper's table; "
         "results.json `all` pools every segment (devkit stats.txt).",
         "",
     ]
+
+
+def _paper_accuracy(results: dict, split: PaperSplit) -> list[str]:
+    """The columns of the paper's Table 1: training mean, each test sequence, test mean."""
+    train, test = span_label(split.train), span_label(split.test)
+    lines = ["## Accuracy in the paper's layout (t_rel %, r_rel deg/100 m over 100-800 m segments)", ""]
+    names = [f"{train} (train)", *split.test, f"{test} (test)"]
+    lines += ["| method | " + " | ".join(f"{n} t_rel | {n} r_rel" for n in names) + " |"]
+    lines += ["|" + "---|" * (2 * len(names) + 1)]
+    for method, r in results.items():
+        cells = list(_mean_figures(r, split.train))
+        cells += [format_figure(v, 2) for s in split.test for v in _figures(r, s)]
+        cells += list(_mean_figures(r, split.test))
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    return lines + [
+        "",
+        f"{train} and {test}: means of the sequences' figures, as the paper's Table 1; the network was "
+        f"trained on {train} only if the checkpoint says so (`selfvoxelo checkpoint show`).",
+        "",
+    ]
+
+
+def format_benchmark(results: dict, sequences: list[str], split: PaperSplit | None = None) -> str:
+    """Markdown: the accuracy table (per sequence, or in the paper's layout where `split` is given),
+    trajectory errors, then the runtime table."""
+    lines = _paper_accuracy(results, split) if split else _accuracy(results, sequences)
     lines += _trajectory_errors(results, sequences)
     lines += ["## Runtime per frame (ms; median of the per-frame totals, mean of each stage)", ""]
     lines += [
