@@ -1,6 +1,6 @@
 """How hard the simulator is, against what classic methods score on real KITTI.
 
-    python benchmarks/bench_calibration.py [--scale 0.05] [--out results/calibration]
+    python benchmarks/bench_calibration.py [--scale 0.05] [--out results/calibration] [--suite-only]
 
 A suite of simulated sequences shaped like KITTI 00-10 (the same kinds of road and, times
 `--scale`, the same lengths), each with its own seed, is written as KITTI ships its sweeps:
@@ -12,7 +12,8 @@ KISS-ICP's vertical correction, as KISS-ICP reads KITTI. KISS-ICP, GICP and poin
 figures. Ablation rows then turn one effect off at a time (and one row uses raw, skewed sweeps)
 and show what each costs KISS-ICP. Real-sweep statistics (range and ring-spacing histograms,
 scan-to-scan residuals) compare the real sweeps in ../shared/data with simulated ones where the
-data is there.
+data is there. `--suite-only` writes the KITTI-like suite to OUT/KITTI-like and stops, for other
+commands to read (`selfvoxelo benchmark --layout paper`).
 """
 
 from __future__ import annotations
@@ -120,7 +121,11 @@ def main() -> None:
     parser.add_argument("--scale", type=float, default=0.05, help="share of each KITTI sequence's length")
     parser.add_argument("--out", type=Path, default=REPO / "results" / "calibration")
     parser.add_argument("--ablations", nargs="*", default=list(ABLATIONS), help="rows of the ablation table")
+    parser.add_argument("--suite-only", action="store_true", help="write the KITTI-like suite, score nothing")
     args = parser.parse_args()
+    if args.suite_only:
+        make_suite(args.out / "KITTI-like", KITTI_LIKE, args.scale)
+        return
 
     rows, ablation_rows = [], []
     for label in args.ablations:

@@ -13,13 +13,10 @@ from importlib.metadata import version
 from pathlib import Path
 from typing import Literal
 
-import numpy as np
 from pydantic import Field
 
-from ..extras import require
-from .kiss import revolution_share, usable_points
-from .method import NOMINAL_INTERVAL_S, DeskewOptions, OdometryMethod, Runtime, register_method
-from .timing import StageTimer
+from .kiss import KissFamilyMethod
+from .method import DeskewOptions, register_method
 
 
 class GenzIcpOptions(DeskewOptions):
@@ -29,14 +26,9 @@ class GenzIcpOptions(DeskewOptions):
 
 
 @register_method("genz-icp", GenzIcpOptions, "GenZ-ICP with its authors' KITTI parameters (the genz-icp package)")
-class GenzIcpMethod(OdometryMethod):
+class GenzIcpMethod(KissFamilyMethod):
     name = "genz-icp"
-    deskews_itself = True
-
-    def __init__(self, options: GenzIcpOptions, runtime: Runtime):
-        super().__init__(options, runtime)
-        require("genz_icp", "peers", "method genz-icp")
-        self.reset()
+    package = "genz_icp"
 
     def _config(self):
         from genz_icp.config.parser import load_config
@@ -46,30 +38,10 @@ class GenzIcpMethod(OdometryMethod):
         config.registration.max_num_threads = self.runtime.threads
         return config
 
-    def settings(self) -> dict:
-        return {"library": f"genz-icp {version('genz-icp')}", "genz_icp_config": self._config().model_dump()}
-
-    def reset(self) -> None:
+    def _peer(self, config):
         from genz_icp.genz_icp import GenZICP
 
-        config = self._config()
-        self._odometry = GenZICP(config)
-        self._voxel_m = float(config.mapping.voxel_size)
-        self._seen = False
+        return GenZICP(config)
 
-    def register(
-        self,
-        points: np.ndarray,
-        timer: StageTimer,
-        prior: np.ndarray | None = None,
-        interval_s: float = NOMINAL_INTERVAL_S,
-        times: np.ndarray | None = None,
-    ) -> np.ndarray | None:
-        xyz = usable_points(points, self._voxel_m, self.runtime.threads)
-        before = self._odometry.last_pose.copy()
-        with timer.stage("registration"):
-            self._odometry.register_frame(xyz, revolution_share(times))
-        if not self._seen:
-            self._seen = True
-            return None
-        return np.linalg.inv(before) @ self._odometry.last_pose
+    def settings(self) -> dict:
+        return {"library": f"genz-icp {version('genz-icp')}", "genz_icp_config": self._config().model_dump()}

@@ -1,5 +1,5 @@
-"""KISS-ICP (the pip package, the `[peers]` extra) with its own defaults and its own local map; we
-read its poses.
+"""KISS-ICP (the pip package, the `[peers]` extra) with its own defaults and its own local map, and
+the base of its forks (genz.py); we read their poses.
 
 Run as its authors run it: on raw sweeps it deskews them itself, from per-point times (here from
 the azimuth, in KISS-ICP's [0, 1] of the revolution); KITTI's compensated sweeps get no times, as
@@ -30,16 +30,58 @@ class KissIcpOptions(DeskewOptions):
     )
 
 
-def usable_points(points: np.ndarray, voxel_m: float, threads: int) -> np.ndarray:
-    """The sweep's xyz as float64, or SweepUnusable where it occupies too few of the map's voxels.
-    Checked before the peer sees the sweep, so its map stays as it was."""
-    import small_gicp
+class KissFamilyMethod(OdometryMethod):
+    """KISS-ICP or a fork of it (same Python face: `register_frame(points, times)`, `last_pose`)
+    with its own local map; it deskews raw sweeps itself. A subclass names its package and builds
+    the peer and its config."""
 
-    xyz = points[:, :3].astype(np.float64)
-    voxels = small_gicp.voxelgrid_sampling(xyz, voxel_m, threads).size()
-    if voxels < MIN_MAP_VOXELS:
-        raise SweepUnusable(f"only {voxels} occupied {voxel_m:g} m voxels (need {MIN_MAP_VOXELS})")
-    return xyz
+    deskews_itself = True
+    package = ""  # the module, which the `[peers]` extra installs
+
+    def __init__(self, options: DeskewOptions, runtime: Runtime):
+        super().__init__(options, runtime)
+        require(self.package, "peers", f"method {self.name}")
+        self.reset()
+
+    def _config(self):
+        raise NotImplementedError
+
+    def _peer(self, config):
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        config = self._config()
+        self._odometry = self._peer(config)
+        self._voxel_m = float(config.mapping.voxel_size)
+        self._seen = False
+
+    def register(
+        self,
+        points: np.ndarray,
+        timer: StageTimer,
+        prior: np.ndarray | None = None,
+        interval_s: float = NOMINAL_INTERVAL_S,
+        times: np.ndarray | None = None,
+    ) -> np.ndarray | None:
+        xyz = self._usable_points(points)
+        before = self._odometry.last_pose.copy()
+        with timer.stage("registration"):
+            self._odometry.register_frame(xyz, revolution_share(times))
+        if not self._seen:
+            self._seen = True
+            return None
+        return np.linalg.inv(before) @ self._odometry.last_pose
+
+    def _usable_points(self, points: np.ndarray) -> np.ndarray:
+        """The sweep's xyz as float64, or SweepUnusable where it occupies too few of the map's
+        voxels. Checked before the peer sees the sweep, so its map stays as it was."""
+        import small_gicp
+
+        xyz = points[:, :3].astype(np.float64)
+        voxels = small_gicp.voxelgrid_sampling(xyz, self._voxel_m, self.runtime.threads).size()
+        if voxels < MIN_MAP_VOXELS:
+            raise SweepUnusable(f"only {voxels} occupied {self._voxel_m:g} m voxels (need {MIN_MAP_VOXELS})")
+        return xyz
 
 
 def revolution_share(times: np.ndarray | None) -> np.ndarray:
@@ -51,14 +93,9 @@ def revolution_share(times: np.ndarray | None) -> np.ndarray:
 
 
 @register_method("kiss-icp", KissIcpOptions, "KISS-ICP with its own defaults and map (the kiss-icp package)")
-class KissIcpMethod(OdometryMethod):
+class KissIcpMethod(KissFamilyMethod):
     name = "kiss-icp"
-    deskews_itself = True
-
-    def __init__(self, options: KissIcpOptions, runtime: Runtime):
-        super().__init__(options, runtime)
-        require("kiss_icp", "peers", "method kiss-icp")
-        self.reset()
+    package = "kiss_icp"
 
     def _config(self):
         from kiss_icp.config import KISSConfig
@@ -74,35 +111,15 @@ class KissIcpMethod(OdometryMethod):
         config.registration.max_num_threads = self.runtime.threads
         return config
 
+    def _peer(self, config):
+        from kiss_icp.kiss_icp import KissICP
+
+        return KissICP(config)
+
     def settings(self) -> dict:
         from importlib.metadata import version
 
         return {"library": f"kiss-icp {version('kiss-icp')}", "kiss_icp_config": self._config().model_dump()}
-
-    def reset(self) -> None:
-        from kiss_icp.kiss_icp import KissICP
-
-        config = self._config()
-        self._odometry = KissICP(config)
-        self._voxel_m = float(config.mapping.voxel_size)
-        self._seen = False
-
-    def register(
-        self,
-        points: np.ndarray,
-        timer: StageTimer,
-        prior: np.ndarray | None = None,
-        interval_s: float = NOMINAL_INTERVAL_S,
-        times: np.ndarray | None = None,
-    ) -> np.ndarray | None:
-        xyz = usable_points(points, self._voxel_m, self.runtime.threads)
-        before = self._odometry.last_pose.copy()
-        with timer.stage("registration"):
-            self._odometry.register_frame(xyz, revolution_share(times))
-        if not self._seen:
-            self._seen = True
-            return None
-        return np.linalg.inv(before) @ self._odometry.last_pose
 
     def correct(self, motion: np.ndarray) -> None:
         # Re-anchor KISS-ICP's pose on the pipeline's fallback so its next guess starts there.
