@@ -20,10 +20,19 @@ CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 
 
 def _machine_busy_ticks() -> int:
-    """Ticks every core of the machine spent busy (not idle, not waiting for a disk) since boot."""
+    """Ticks the cores this process may run on spent busy (not idle, not waiting for a disk) since
+    boot; other cores of the host, which a container's /proc/stat may list, do not count."""
+    ours = _affinity()
+    busy = 0
     with open("/proc/stat") as f:
-        fields = [int(v) for v in f.readline().split()[1:]]
-    return sum(fields) - fields[3] - fields[4]
+        for line in f:
+            name, *values = line.split()
+            if not (name.startswith("cpu") and name[3:].isdigit()):
+                continue
+            if ours is None or int(name[3:]) in ours:
+                fields = [int(v) for v in values]
+                busy += sum(fields) - fields[3] - fields[4]
+    return busy
 
 
 def _process_ticks(pid: str) -> int:
@@ -48,11 +57,16 @@ def _own_ticks() -> int:
     return _process_ticks("self") + sum(_process_ticks(pid) for pid in children)
 
 
-def usable_cores() -> int:
+def _affinity() -> set[int] | None:
     try:
-        return len(os.sched_getaffinity(0))
+        return os.sched_getaffinity(0)
     except AttributeError:  # not Linux
-        return os.cpu_count() or 1
+        return None
+
+
+def usable_cores() -> int:
+    ours = _affinity()
+    return len(ours) if ours is not None else os.cpu_count() or 1
 
 
 class ThreadGovernor:

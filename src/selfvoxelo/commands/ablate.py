@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from ..cli import app, default_threads, split_values
+from ..cli import THREADS_HELP, app, default_threads, split_values
 
 
 @app.command()
@@ -23,19 +23,18 @@ def ablate(
     ),
     eval_frames: str | None = typer.Option(None, "--eval-frames", help="score only frames A:B of each sequence"),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
-    threads: int = typer.Option(default_threads(), "--threads", help="CPU threads"),
+    threads: int | None = typer.Option(None, "--threads", min=1, help=THREADS_HELP),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bars"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace the results --out already holds"),
 ):
     """Train the loss variants of the paper's Table 3 and an epsilon sweep, each for --minutes (or
     --max-steps); write their table."""
-    import torch
-
     from ..config import load_config
     from ..output_folder import ABLATION, prepare_output
+    from ..threads import choose_threads
     from ..training.ablation import EPSILONS, run_ablation
 
-    torch.set_num_threads(threads)
+    policy = choose_threads(threads, default_threads())
     prepare_output(out, ABLATION, overwrite)
     values = tuple(float(e) for e in split_values(epsilons)) if epsilons else EPSILONS
     run_ablation(
@@ -50,5 +49,6 @@ def ablate(
         eval_frames,
         progress=not quiet,
         max_steps=max_steps,
+        thread_policy=policy,
     )
     typer.echo((out / "table.md").read_text())

@@ -62,8 +62,12 @@ def train(
         if resume:
             raise ConfigError("--seed: a resumed run keeps the seed it began with; leave --seed out")
         cfg = cfg.model_copy(update={"train": cfg.train.model_copy(update={"seed": seed})})
-    if int(os.environ.get("RANK", "0")) == 0:  # under torchrun, rank 0 alone writes
-        writable_folder(out) if resume else prepare_output(out, TRAINING, overwrite)
+    if int(os.environ.get("RANK", "0")) != 0:
+        pass  # under torchrun, rank 0 alone checks and writes the folder
+    elif resume:
+        writable_folder(out)
+    else:
+        prepare_output(out, TRAINING, overwrite)
     held_out = sequence_name(validation) if validation else None
     names = split_values(sequences) or [s for s in list_sequences(data) if s != held_out] or [None]
     summary = Trainer(

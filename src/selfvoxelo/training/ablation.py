@@ -20,6 +20,7 @@ from ..odometry.method import Runtime
 from ..odometry.network import NetworkOdometry
 from ..odometry.pipeline import OdometryPipeline, parse_frames
 from ..odometry.results import sequence_score
+from ..threads import ThreadPolicy
 from .trainer import Trainer
 
 # Table 3's columns: name -> loss switches. L_sr alone has no confidence: nothing would keep the
@@ -74,6 +75,7 @@ def run_ablation(
     progress: bool = True,
     max_steps: int | None = None,
     variants=tuple(VARIANTS),
+    thread_policy: ThreadPolicy | None = None,
 ) -> dict:
     """Train and score each variant in turn; `max_steps` (if given) fixes every variant's length instead."""
     out = Path(out)
@@ -95,6 +97,7 @@ def run_ablation(
             minutes=minutes,
             device=device,
             progress=progress,
+            thread_policy=thread_policy,
         )
         summary = trainer.run()
         model = trainer.model.net
