@@ -12,7 +12,7 @@ from .odometry import OPTION_HELP, VERTICAL_HELP
 CLASSIC = ["zero-motion", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp"]
 
 
-def paper_split(layout: str, sequences, train: list[str] | None, test: list[str] | None):
+def paper_split(layout: str, sequences: list[str] | None, train: list[str] | None, test: list[str] | None):
     """The paper's split for `--layout paper` (None for `sequences`), or one line for a mix-up."""
     from ..datasets import sequence_name
     from ..errors import ConfigError

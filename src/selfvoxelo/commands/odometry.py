@@ -17,7 +17,9 @@ def odometry(
     data: Path = typer.Option(..., "--data", help="KITTI root, Apollo root/sequence, sweep folder or bag"),
     out: Path = typer.Option(..., "--out", help="results folder"),
     method: str | None = typer.Option(
-        None, "--method", help="net, net+mapping, cv+mapping, icp-po2po, icp-po2pl, gicp, kiss-icp, zero-motion"
+        None,
+        "--method",
+        help="net, net+mapping, cv+mapping, icp-po2po, icp-po2pl, gicp, kiss-icp, genz-icp, zero-motion",
     ),
     sequence: str | None = typer.Option(None, "--sequence", help="sequence within a KITTI or Apollo root"),
     checkpoint: Path | None = typer.Option(None, "--checkpoint", help="network checkpoint (net, net+mapping)"),
