@@ -4,6 +4,8 @@ tests also run on it (the `real` parameter), with the tests that only real data 
 (`real_kitti`). Without it those are deselected, not skipped."""
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -112,3 +114,19 @@ def kitti_sweeps(request) -> Path:
     """A KITTI-layout root with sequences 07 (5 slow sweeps) and 00 (11 sweeps at speed): simulated,
     and the real sample where it is present."""
     return sample_for(request)
+
+
+def run_cli(*args, **kwargs) -> subprocess.CompletedProcess:
+    """`selfvoxelo ARGS` in a fresh process, its output captured."""
+    return subprocess.run(
+        [sys.executable, "-m", "selfvoxelo", *map(str, args)], capture_output=True, text=True, **kwargs
+    )
+
+
+def one_line_error(out: subprocess.CompletedProcess, *fragments: str) -> None:
+    """The command failed with exit status 2 and one `error:` line holding every fragment."""
+    assert out.returncode == 2, out.stdout + out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in out.stderr, out.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]

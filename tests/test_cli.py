@@ -8,24 +8,11 @@ import sys
 import numpy as np
 import pytest
 import yaml
+from conftest import one_line_error, run_cli
 
 from selfvoxelo import geometry as g
 from selfvoxelo.errors import ConfigError
 from selfvoxelo.odometry.method_config import chosen_options, parse_assignment
-
-
-def run_cli(*args, **kwargs):
-    return subprocess.run(
-        [sys.executable, "-m", "selfvoxelo", *map(str, args)], capture_output=True, text=True, **kwargs
-    )
-
-
-def one_line_error(out, *fragments):
-    assert out.returncode == 2, out.stdout + out.stderr
-    lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in out.stderr, out.stderr
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
 
 
 def test_option_assignments_are_read_as_yaml_and_checked_per_method():

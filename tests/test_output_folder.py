@@ -3,26 +3,13 @@ one line at the start, and `--overwrite` removes exactly what the command writes
 
 import json
 import os
-import subprocess
-import sys
 
 import pytest
 import yaml
+from conftest import one_line_error, run_cli
 
 from selfvoxelo.errors import DataError
 from selfvoxelo.output_folder import BENCHMARK, ODOMETRY, TRAINING, prepare_output, writable_file, writable_folder
-
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "selfvoxelo", *map(str, args)], capture_output=True, text=True)
-
-
-def one_line_error(out, *fragments):
-    assert out.returncode == 2, out.stdout + out.stderr
-    lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in out.stderr, out.stderr
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
 
 
 def test_a_file_or_an_unwritable_place_is_refused(tmp_path):

@@ -15,6 +15,7 @@ from .timing import StageTimer
 
 class ConstantVelocity(OdometryMethod):
     name = "constant-velocity"
+    follows_prior = True  # False: every motion the identity, whatever the pipeline's guess
 
     def __init__(self, options: MethodOptions | None = None, runtime: Runtime | None = None):
         super().__init__(options, runtime)
@@ -33,18 +34,10 @@ class ConstantVelocity(OdometryMethod):
         if not self._seen:
             self._seen = True
             return None
-        return np.eye(4) if prior is None else prior.copy()
+        return prior.copy() if prior is not None and self.follows_prior else np.eye(4)
 
 
 @register_method("zero-motion", MethodOptions, "stands still: every motion the identity (the floor)")
 class ZeroMotion(ConstantVelocity):
     name = "zero-motion"
-
-    def register(
-        self,
-        points: np.ndarray,
-        timer: StageTimer,
-        prior: np.ndarray | None = None,
-        interval_s: float = NOMINAL_INTERVAL_S,
-    ) -> np.ndarray | None:
-        return super().register(points, timer, None, interval_s)  # no guess: the identity
+    follows_prior = False
