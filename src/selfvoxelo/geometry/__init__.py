@@ -5,6 +5,7 @@ from .pose_files import read_kitti_poses, read_trajectory, read_tum_poses, write
 from .poses import (
     MIRROR_Y,
     accumulate,
+    apply_step,
     compose,
     inverse_pose,
     make_pose,
@@ -28,10 +29,12 @@ from .rotations import (
     so3_log,
     yaw_deg,
 )
+from .voxel_keys import pack_cells, voxel_cells, voxel_keys
 
 __all__ = [
     "MIRROR_Y",
     "accumulate",
+    "apply_step",
     "camera_to_lidar",
     "canonical_quaternion",
     "compose",
@@ -41,6 +44,7 @@ __all__ = [
     "matrix_to_quat",
     "mean_motion",
     "mirror_y",
+    "pack_cells",
     "nearest_rotation",
     "quat_multiply",
     "quat_to_matrix",
@@ -58,5 +62,7 @@ __all__ = [
     "translation_norm",
     "write_kitti_poses",
     "write_tum_poses",
+    "voxel_cells",
+    "voxel_keys",
     "yaw_deg",
 ]

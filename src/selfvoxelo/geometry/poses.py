@@ -118,3 +118,12 @@ def se3_log(T: np.ndarray) -> np.ndarray:
 
 def translation_norm(T: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.asarray(T)[..., :3, 3], axis=-1)
+
+
+def apply_step(pose: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """`pose` moved on the left by `step` (translation, rotation vector): a point y it maps goes to
+    R(w) y + t. The local parameterisation of the NDT and LOAM solvers: their Jacobians are [I, -[y]x]."""
+    moved = np.eye(4)
+    moved[:3, :3] = so3_exp(step[3:])
+    moved[:3, 3] = step[:3]
+    return moved @ pose

@@ -9,8 +9,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import se3_exp, se3_log
 from .method import NOMINAL_INTERVAL_S, MethodOptions, OdometryMethod, Runtime, register_method
 from .timing import StageTimer
+
+
+def constant_velocity(motion: np.ndarray, ratio: float) -> np.ndarray:
+    """The last motion carried on at the same velocity for `ratio` times its interval (its twist
+    scaled), so that a sweep dropped or a lower rate does not halve the guess; the motion itself
+    where the intervals agree."""
+    if abs(ratio - 1.0) < 1e-6:
+        return motion.copy()
+    return se3_exp(se3_log(motion) * ratio)
 
 
 class ConstantVelocity(OdometryMethod):

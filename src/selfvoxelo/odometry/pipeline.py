@@ -17,8 +17,9 @@ from tqdm import tqdm
 
 from ..datasets import LidarSequence
 from ..errors import ConfigError, log
-from ..geometry import inverse_pose, se3_exp, se3_log
+from ..geometry import inverse_pose
 from ..threads import ThreadPolicy
+from .constant_velocity import constant_velocity
 from .deskew import azimuth_times, deskew
 from .guard import MotionGuard
 from .method import NOMINAL_INTERVAL_S, OdometryMethod, RegistrationFailed, SweepUnusable
@@ -77,15 +78,6 @@ def parse_frames(text: str | None, n: int, name: str = "the sequence") -> range:
     if len(frames) < 2:
         raise ConfigError(f"--frames {text!r} selects {len(frames)} frame(s) of {n}; need at least 2")
     return frames
-
-
-def constant_velocity(motion: np.ndarray, ratio: float) -> np.ndarray:
-    """The last motion carried on at the same velocity for `ratio` times its interval (its twist
-    scaled), so that a sweep dropped or a lower rate does not halve the guess; the motion itself
-    where the intervals agree."""
-    if abs(ratio - 1.0) < 1e-6:
-        return motion.copy()
-    return se3_exp(se3_log(motion) * ratio)
 
 
 class OdometryPipeline:
