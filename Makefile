@@ -4,7 +4,7 @@ VENV ?= .venv
 TORCH_SPEC ?= torch==2.13.0
 BIN := $(VENV)/bin
 
-.PHONY: venv test lint format docs demo heldout bench bench-train bench-calibration clean
+.PHONY: venv test lint format docs demo heldout bench bench-train bench-calibration mad-icp clean
 
 # The torch pin comes first so that no dependency pulls a multi-GB CUDA build;
 # CUDA users override it, e.g. `make venv TORCH_SPEC="torch==2.5.1 --index-url https://download.pytorch.org/whl/cu124"`.
@@ -15,6 +15,14 @@ $(BIN)/selfvoxelo: pyproject.toml
 	touch $@
 
 venv: $(BIN)/selfvoxelo
+
+# MAD-ICP (method mad-icp) ships only a source package. It builds with scikit-build-core < 0.10
+# and needs Eigen (Debian: apt install libeigen3-dev). Its pinned requirements (typer, rich,
+# PyYAML, rosbags, open3d) would clash with ours and its odometry needs none of them, so it goes
+# in without them.
+mad-icp: venv
+	$(BIN)/python -m pip install "scikit-build-core<0.10" "pybind11>=2.11"
+	$(BIN)/python -m pip install --no-deps --no-build-isolation "mad-icp==0.0.10"
 
 test: venv
 	$(BIN)/python -m pytest -q

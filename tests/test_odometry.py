@@ -8,10 +8,12 @@ import pytest
 import torch
 from conftest import is_real
 
+from selfvoxelo import extras
 from selfvoxelo import geometry as g
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.errors import ConfigError, DataError
 from selfvoxelo.evaluation import score_directories
+from selfvoxelo.extras import installed
 from selfvoxelo.odometry import (
     MotionGuard,
     OdometryMethod,
@@ -26,6 +28,8 @@ from selfvoxelo.odometry import (
 from selfvoxelo.odometry.method import SweepUnusable
 
 CLASSIC = ["zero-motion", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp", "genz-icp"]
+WRITTEN_HERE = ["ndt", "loam", "loam+mapping"]  # classic methods written in this package
+MAD_ICP = pytest.param("mad-icp", marks=pytest.mark.skipif(not installed("mad_icp"), reason="make mad-icp"))
 
 
 def per_frame_errors(result):
@@ -61,7 +65,7 @@ def test_genz_icp_on_07_and_its_options(kitti_sweeps):
     assert make_method("genz-icp", {"preset": "default"}).settings()["genz_icp_config"]["mapping"]["voxel_size"] == 0.3
 
 
-@pytest.mark.parametrize("method", CLASSIC)
+@pytest.mark.parametrize("method", CLASSIC + WRITTEN_HERE + [MAD_ICP])
 def test_every_method_writes_a_trajectory_the_evaluator_reads(kitti_sweeps, tmp_path, method):
     seq = open_dataset(kitti_sweeps, "00")
     result = OdometryPipeline(seq, make_method(method), progress=False).run()
@@ -278,7 +282,9 @@ def test_an_unusable_sweep_is_one_fallback_and_the_next_spans_it(rng, caplog):
 
 
 @pytest.mark.parametrize(
-    "method", ["net", "net+mapping", "cv+mapping", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp", "genz-icp"]
+    "method",
+    ["net", "net+mapping", "cv+mapping", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp", "genz-icp", MAD_ICP]
+    + WRITTEN_HERE,
 )
 def test_a_near_empty_sweep_is_one_fallback_in_every_method(kitti_sweeps, method, caplog, capfd):
     """A 40-point sweep in the middle of 07: one fallback, one warning and no third-party message;
@@ -799,3 +805,20 @@ def test_the_paper_layout_averages_training_and_test_sequences(kitti_sweeps, tmp
     assert "| 00 (train) t_rel | 00 (train) r_rel | 07 t_rel | 07 r_rel | 07 (test) t_rel |" in out.stdout
     out = run_cli(*args, "--layout", "paper", "--sequences", "07", "--overwrite")
     assert out.returncode == 2 and "leave out --sequences" in out.stderr
+
+
+@pytest.mark.skipif(not installed("mad_icp"), reason="MAD-ICP is not installed: make mad-icp")
+def test_mad_icp_on_07_with_its_authors_parameters(kitti_sweeps):
+    """MAD-ICP as its authors run KITTI: within 2 cm and 0.1 deg a frame of 07's ground truth
+    (steps of 0.09-0.17 m; its first sweeps start its map, so a wrong frame convention would be
+    off by a whole step)."""
+    result = OdometryPipeline(open_dataset(kitti_sweeps, "07"), make_method("mad-icp"), progress=False).run()
+    t_err, r_err = per_frame_errors(result)
+    assert np.all(t_err < 0.02) and np.all(r_err < 0.1), (t_err, r_err)
+    assert not result.fallbacks
+
+
+def test_mad_icp_names_its_install_where_it_is_missing(monkeypatch):
+    monkeypatch.setattr(extras, "installed", lambda module: False)
+    with pytest.raises(extras.MissingExtra, match="method mad-icp needs the mad_icp package: make mad-icp"):
+        make_method("mad-icp")

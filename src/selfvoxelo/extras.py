@@ -19,7 +19,9 @@ def installed(module: str) -> bool:
         return False
 
 
-def require(module: str, extra: str, what: str) -> None:
-    """Raise MissingExtra unless `module` imports; `what` names the feature that needs it."""
+def require(module: str, extra: str, what: str, how: str | None = None) -> None:
+    """Raise MissingExtra unless `module` imports; `what` names the feature that needs it, `how`
+    the install where it is not an extra."""
     if not installed(module):
-        raise MissingExtra(f"{what} needs the {module} package: pip install 'selfvoxelo[{extra}]'")
+        how = how or f"pip install 'selfvoxelo[{extra}]'"
+        raise MissingExtra(f"{what} needs the {module} package: {how}")

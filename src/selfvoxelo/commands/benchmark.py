@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from ..cli import THREADS_HELP, app, default_threads, split_values
-from .odometry import OPTION_HELP, VERTICAL_HELP
+from .odometry import INIT_HELP, OPTION_HELP, VERTICAL_HELP
 
 CLASSIC = ["zero-motion", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp"]
 
@@ -47,9 +47,7 @@ def benchmark(
     frames: str | None = typer.Option(
         None, "--frames", help="run a slice A:B of every sequence; a step (0:1200:3, ::3) runs every third sweep"
     ),
-    init: str | None = typer.Option(
-        None, "--init", help="initial guess of the ICP baselines: identity (default) or constant-velocity"
-    ),
+    init: str | None = typer.Option(None, "--init", help=INIT_HELP),
     option: list[str] | None = typer.Option(None, "--option", help=OPTION_HELP + "; METHOD.KEY=VALUE for one method"),
     method_config: Path | None = typer.Option(
         None, "--method-config", help="YAML of method options, e.g. a benchmark folder's config.yaml"

@@ -7,8 +7,13 @@ from pathlib import Path
 import typer
 
 from ..cli import THREADS_HELP, app, default_threads
+from ..odometry.method import LISTED
 
 OPTION_HELP = "a method option KEY=VALUE (repeatable; `selfvoxelo methods` lists each method's)"
+INIT_HELP = (
+    "initial guess, identity or constant-velocity, of the methods that take one: icp-po2po, icp-po2pl, gicp and "
+    "ndt (identity by default), loam and loam+mapping (constant-velocity by default)"
+)
 VERTICAL_HELP = "raise every point of a KITTI-layout sequence by DEG (0.205 for KITTI, as KISS-ICP reads it)"
 
 
@@ -19,16 +24,14 @@ def odometry(
     method: str | None = typer.Option(
         None,
         "--method",
-        help="net, net+mapping, cv+mapping, icp-po2po, icp-po2pl, gicp, kiss-icp, genz-icp, zero-motion",
+        help=", ".join(LISTED),
     ),
     sequence: str | None = typer.Option(None, "--sequence", help="sequence within a KITTI or Apollo root"),
     checkpoint: Path | None = typer.Option(None, "--checkpoint", help="network checkpoint (net, net+mapping)"),
     frames: str | None = typer.Option(
         None, "--frames", help="run a slice A:B of the sequence; a step (0:1200:3, ::3) runs every third sweep"
     ),
-    init: str | None = typer.Option(
-        None, "--init", help="initial guess of icp-po2po / icp-po2pl / gicp: identity (default) or constant-velocity"
-    ),
+    init: str | None = typer.Option(None, "--init", help=INIT_HELP),
     option: list[str] | None = typer.Option(None, "--option", help=OPTION_HELP),
     method_config: Path | None = typer.Option(
         None, "--method-config", help="YAML of method options, e.g. a results folder's config.yaml"

@@ -112,7 +112,20 @@ class MethodSpec:
 
 _REGISTRY: dict[str, MethodSpec] = {}
 # The order in which the CLI and the docs list the methods (whatever order they registered in).
-LISTED = ("net", "net+mapping", "cv+mapping", "icp-po2po", "icp-po2pl", "gicp", "kiss-icp", "genz-icp", "zero-motion")
+LISTED = (
+    "net",
+    "net+mapping",
+    "cv+mapping",
+    "icp-po2po",
+    "icp-po2pl",
+    "gicp",
+    "kiss-icp",
+    "genz-icp",
+    "ndt",
+    "loam",
+    "loam+mapping",
+    "zero-motion",
+)
 # Published names stay accepted: an old name runs the method under its new one, with a note.
 ALIASES = {"constant-velocity": "zero-motion"}
 
@@ -128,7 +141,7 @@ def register_method(name: str, options: type[MethodOptions], summary: str):
 
 
 def _load_all() -> None:
-    from . import constant_velocity, genz, kiss, mapping, network, scan_to_scan  # noqa: F401  (they register themselves)
+    from . import constant_velocity, genz, kiss, loam, mad, mapping, ndt, network, scan_to_scan  # noqa: F401  (they register themselves)
 
 
 def available_methods() -> list[str]:
