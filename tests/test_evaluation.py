@@ -1,10 +1,8 @@
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
-from conftest import shared_path
+from conftest import run_cli, shared_path
 
 from selfvoxelo import geometry as g
 from selfvoxelo.errors import DataError, SelfVoxeLOError
@@ -118,10 +116,6 @@ def test_bad_trajectories(tmp_path):
     bad.write_text("1 0 0 nan 0 1 0 0 0 0 1 0\n")
     with pytest.raises(DataError, match="line 1 holds NaN or inf"):
         g.read_kitti_poses(bad)
-
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "selfvoxelo", *args], capture_output=True, text=True)
 
 
 def test_a_sequence_too_short_for_segments_writes_null_not_nan(tmp_path):

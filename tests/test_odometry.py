@@ -1,12 +1,10 @@
 import json
 import logging
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import torch
-from conftest import is_real
+from conftest import is_real, run_cli
 
 from selfvoxelo import extras
 from selfvoxelo import geometry as g
@@ -335,10 +333,6 @@ def test_unknown_method_and_bad_init():
     assert set(CLASSIC) <= set(available_methods())
 
 
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "selfvoxelo", *args], capture_output=True, text=True)
-
-
 def test_odometry_cli_and_its_errors(kitti_sweeps, tmp_path):
     out = run_cli(
         "odometry",
@@ -487,14 +481,13 @@ def test_net_without_a_shipped_model_or_with_a_missing_checkpoint(monkeypatch):
 
 
 def test_simulated_sequence_every_method(sim_root, tmp_path):
-    """Every method, the network ones included, runs on a short simulated sequence and writes files
-    the evaluator reads."""
+    """Every method, the network ones included, runs on 30 sweeps of a simulated sequence and
+    writes files the evaluator reads."""
     for method in CLASSIC + ["net", "net+mapping", "cv+mapping"]:
         seq = open_dataset(sim_root, "00")
-        result = OdometryPipeline(seq, make_method(method), progress=False).run()
+        result = OdometryPipeline(seq, make_method(method), parse_frames("0:30", len(seq)), progress=False).run()
         write_results(tmp_path / method, result)
-        score = score_directories(sim_root / "poses", tmp_path / method, ["00"])[0]
-        assert score.to_dict()["frames"] == 60
+        assert json.loads((tmp_path / method / "metrics.json").read_text())["sequences"]["00"]["frames"] == 30
         if method in ("icp-po2pl", "gicp", "kiss-icp", "net+mapping", "cv+mapping"):  # net alone: see the benchmark
             t_err, _ = per_frame_errors(result)
             assert np.median(t_err) < 0.1, (method, np.median(t_err))

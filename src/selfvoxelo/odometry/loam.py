@@ -25,10 +25,12 @@ from .loam_solver import Target, map_correspondences, ring_correspondences, solv
 from .method import (
     NOMINAL_INTERVAL_S,
     DeskewOptions,
+    InitialGuess,
     OdometryMethod,
     RegistrationFailed,
     Runtime,
     SweepUnusable,
+    initial_guess,
     register_method,
 )
 from .timing import StageTimer
@@ -45,10 +47,15 @@ class LoamOptions(DeskewOptions):
     edges_per_sector: int = Field(2, ge=1, description="sharpest edges of a sector the sweep registers")
     less_sharp_per_sector: int = Field(20, ge=1, description="edges of a sector the next sweep registers to")
     planes_per_sector: int = Field(4, ge=1, description="smoothest planar points of a sector the sweep registers")
+    exclude_unreliable: bool = Field(
+        True,
+        description="drop LOAM's unreliable points (beside a depth jump, on a surface along the beam) from "
+        "the features, as its paper does; A-LOAM keeps them",
+    )
     rounds: int = Field(4, ge=1, description="times the matches are found again")
     iterations: int = Field(4, ge=1, description="Gauss-Newton steps on each round's matches")
     huber_m: float = Field(0.1, gt=0.0, description="distances beyond this weigh less (Huber)")
-    init: Literal["identity", "constant-velocity"] = Field(
+    init: InitialGuess = Field(
         "constant-velocity", description="initial guess: the last motion (LOAM's) or the identity (two-frame)"
     )
     min_edges: int = Field(10, ge=0, description="a sweep with fewer edges is unusable")
@@ -88,6 +95,7 @@ class LoamOdometry(OdometryMethod):
             edges_per_sector=o.edges_per_sector,
             less_sharp_per_sector=o.less_sharp_per_sector,
             planes_per_sector=o.planes_per_sector,
+            exclude_unreliable=o.exclude_unreliable,
         )
         with timer.stage("features"):
             features = extract_features(points, settings)
@@ -115,7 +123,7 @@ class LoamOdometry(OdometryMethod):
         self.features = features
         if targets is None:
             return None
-        pose = prior.copy() if (o.init == "constant-velocity" and prior is not None) else np.eye(4)
+        pose = initial_guess(o.init, prior)
         with timer.stage("registration"):
             for _ in range(o.rounds):
                 matches = ring_correspondences(features.edges, features.planes, pose, *targets)
@@ -170,11 +178,10 @@ class LoamWithMapping(OdometryMethod):
         delta = self.odometry.register(points, timer, start, interval_s)
         if delta is not None:
             self._odometry_motion, self._odometry_interval = delta, interval_s
-        features = self.odometry.features
-        edges = downsample(features.less_sharp, o.map_edge_voxel_m)
-        planes = downsample(features.less_flat, o.map_plane_voxel_m)
+        edges, planes = self._map_resolution(self.odometry.features)
         if delta is None:
-            self._add_to_map(edges, planes, self.pose, timer)
+            with timer.stage("mapping"):
+                self._add_to_map(edges, planes, self.pose)
             return None
         guess = self.pose @ delta
         pose = guess
@@ -189,35 +196,32 @@ class LoamWithMapping(OdometryMethod):
             self.untrusted += 1
             pose = guess
         self.pose = pose
-        self._add_to_map(edges, planes, pose, timer)
+        with timer.stage("mapping"):
+            self._add_to_map(edges, planes, pose)
         return inverse_pose(self._origin) @ pose
 
-    def _add_to_map(self, edges: np.ndarray, planes: np.ndarray, pose: np.ndarray, timer: StageTimer) -> None:
+    def _map_resolution(self, features: Features) -> tuple[np.ndarray, np.ndarray]:
+        """A sweep's edges and planar points as the map holds them (A-LOAM's voxels)."""
         o = self.options
-        with timer.stage("mapping"):
-            centre = pose[:3, 3]
+        return downsample(features.less_sharp, o.map_edge_voxel_m), downsample(features.less_flat, o.map_plane_voxel_m)
 
-            def grown(old: np.ndarray, new: np.ndarray, voxel_m: float) -> np.ndarray:
-                cloud = np.concatenate([old, new @ pose[:3, :3].T + centre])
-                cloud = cloud[np.linalg.norm(cloud - centre, axis=1) <= o.map_radius_m]
-                return downsample(cloud, voxel_m)
+    def _add_to_map(self, edges: np.ndarray, planes: np.ndarray, pose: np.ndarray) -> None:
+        o, centre = self.options, pose[:3, 3]
 
-            self._edge_map = grown(self._edge_map, edges, o.map_edge_voxel_m)
-            self._plane_map = grown(self._plane_map, planes, o.map_plane_voxel_m)
-            self._maps = (Target(self._edge_map), Target(self._plane_map))
+        def grown(old: np.ndarray, new: np.ndarray, voxel_m: float) -> np.ndarray:
+            cloud = np.concatenate([old, new @ pose[:3, :3].T + centre])
+            return downsample(cloud[np.linalg.norm(cloud - centre, axis=1) <= o.map_radius_m], voxel_m)
+
+        self._edge_map = grown(self._edge_map, edges, o.map_edge_voxel_m)
+        self._plane_map = grown(self._plane_map, planes, o.map_plane_voxel_m)
+        self._maps = (Target(self._edge_map), Target(self._plane_map))
 
     def correct(self, motion: np.ndarray) -> None:
-        # The pipeline replaced this frame's motion: the map restarts from this sweep at that pose.
+        # The pipeline replaced this frame's motion: the odometry goes on from it, and the map
+        # restarts from this sweep at that pose.
         self.pose = self._origin @ motion
-        features = self.odometry.features
+        self._odometry_motion = motion
         self._edge_map = np.zeros((0, 3))
         self._plane_map = np.zeros((0, 3))
-        if features is not None:
-            o = self.options
-            timer = StageTimer()
-            self._add_to_map(
-                downsample(features.less_sharp, o.map_edge_voxel_m),
-                downsample(features.less_flat, o.map_plane_voxel_m),
-                self.pose,
-                timer,
-            )
+        if self.odometry.features is not None:
+            self._add_to_map(*self._map_resolution(self.odometry.features), self.pose)

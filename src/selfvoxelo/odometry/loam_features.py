@@ -42,6 +42,7 @@ class FeatureSettings:
     planes_per_sector: int = 4
     min_range_m: float = 1.0
     less_flat_voxel_m: float = 0.2
+    exclude_unreliable: bool = True
 
 
 @dataclass(frozen=True)
@@ -110,7 +111,7 @@ def extract_features(points: np.ndarray, settings: FeatureSettings) -> Features:
     local_max = valid & (c >= maximum_filter1d(c, 2 * w + 1, mode="constant", cval=-np.inf))
     c_min = np.where(valid, curvature, np.inf)
     local_min = valid & (c_min <= minimum_filter1d(c_min, 2 * w + 1, mode="constant", cval=np.inf))
-    reliable = valid & ~_unreliable(xyz, ring)
+    reliable = (valid & ~_unreliable(xyz, ring)) if settings.exclude_unreliable else valid
     sharp = reliable & local_max & (curvature > settings.edge_threshold)
     flat = valid & (curvature < settings.edge_threshold)
     edges = _best_per_sector(sharp, -curvature, sector, settings.edges_per_sector)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -31,6 +32,16 @@ class RegistrationFailed(SelfVoxeLOError):
 class SweepUnusable(RegistrationFailed):
     """The sweep itself is unusable (too few points): the method raised before changing its state,
     so the next sweep registers against the last usable one and the pipeline counts one fallback."""
+
+
+# Where a scan-to-scan registration starts: the identity (the paper's two-frame protocol) or the
+# pipeline's constant-velocity guess (the last motion).
+InitialGuess = Literal["identity", "constant-velocity"]
+
+
+def initial_guess(init: InitialGuess, prior: np.ndarray | None) -> np.ndarray:
+    """The start a method's `init` option asks for (the identity where there is no prior yet)."""
+    return prior.copy() if init == "constant-velocity" and prior is not None else np.eye(4)
 
 
 class MethodOptions(BaseModel):

@@ -16,7 +16,6 @@ No library on the registries ships NDT for this Python, so it is written here.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import small_gicp
@@ -25,11 +24,13 @@ from pydantic import Field, PositiveFloat
 from ..geometry import apply_step, pack_cells, voxel_cells, voxel_keys
 from .method import (
     NOMINAL_INTERVAL_S,
+    InitialGuess,
     MethodOptions,
     OdometryMethod,
     RegistrationFailed,
     Runtime,
     SweepUnusable,
+    initial_guess,
     register_method,
 )
 from .timing import StageTimer
@@ -52,7 +53,7 @@ class NdtOptions(MethodOptions):
     outlier_share: float = Field(0.55, ge=0.0, lt=1.0, description="share of the score's uniform outlier part")
     max_iterations: int = Field(35, ge=1, description="Newton steps on each grid")
     converged_m: float = Field(1e-3, gt=0.0, description="a step shorter than this (m, and rad) ends the search")
-    init: Literal["identity", "constant-velocity"] = Field(
+    init: InitialGuess = Field(
         "identity", description="initial guess: the identity (the paper's table) or the last motion"
     )
     min_points: int = Field(100, ge=1, description="fewer points, Gaussians or matched points: a failed registration")
@@ -221,7 +222,7 @@ class NdtMethod(OdometryMethod):
         targets, self._grids = self._grids, grids
         if targets is None:
             return None
-        pose = prior.copy() if (o.init == "constant-velocity" and prior is not None) else np.eye(4)
+        pose = initial_guess(o.init, prior)
         with timer.stage("registration"):
             for grid in targets:
                 pose, matched = NdtAligner(grid, o.outlier_share).align(source, pose, o.max_iterations, o.converged_m)

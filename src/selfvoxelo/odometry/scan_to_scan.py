@@ -9,7 +9,6 @@ the last motion (`init: constant-velocity`).
 from __future__ import annotations
 
 from importlib.metadata import version as package_version
-from typing import Literal
 
 import numpy as np
 import small_gicp
@@ -17,11 +16,13 @@ from pydantic import Field
 
 from .method import (
     NOMINAL_INTERVAL_S,
+    InitialGuess,
     MethodOptions,
     OdometryMethod,
     RegistrationFailed,
     Runtime,
     SweepUnusable,
+    initial_guess,
     register_method,
 )
 from .timing import StageTimer
@@ -39,7 +40,7 @@ class ScanToScanOptions(MethodOptions):
     neighbors: int = Field(20, ge=3, description="points a normal or covariance is estimated from")
     max_correspondence_distance_m: float = Field(2.0, gt=0.0, description="farther matches are left out")
     max_iterations: int = Field(50, ge=1, description="iterations of the solver")
-    init: Literal["identity", "constant-velocity"] = Field(
+    init: InitialGuess = Field(
         "identity", description="initial guess: the identity (the paper's table) or the last motion"
     )
     min_points: int = Field(100, ge=1, description="fewer points or inliers than this is a failed registration")
@@ -86,7 +87,7 @@ class ScanToScan(OdometryMethod):
         if target is None:
             return None
         o = self.options
-        guess = prior if (o.init == "constant-velocity" and prior is not None) else np.eye(4)
+        guess = initial_guess(o.init, prior)
         with timer.stage("registration"):
             result = small_gicp.align(
                 target[0],
