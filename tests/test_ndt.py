@@ -5,7 +5,7 @@ import logging
 import numpy as np
 import pytest
 from conftest import is_real
-from test_odometry import FakeSequence, per_frame_errors
+from test_odometry import FakeSequence, metre_patch, per_frame_errors
 
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.errors import ConfigError
@@ -70,8 +70,7 @@ def test_a_sweep_with_too_few_gaussians_is_one_fallback(kitti_sweeps, caplog):
     """500 points in a 1 m patch pass the pipeline's floor but fill one or two voxels: unusable."""
     real = open_dataset(kitti_sweeps, "07")
     sweeps = [real[i] for i in range(4)]
-    patch = sweeps[2][np.linalg.norm(sweeps[2][:, :3] - sweeps[2][0, :3], axis=1) < 1.0]
-    sweeps[2] = np.repeat(patch, 500 // max(len(patch), 1) + 1, axis=0)[:500]
+    sweeps[2] = metre_patch(sweeps[2])
     with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
         result = OdometryPipeline(FakeSequence(sweeps), make_method("ndt"), progress=False).run()
     assert [f for f, _ in result.fallbacks] == [2]

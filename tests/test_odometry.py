@@ -307,13 +307,18 @@ def test_a_near_empty_sweep_is_one_fallback_in_every_method(kitti_sweeps, method
         assert np.linalg.norm(result.poses[-1][:3, 3] - whole.poses[-1][:3, 3]) < bound
 
 
+def metre_patch(sweep: np.ndarray, count: int = 500) -> np.ndarray:
+    """`count` points from within 1 m of the sweep's first point, repeated as needed."""
+    patch = sweep[np.linalg.norm(sweep[:, :3] - sweep[0, :3], axis=1) < 1.0]
+    return np.repeat(patch, count // len(patch) + 1, axis=0)[:count]
+
+
 def test_a_sweep_that_fails_the_methods_own_check_is_one_fallback(kitti_sweeps, caplog):
     """500 points in a 1 m patch pass the pipeline's floor; GICP's downsampling refuses them, and
     the next sweep still registers (from the sweep before)."""
     real = open_dataset(kitti_sweeps, "07")
     sweeps = [real[i] for i in range(5)]
-    patch = sweeps[2][np.linalg.norm(sweeps[2][:, :3] - sweeps[2][0, :3], axis=1) < 1.0][:500]
-    sweeps[2] = np.repeat(patch, max(1, 500 // max(len(patch), 1)), axis=0)
+    sweeps[2] = metre_patch(sweeps[2])
     with caplog.at_level(logging.WARNING, logger="selfvoxelo"):
         result = OdometryPipeline(FakeSequence(sweeps), make_method("gicp"), progress=False).run()
     assert [f for f, _ in result.fallbacks] == [2]

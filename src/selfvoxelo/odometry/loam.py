@@ -12,6 +12,7 @@ pipeline's, with the last motion, like every method's here.
 
 from __future__ import annotations
 
+from dataclasses import fields
 from typing import Literal
 
 import numpy as np
@@ -77,6 +78,9 @@ class LoamOdometry(OdometryMethod):
 
     def __init__(self, options: LoamOptions | None = None, runtime: Runtime | None = None):
         super().__init__(options or LoamOptions(), runtime)
+        # the feature settings that are options (the rest keep LOAM's values)
+        names = [f.name for f in fields(FeatureSettings) if f.name in LoamOptions.model_fields]
+        self._settings = FeatureSettings(**{name: getattr(self.options, name) for name in names})
         self.reset()
 
     def settings(self) -> dict:
@@ -88,17 +92,8 @@ class LoamOdometry(OdometryMethod):
 
     def _features(self, points: np.ndarray, timer: StageTimer) -> Features:
         o = self.options
-        settings = FeatureSettings(
-            rings=o.rings,
-            sectors=o.sectors,
-            edge_threshold=o.edge_threshold,
-            edges_per_sector=o.edges_per_sector,
-            less_sharp_per_sector=o.less_sharp_per_sector,
-            planes_per_sector=o.planes_per_sector,
-            exclude_unreliable=o.exclude_unreliable,
-        )
         with timer.stage("features"):
-            features = extract_features(points, settings)
+            features = extract_features(points, self._settings)
         if len(features.edges) < o.min_edges or len(features.planes) < o.min_planes:
             raise SweepUnusable(
                 f"only {len(features.edges)} edge and {len(features.planes)} planar points "

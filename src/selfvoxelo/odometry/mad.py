@@ -17,8 +17,8 @@ from pydantic import Field
 
 from ..extras import require
 from .deskew import SWEEP_PERIOD_S
-from .kiss import MIN_MAP_VOXELS
 from .method import NOMINAL_INTERVAL_S, DeskewOptions, OdometryMethod, Runtime, SweepUnusable, register_method
+from .pipeline import MIN_SWEEP_POINTS
 from .timing import StageTimer
 
 HOW_TO_INSTALL = "make mad-icp (it builds from source; Debian: apt install libeigen3-dev)"
@@ -83,7 +83,7 @@ class MadIcpMethod(OdometryMethod):
         xyz = points[:, :3].astype(np.float64)
         ranges = np.linalg.norm(xyz, axis=1)
         xyz = xyz[(ranges >= o.min_range_m) & (ranges <= o.max_range_m)]
-        if len(xyz) < MIN_MAP_VOXELS:
+        if len(xyz) < MIN_SWEEP_POINTS:
             raise SweepUnusable(f"only {len(xyz)} points within {o.min_range_m}-{o.max_range_m} m")
         if self._pipeline is None:  # raw sweeps come with times: then MAD-ICP deskews them
             self._pipeline = self._start(o.deskew and times is not None)

@@ -126,17 +126,18 @@ class NdtAligner:
         L = self.grid.roots[gaussians]
         Lq = np.einsum("pki,pk->pi", L, y - self.grid.means[gaussians])  # L' q
         e = self.weight * np.exp(-0.5 * self.d2 * np.einsum("pi,pi->p", Lq, Lq))
-        return y, L, Lq, e, len(np.unique(points))
+        return points, y, L, Lq, e
 
     def cost(self, source: np.ndarray, pose: np.ndarray) -> float:
-        return -float(self._terms(source, pose)[3].sum())
+        return -float(self._terms(source, pose)[4].sum())
 
     def newton_step(self, source: np.ndarray, pose: np.ndarray):
         """(cost, gradient, Hessian, points matched) of the negated score at `pose`.
 
         With q' C J = [a', (y x a)'] (a = C q) and J' C J = G' G (G = L' J, rows [l', (y x l)'] for
         each column l of L), every sum over points is one matrix product."""
-        y, L, Lq, e, matched = self._terms(source, pose)
+        points, y, L, Lq, e = self._terms(source, pose)
+        matched = len(np.unique(points))
         d2 = self.d2
         a = np.einsum("pij,pj->pi", L, Lq)
         ja = np.concatenate([a, np.cross(y, a)], axis=1)
