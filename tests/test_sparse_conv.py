@@ -129,6 +129,26 @@ def test_int64_keys_give_the_maps_of_int32_keys(rng):
     assert torch.equal(ca[:, 1:], cb[:, 1:]) and (cb[:, 0] == 500).all()
 
 
+def test_dense_index_and_sorted_search_give_the_same_map(rng, monkeypatch):
+    """Both ways of building a submanifold map, on three shuffled grids of clustered voxels: the
+    same table, and the same pairs through each offset."""
+    from selfvoxelo.model.sparse import kernel_map
+
+    x = random_sparse(rng, shape=(9, 30, 40), batch=3, density=0.2)
+    perm = torch.from_numpy(rng.permutation(x.coords.shape[0]))
+    coords = x.coords[perm]
+    for kernel in ((3, 3, 3), (1, 3, 5)):
+        looked_up = kernel_map.submanifold_map(coords, x.spatial_shape, kernel)
+        monkeypatch.setattr(kernel_map, "DENSE_LOOKUP_CELLS", 0)
+        searched = kernel_map.submanifold_map(coords, x.spatial_shape, kernel)
+        monkeypatch.undo()
+        assert "table" in vars(looked_up) and "table" not in vars(searched)
+        assert torch.equal(looked_up.table, searched.table)
+        assert looked_up.pair_counts == searched.pair_counts and sum(searched.pair_counts) > coords.shape[0]
+        for a, b in zip(looked_up.in_index.split(looked_up.pair_counts), searched.in_index.split(searched.pair_counts)):
+            assert torch.equal(a.sort().values, b.sort().values)
+
+
 def occupancy(x: SparseTensor) -> torch.Tensor:
     mask = torch.zeros((x.batch_size, 1) + x.spatial_shape, dtype=x.features.dtype)
     c = x.coords.long()

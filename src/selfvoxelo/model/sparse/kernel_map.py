@@ -1,22 +1,20 @@
 """Neighbour tables ("kernel maps") of sparse convolutions: which input feeds which output through
 which kernel offset.
 
-A map holds the (input row, output row) pairs of every kernel offset, grouped by offset, as two
-int64 vectors (the [N, K] neighbour table with its empty slots left out), plus the segment
-boundaries the convolution loops over; the full table, empty slots included, is built when a
-convolution gathers by it. Cells are found with integer keys of (batch, z, y, x)
-(int32 where the batch's grids fit, else int64) in a grid padded by the kernel radius, so a
-neighbour key is the cell key plus a constant per offset and never wraps into another row;
-sorted keys (one sort, skipped when the voxels come sorted) and searchsorted build a submanifold
-map. A strided map finds its output cells from the inputs (each input cell reaches the outputs
-whose receptive field holds it), so no search is needed at all; the inverse convolution uses the
-same pairs with input and output swapped.
+A map is held in one of two forms, and the other is derived when first asked for: the (input row,
+output row) pairs of every offset, grouped by offset, which the gather-GEMM-scatter loops over; or
+the [N, K] table, empty slots included, which the gather-GEMM reads. Cells are found with integer
+keys of (batch, z, y, x) in a grid padded by the kernel radius, so a neighbour key is the cell key
+plus a constant per offset and never wraps into another row. A submanifold map reads its table
+from a dense index of one grid (each voxel's row written at its key), or, where the grid is too
+large for that, searches sorted keys. A strided map finds its output cells from the inputs (each
+input cell reaches the outputs whose receptive field holds it), so no search is needed at all; the
+inverse convolution uses the same pairs with input and output swapped.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from functools import cached_property
 
 import torch
@@ -29,41 +27,79 @@ Triple = tuple[int, int, int]
 CHUNK_ROWS = 8192
 
 
-@dataclass
 class KernelMap:
-    in_index: torch.Tensor  # [P] int64 input rows
-    out_index: torch.Tensor  # [P] int64 output rows
-    pair_counts: list[int]  # pairs per kernel offset (K entries); pairs are grouped by offset
-    n_in: int
-    n_out: int
-    identity_offset: int | None  # offset whose pairs are (i, i) for all rows (submanifold centre)
-    # (offset, start, end) of at most CHUNK_ROWS pairs each on CPU, the identity offset left out
-    segments: list[tuple[int, int, int]] = field(init=False)
+    """The pairs of one convolution, held as the (input row, output row) pairs grouped by offset,
+    as the [n_out, K] table, or both: each is derived from the other when first asked for."""
 
-    def __post_init__(self):
-        self.segments = []
+    def __init__(
+        self,
+        n_in: int,
+        n_out: int,
+        identity_offset: int | None,  # offset whose pairs are (i, i) for all rows (submanifold centre)
+        *,
+        pairs: tuple[torch.Tensor, torch.Tensor, list[int]] | None = None,
+        table: torch.Tensor | None = None,
+    ):
+        if (pairs is None) == (table is None):
+            raise ValueError("a kernel map is built from its pairs or from its table")
+        self.n_in, self.n_out, self.identity_offset = n_in, n_out, identity_offset
+        if pairs is not None:
+            self.__dict__["_pairs"] = pairs
+        else:
+            self.__dict__["table"] = table
+
+    @cached_property
+    def _pairs(self) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
+        by_offset = self.table.t()
+        found = by_offset != self.n_in
+        offset, out_index = torch.nonzero(found, as_tuple=True)  # grouped by offset
+        return by_offset[offset, out_index].long(), out_index, found.sum(1).tolist()
+
+    @property
+    def in_index(self) -> torch.Tensor:
+        """[P] int64 input rows, grouped by offset."""
+        return self._pairs[0]
+
+    @property
+    def out_index(self) -> torch.Tensor:
+        """[P] int64 output rows."""
+        return self._pairs[1]
+
+    @property
+    def pair_counts(self) -> list[int]:
+        """Pairs per kernel offset (K entries)."""
+        return self._pairs[2]
+
+    @cached_property
+    def segments(self) -> list[tuple[int, int, int]]:
+        """(offset, start, end) of at most CHUNK_ROWS pairs each on CPU, the identity offset left out."""
+        segments = []
         rows = CHUNK_ROWS if self.in_index.is_cpu else max([1, *self.pair_counts])
         start = 0
         for k, count in enumerate(self.pair_counts):
             if k != self.identity_offset:
                 for s in range(start, start + count, rows):
-                    self.segments.append((k, s, min(s + rows, start + count)))
+                    segments.append((k, s, min(s + rows, start + count)))
             start += count
+        return segments
 
     @cached_property
     def table(self) -> torch.Tensor:
-        """[n_out, K] int64: the input row read by each output through each offset, n_in where
+        """[n_out, K] int32: the input row read by each output through each offset, n_in where
         there is none (a row of zeros appended to the input serves those)."""
-        table = self.in_index.new_full((self.n_out, len(self.pair_counts)), self.n_in)
-        counts = torch.tensor(self.pair_counts, device=self.in_index.device)
-        offsets = torch.repeat_interleave(torch.arange(len(self.pair_counts), device=self.in_index.device), counts)
-        table[self.out_index, offsets] = self.in_index
+        counts = self.pair_counts
+        table = self.in_index.new_full((self.n_out, len(counts)), self.n_in, dtype=torch.int32)
+        offsets = torch.repeat_interleave(
+            torch.arange(len(counts), device=self.in_index.device), torch.tensor(counts, device=self.in_index.device)
+        )
+        table[self.out_index, offsets] = self.in_index.int()
         return table
 
     @cached_property
     def transposed(self) -> KernelMap:
         """The same pairs read backwards: the map of the inverse (transposed) convolution."""
-        return KernelMap(self.out_index, self.in_index, self.pair_counts, self.n_out, self.n_in, self.identity_offset)
+        pairs = (self.out_index, self.in_index, self.pair_counts)
+        return KernelMap(self.n_out, self.n_in, self.identity_offset, pairs=pairs)
 
 
 def key_dtype(coords: torch.Tensor, cells: int) -> torch.dtype:
@@ -90,17 +126,72 @@ def _sorted(keys: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
     return sorted_keys, order
 
 
+# A submanifold map looks its neighbours up in a dense [cells] index of one grid where the grid,
+# padded by the kernel radius, has at most this many cells (64 MB of int32); larger grids (the
+# paper's first level) search sorted keys instead.
+DENSE_LOOKUP_CELLS = 1 << 24
+
+
 def submanifold_map(coords: torch.Tensor, shape: Triple, kernel_size: Triple) -> KernelMap:
     """Pairs of a submanifold convolution: outputs are the inputs; offset d reads the input at
-    out + d (d from -(k - 1) / 2 to (k - 1) / 2 per axis) when that cell is active.
+    out + d (d from -(k - 1) / 2 to (k - 1) / 2 per axis) when that cell is active."""
+    if any(k % 2 == 0 for k in kernel_size):
+        raise ValueError(f"submanifold kernels must be odd, got {kernel_size}")
+    radius = tuple(k // 2 for k in kernel_size)
+    if math.prod(s + 2 * r for s, r in zip(shape, radius)) <= DENSE_LOOKUP_CELLS:
+        return _looked_up_map(coords, shape, kernel_size)
+    return _searched_map(coords, shape, kernel_size)
+
+
+def _looked_up_map(coords: torch.Tensor, shape: Triple, kernel_size: Triple) -> KernelMap:
+    """The table read from a dense index of one grid at a time: each voxel's row number is written
+    at its cell, the K neighbour cells are read, and the cells are cleared for the next grid. No
+    sort, and a table with no pairs to scatter."""
+    radius = tuple(k // 2 for k in kernel_size)
+    D, H, W = (s + 2 * r for s, r in zip(shape, radius))
+    n = coords.shape[0]
+    c = coords.int()
+    local = ((c[:, 1] + radius[0]) * H + c[:, 2] + radius[1]) * W + c[:, 3] + radius[2]
+    steps = [
+        (dz * H + dy) * W + dx
+        for dz in range(-radius[0], radius[0] + 1)
+        for dy in range(-radius[1], radius[1] + 1)
+        for dx in range(-radius[2], radius[2] + 1)
+    ]
+    steps = torch.tensor(steps, dtype=torch.int32, device=coords.device)
+    index = torch.full((D * H * W,), n, dtype=torch.int32, device=coords.device)
+
+    def look_up(cells: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        index[cells] = rows
+        found = index[cells.unsqueeze(1) + steps]
+        index[cells] = n
+        return found
+
+    grids = _rows_by_batch(c[:, 0])
+    if grids is None:
+        table = look_up(local, torch.arange(n, dtype=torch.int32, device=coords.device))
+    else:
+        table = torch.empty((n, len(steps)), dtype=torch.int32, device=coords.device)
+        for rows in grids:
+            table[rows] = look_up(local[rows], rows.int())
+    return KernelMap(n, n, (len(steps) - 1) // 2, table=table)
+
+
+def _rows_by_batch(batch: torch.Tensor) -> list[torch.Tensor] | None:
+    """The rows of each grid of a batch; None for a batch of one grid."""
+    if batch.shape[0] == 0 or bool((batch == batch[0]).all()):
+        return None
+    return [torch.nonzero(batch == b).squeeze(1) for b in torch.unique(batch).tolist()]
+
+
+def _searched_map(coords: torch.Tensor, shape: Triple, kernel_size: Triple) -> KernelMap:
+    """The pairs found in sorted keys, for grids too large to index densely.
 
     Cells along x are neighbours in key order, so one searchsorted per (dz, dy) row finds the row's
     first candidate and its kx cells are read off consecutive positions. Pairs are symmetric (o
     reads i through d exactly when i reads o through -d), so only rows with (dz, dy) >= (0, 0) are
     searched and the others are their mirror images.
     """
-    if any(k % 2 == 0 for k in kernel_size):
-        raise ValueError(f"submanifold kernels must be odd, got {kernel_size}")
     radius = tuple(k // 2 for k in kernel_size)
     n = coords.shape[0]
     keys, order = _sorted(cell_keys(coords, shape, radius))
@@ -131,7 +222,8 @@ def submanifold_map(coords: torch.Tensor, shape: Triple, kernel_size: Triple) ->
     out_index = torch.cat([pairs[k][1] for k in range(volume)])
     if order is not None:  # positions are in sorted order: map both ends back to input rows
         in_index, out_index = order[in_index], order[out_index]
-    return KernelMap(in_index, out_index, [pairs[k][0].shape[0] for k in range(volume)], n, n, (volume - 1) // 2)
+    counts = [pairs[k][0].shape[0] for k in range(volume)]
+    return KernelMap(n, n, (volume - 1) // 2, pairs=(in_index, out_index, counts))
 
 
 def strided_output_shape(shape: Triple, kernel_size: Triple, stride: Triple, padding: Triple) -> Triple:
@@ -146,7 +238,7 @@ def strided_map(
     Output q reads input p = q * stride - padding + k through offset k; q is active when any of its
     inputs is. Each input and offset give one candidate q = (p + padding - k) / stride, kept when it
     divides evenly and lies inside the output grid; this is decided per axis ([k_axis, N] each) and
-    combined by broadcasting, so the [K, N] candidates are never built as coordinates.
+    combined by broadcasting into [K, N] keys, so the candidates are never built as coordinates.
     """
     device = coords.device
     out_shape = strided_output_shape(shape, kernel_size, stride, padding)
@@ -160,14 +252,17 @@ def strided_map(
         q = torch.div(numerator, stride[axis], rounding_mode="floor")
         valid.append((q * stride[axis] == numerator) & (q >= 0) & (q < out_shape[axis]))
         terms.append(q * place[axis])
+    terms[2] = terms[2] + c[:, 0].unsqueeze(0) * (D * H * W)  # the batch's grid
     kz, ky, kx = kernel_size
-    ok = valid[0].view(kz, 1, 1, -1) & valid[1].view(1, ky, 1, -1) & valid[2].view(1, 1, kx, -1)
-    flat_k, in_index = torch.nonzero(ok.view(kz * ky * kx, -1), as_tuple=True)  # grouped by offset
-    iz, iy, ix = flat_k // (ky * kx), (flat_k // kx) % ky, flat_k % kx
-    key = c[in_index, 0] * (D * H * W) + terms[0][iz, in_index] + terms[1][iy, in_index] + terms[2][ix, in_index]
+    ok = (valid[0].view(kz, 1, 1, -1) & valid[1].view(1, ky, 1, -1) & valid[2].view(1, 1, kx, -1)).view(
+        kz * ky * kx, -1
+    )
+    keys = terms[0].view(kz, 1, 1, -1) + terms[1].view(1, ky, 1, -1) + terms[2].view(1, 1, kx, -1)
+    in_index = torch.nonzero(ok)[:, 1]  # grouped by offset
+    key = keys.view(kz * ky * kx, -1)[ok]
     out_keys, out_index = torch.unique(key, sorted=True, return_inverse=True)
     out_coords = torch.stack(
         [out_keys // (D * H * W), (out_keys // (H * W)) % D, (out_keys // W) % H, out_keys % W], 1
     ).int()
-    counts = ok.view(kz * ky * kx, -1).sum(1).tolist()
-    return KernelMap(in_index, out_index, counts, coords.shape[0], out_coords.shape[0], None), out_coords, out_shape
+    kmap = KernelMap(coords.shape[0], out_coords.shape[0], None, pairs=(in_index, out_index, ok.sum(1).tolist()))
+    return kmap, out_coords, out_shape
