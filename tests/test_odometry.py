@@ -675,6 +675,48 @@ def test_the_map_at_a_third_of_kittis_rate(kitti_sweeps, method):
     assert not result.fallbacks
 
 
+def test_the_network_when_needed_reads_the_first_pair_only_on_slow_sweeps(kitti_sweeps):
+    """With `network: when-needed`, net+mapping registers from the last motion and has the network
+    read the pair only where there is no trusted last motion, or the fit from it is doubtful or
+    moved far from its start. On 07's five slow sweeps it reads the first pair alone, keeps the
+    last motion's fit there (the same fit, a tie), and the trajectory is cv+mapping's (to
+    small_gicp's threads' summing order)."""
+    seq = open_dataset(kitti_sweeps, "07")
+    when_needed = make_method("net+mapping", {"network": "when-needed"})
+    alone = OdometryPipeline(seq, make_method("cv+mapping"), progress=False).run()
+    helped = OdometryPipeline(seq, when_needed, progress=False).run()
+    assert when_needed.network_read == 1 and when_needed.network_kept == 0
+    assert np.allclose(helped.poses, alone.poses, atol=1e-9)
+    assert when_needed.settings()["initial_guess"] == {"method": "constant-velocity"}
+    assert when_needed.counts()["network_read"] == 1
+
+
+def test_the_network_when_needed_rescues_steps_beyond_the_maps_reach(sim_kitti):
+    """Every fifth sweep of the simulated 00 (steps of 3-4 m) without the coarse retry: from the
+    last motion (the identity first) the fits stay 1.8 m short, with a quarter of the sweep off
+    the map. With `network: when-needed` the network reads those pairs (here an oracle that
+    returns the ground truth) and the fits from its motions are kept, within centimetres."""
+    seq = open_dataset(sim_kitti, "00")
+    frames = parse_frames("::5", len(seq))
+    truth = g.relative_poses(seq.poses[frames.start : frames.stop : frames.step])
+    sweeps = [seq[i] for i in frames]
+
+    def oracle(previous, current, timer):
+        k = next(i for i, sweep in enumerate(sweeps) if np.array_equal(sweep[:, :3], current[:, :3]))
+        return truth[k - 1], None, None
+
+    no_retry = {"coarse_voxel_m": 0.0}
+    cv = OdometryPipeline(seq, make_method("cv+mapping", no_retry), frames, progress=False).run()
+    when_needed = make_method("net+mapping", {"network": "when-needed", **no_retry})
+    when_needed.network.pair_motion = oracle
+    helped = OdometryPipeline(seq, when_needed, frames, progress=False).run()
+    cv_error, _ = per_frame_errors(cv)
+    helped_error, _ = per_frame_errors(helped)
+    assert np.all(cv_error > 1.0), cv_error
+    assert np.all(helped_error < 0.05), helped_error
+    assert when_needed.network_read >= 1 and when_needed.network_kept >= 1
+
+
 def test_mapping_starts_from_a_rigid_guess_whatever_its_guess(kitti_sweeps):
     """small_gicp keeps the non-rigid part of its initial guess, so a guess that is not quite a
     rotation (a float32 one, or the last motion repeated: cv+mapping) would pass it on to every

@@ -12,9 +12,16 @@ keyframes are dropped. A registration with too few inliers, or one further from 
 the last trusted motion than `max_disagreement_mps` / `_dps` allow, is not trusted: the frame
 keeps the guess (logged) and the map restarts from this sweep there, so that map and trajectory
 agree again. Why each safeguard is there, with its measurements: docs/findings.md.
+
+`net+mapping` with `network: when-needed` starts from the last motion, as `cv+mapping` does, and
+has the network read the pair only where that start is in doubt: no trusted last motion, or a fit
+from it that is doubtful or far from its start. A frame then costs the back end's time but where
+the network is read (both sweeps encoded).
 """
 
 from __future__ import annotations
+
+from typing import Literal
 
 import numpy as np
 import small_gicp
@@ -75,6 +82,15 @@ NetWithMappingOptions = create_model(
     "NetWithMappingOptions",
     __base__=ScanToMapOptions,
     __doc__="The back end's options, the checkpoint, and the network's reading that starts each registration.",
+    network=(
+        Literal["every-frame", "when-needed"],
+        Field(
+            "every-frame",
+            description="every-frame: each registration starts from the network's motion (and from the last "
+            "motion where the two are far apart); when-needed: from the last motion, and the network reads the "
+            "pair only where that motion was not trusted, or its fit is doubtful or moved far from its start",
+        ),
+    ),
     checkpoint=(NetOptions.model_fields["checkpoint"].annotation, NetOptions.model_fields["checkpoint"]),
     **inference_overrides(ONE_PLAIN_PASS),
 )
@@ -181,6 +197,7 @@ class ScanToMap(OdometryMethod):
                 starts.append(last)
         with timer.stage("mapping"):
             result = self._align(cloud, starts)
+        result, guess = self._second_opinion(cloud, points, result, guess, timer)
         refined = np.asarray(result.T_target_source)
         step, turn = self._disagreement(guess, refined)
         inliers = result.num_inliers / max(cloud.size(), 1)
@@ -194,13 +211,12 @@ class ScanToMap(OdometryMethod):
         if not (converged and agrees):
             log.warning(
                 "%s: registration not trusted (%d inliers, %.0f%% of the sweep; %.2f m / %.2f deg from "
-                "the guess); keeping the guess's motion (%s)",
+                "its start); keeping the motion it started from",
                 self.name,
                 result.num_inliers,
                 100 * inliers,
                 step,
                 turn,
-                self.guess.name,
             )
             self.untrusted += 1
             refined = guess
@@ -264,6 +280,20 @@ class ScanToMap(OdometryMethod):
             return retry
         return best
 
+    def _second_opinion(self, cloud, points: np.ndarray, result, start: np.ndarray, timer: StageTimer):
+        """(fit, the start it came from) once the method has tried any start beyond its guess's: the
+        back end alone tries none."""
+        return result, start
+
+    def _doubtful_or_far(self, result, start: np.ndarray, size: int) -> bool:
+        """Whether a fit did not converge, kept few inliers, or moved from its start by more than
+        the second-start thresholds."""
+        o = self.options
+        if not result.converged or result.num_inliers < o.retry_below_inlier_ratio * size:
+            return True
+        far_m, far_deg = self._disagreement(start, np.asarray(result.T_target_source))
+        return far_m > o.second_start_m or far_deg > o.second_start_deg
+
     def _agrees(self, guess: np.ndarray, refined: np.ndarray, interval_s: float) -> bool:
         return self.bounds.check(inverse_pose(guess) @ refined, interval_s) is None
 
@@ -285,17 +315,77 @@ class ScanToMap(OdometryMethod):
 
 @register_method("net+mapping", NetWithMappingOptions, "the network's motion refined by scan-to-map registration")
 class NetworkWithMapping(ScanToMap):
+    """The back end started from the network's motion; with `network: when-needed`, from the last
+    motion, the network reading the pair only where that fit is in doubt."""
+
     name = "net+mapping"
 
     def __init__(self, options: MethodOptions | None = None, runtime: Runtime | None = None, net=None):
         options = options or NetWithMappingOptions()
         runtime = runtime or Runtime()
         reading = NetOptions(**{key: getattr(options, key) for key in NetOptions.model_fields})
-        network = NetworkOdometry(reading, runtime, net)
-        super().__init__(network, options, runtime)
+        self.network = NetworkOdometry(reading, runtime, net)
+        self.every_frame = options.network == "every-frame"
+        super().__init__(self.network if self.every_frame else ConstantVelocity(), options, runtime)
+
+    @property
+    def uses_device(self) -> bool:
+        return self.network.uses_device
+
+    def settings(self) -> dict:
+        settings = super().settings()
+        if not self.every_frame:
+            settings["network"] = {"method": self.network.name, **self.network.settings(), "runs": "when needed"}
+        return settings
 
     def resolved_options(self) -> dict:
-        return {**self.options.model_dump(mode="json"), **self.guess.resolved_options()}
+        return {**self.options.model_dump(mode="json"), **self.network.resolved_options()}
+
+    def reset(self) -> None:
+        super().reset()
+        self.network.reset()
+        self.network_read = 0  # frames whose pair the network read (when-needed)
+        self.network_kept = 0  # and whose fit from the network's motion was kept
+        self._previous_points = None  # the last usable sweep, which the network reads a pair from
+
+    def counts(self) -> dict[str, int]:
+        counts = super().counts()
+        if not self.every_frame:
+            counts.update(network_read=self.network_read, network_kept=self.network_kept)
+        return counts
+
+    def register(
+        self,
+        points: np.ndarray,
+        timer: StageTimer,
+        prior: np.ndarray | None = None,
+        interval_s: float = NOMINAL_INTERVAL_S,
+    ) -> np.ndarray | None:
+        motion = super().register(points, timer, prior, interval_s)
+        self._previous_points = points
+        return motion
+
+    def _second_opinion(self, cloud, points: np.ndarray, result, start: np.ndarray, timer: StageTimer):
+        """When needed (no trusted last motion to start from, or a fit from it that is doubtful or
+        far from its start): a fit from the network's motion too, kept where it has more inliers
+        by the last motion's margin."""
+        size = max(cloud.size(), 1)
+        if self.every_frame or self._previous_points is None:
+            return result, start
+        if self._last_trusted is not None and not self._doubtful_or_far(result, start, size):
+            return result, start  # the last motion, a trusted one, was a good start
+        try:
+            motion, _, _ = self.network.pair_motion(self._previous_points, points, timer)
+        except SweepUnusable:
+            return result, start
+        self.network_read += 1
+        network_start = self._rigid(self.pose @ motion)
+        with timer.stage("mapping"):
+            other = self._align(cloud, [network_start])
+        if other.num_inliers > result.num_inliers + self.options.last_motion_margin * size:
+            self.network_kept += 1
+            return other, network_start
+        return result, start
 
 
 @register_method("cv+mapping", ScanToMapOptions, "the same back end started from the last motion")
