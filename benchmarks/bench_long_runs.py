@@ -1,5 +1,5 @@
 """Memory over long runs: the resident memory of a long `odometry` run at frame 500 and at its end,
-and of a long `train` run after its first tenth and at its end. Flat memory keeps the two within
+and of a long `train` run at each tenth of its minutes and at its end. Flat memory keeps the two within
 10 %; a leak (a map, a cache or a log that grows each frame) shows as a ratio above 1.1.
 
     python benchmarks/bench_long_runs.py [--frames 4000] [--methods cv+mapping kiss-icp net]
@@ -63,22 +63,27 @@ def odometry_child(root: str, method: str, frames: int, mark: int) -> None:
 
 
 def train_child(root: str, out: str, minutes: float) -> None:
-    """Runs in a child: `small` for `minutes`; prints the memory after a tenth of the steps and at the end."""
+    """Runs in a child: `small` for `minutes`, its threads following the load as `train`'s do;
+    prints the memory at each tenth of the minutes and at the end."""
+    from selfvoxelo.cli import default_threads
     from selfvoxelo.config import load_config
+    from selfvoxelo.threads import choose_threads
     from selfvoxelo.training import Trainer
     from selfvoxelo.training import trainer as trainer_module
 
-    seen = {}
+    tenths = []
     report = trainer_module.Trainer._report
 
     def watched(self, losses, state, *rest):
         report(self, losses, state, *rest)
-        if state["elapsed_s"] >= 6 * minutes and "mark" not in seen:  # a tenth of the minutes
-            seen["mark"] = resident_mb() + (state["step"],)
+        if state["elapsed_s"] >= 6 * minutes * (len(tenths) + 1):
+            tenths.append(resident_mb() + (state["step"], state["elapsed_s"] / 60))
 
     trainer_module.Trainer._report = watched
-    summary = Trainer(load_config("small"), root, ["00"], out, minutes=minutes, progress=False).run()
-    print(json.dumps({"mark": seen.get("mark"), "end": resident_mb() + (summary.steps,)}))
+    policy = choose_threads(None, default_threads())
+    trainer = Trainer(load_config("small"), root, ["00"], out, minutes=minutes, progress=False, thread_policy=policy)
+    summary = trainer.run()
+    print(json.dumps({"tenths": tenths, "end": resident_mb() + (summary.steps, minutes)}))
 
 
 def child(args: list[str]) -> dict:
@@ -90,7 +95,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=4000)
     parser.add_argument("--mark", type=int, default=500)
-    parser.add_argument("--methods", nargs="+", default=["cv+mapping", "kiss-icp"])
+    parser.add_argument("--methods", nargs="*", default=["cv+mapping", "kiss-icp"])
     parser.add_argument("--train-minutes", type=float, default=0.0, help="0: no training run")
     parser.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -118,9 +123,15 @@ def main() -> None:
             print(rows[-1], flush=True)
         if args.train_minutes:
             seen = child(["--child", "train", str(root), str(Path(tmp) / "run"), str(args.train_minutes)])
-            (rss_mark, peak_mark, step_mark), (rss_end, peak_end, step_end) = seen["mark"], seen["end"]
+            (rss_mark, peak_mark, step_mark, _), (rss_end, peak_end, step_end, _) = seen["tenths"][0], seen["end"]
             rows.append(["train small", f"step {step_mark}", rss_mark, peak_mark, f"step {step_end}"])
             rows[-1] += [rss_end, peak_end, peak_end / peak_mark]
+            print_table(
+                "training memory at each tenth of its minutes (MiB)",
+                ["minute", "step", "RSS", "peak RSS", "peak / first tenth's"],
+                [[round(m, 1), step, rss, peak, peak / peak_mark] for rss, peak, step, m in seen["tenths"]]
+                + [["end", step_end, rss_end, peak_end, peak_end / peak_mark]],
+            )
     print_table(
         "resident memory of long runs (MiB)",
         ["run", "at", "RSS", "peak RSS", "then at", "RSS", "peak RSS", "peak ratio"],
