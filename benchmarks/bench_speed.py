@@ -37,6 +37,7 @@ RUNS = [
     ("net, the shipped model's reading", "net", [], ("x", 2.0)),
     ("net, one plain reading", "net", [a for kv in PLAIN for a in ("--option", kv)], ("x", 1.0)),
     ("net+mapping", "net+mapping", [], ("x", 1.2)),
+    ("net+mapping, the network when needed", "net+mapping", ["--option", "network=when-needed"], ("x", 1.2)),
     ("net, paper config, one plain reading", "net", ["--checkpoint", "{paper}"], ("ms", 150.0)),
 ]
 TRAINING_TARGET_MS = {"small": 250.0, "paper": 1000.0}
