@@ -415,6 +415,30 @@ def test_the_drive_accelerates_stops_turns_and_tilts():
     np.testing.assert_allclose(flat.world_poses[:, 2, 3], 1.73)
 
 
+def test_aggressive_driving_brakes_turns_and_stops_harder():
+    """`--driving aggressive` on the same town: braking and acceleration reach about 4 m/s^2 (the
+    normal style stays under 2.5), turns are taken with more lateral acceleration, and
+    stop-and-go traffic stops the car more often. Accelerations are over half a second of the
+    10 Hz drive, the 99th percentile."""
+
+    def drive(style):
+        sim = SequenceSimulator(7, 0, 3000, SimulationConfig(profile="urban", sensor=COARSE, driving=style))
+        t = np.arange(0, sim.duration, 0.1)
+        speed = np.gradient(sim.trajectory.arclength(t), t)
+        acceleration = (speed[5:] - speed[:-5]) / 0.5
+        _, _, yaw = sim.trajectory.ground_point(t)
+        lateral = speed * np.gradient(np.unwrap(yaw), t)
+        stops = int(np.sum((speed[1:] < 0.05) & (speed[:-1] >= 0.05)))
+        return sim, np.percentile(np.abs(acceleration), 99), np.percentile(np.abs(lateral), 99), stops
+
+    normal, normal_a, normal_lateral, normal_stops = drive("normal")
+    hurried, hurried_a, hurried_lateral, hurried_stops = drive("aggressive")
+    assert normal_a < 2.6 and 3.8 < hurried_a < 5.0, (normal_a, hurried_a)
+    assert hurried_lateral > 1.5 * normal_lateral, (normal_lateral, hurried_lateral)
+    assert hurried_stops > normal_stops, (normal_stops, hurried_stops)
+    assert hurried.profile.driving.slowdowns_per_km > 0 == normal.profile.driving.slowdowns_per_km
+
+
 def test_highway_has_little_beside_the_road():
     def structure_share(profile):
         sim = SequenceSimulator(7, 0, 300, SimulationConfig(profile=profile, agents=0.0, sensor=COARSE))
@@ -495,6 +519,7 @@ def test_agent_plans_are_reproducible():
     "args, message",
     [
         (["--profile", "rural"], "--profile: unknown profile 'rural'"),
+        (["--driving", "reckless"], "--driving: unknown style 'reckless'"),
         (["--frames", "1"], "--frames: a sequence needs at least 2 sweeps"),
         (["--seed", "7.5"], "--seed: '7.5' is not an integer"),
         (["--sequences", "x1"], "--sequences: 'x1' is not a sequence number"),

@@ -55,6 +55,12 @@ def simulate(
         "7", "--seed", metavar="INT", help="the world of a sequence depends on (seed, sequence) only"
     ),
     profile: str = typer.Option("urban", "--profile", help=PROFILE_HELP),
+    driving: str = typer.Option(
+        "normal",
+        "--driving",
+        help="normal, or aggressive: about 4 m/s^2 of braking and acceleration, sharp turns, quick lane "
+        "changes and stop-and-go traffic",
+    ),
     agents: str = typer.Option(
         "1.0",
         "--agents",
@@ -148,6 +154,7 @@ def simulate(
         sensor = SensorConfig(**basics, **effects)
     config = SimulationConfig(
         profile=profile,
+        driving=driving,
         agents=parse_number(agents, "--agents", float, 0.0),
         sensor=sensor,
         terrain=not flat,

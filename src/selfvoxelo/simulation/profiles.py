@@ -8,7 +8,7 @@ country. `mixed` changes district along the route (a smooth field over the block
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 Range = tuple[float, float]
 
@@ -74,6 +74,11 @@ class DrivingStyle:
     lane_change_probability: float  # per edge, on roads with several lanes
     right_turn_radius: Range
     left_turn_radius: Range
+    lane_change_length: Range = (40.0, 70.0)  # metres a lane change takes
+    slowdowns_per_km: float = 0.0  # stop-and-go: slowdowns in traffic between intersections
+    slowdown_speed: Range = (0.0, 0.0)  # m/s a slowdown brings the car to
+    slowdown_stop_share: float = 0.0  # share of the slowdowns that stop the car instead
+    slowdown_wait: Range = (0.0, 0.0)  # seconds at rest where a slowdown stops the car
 
 
 @dataclass(frozen=True)
@@ -374,3 +379,31 @@ PROFILES: dict[str, Profile] = {
         district_wavelength=800.0,
     ),
 }
+
+
+DRIVING_STYLES = ("normal", "aggressive")
+
+
+def _tighter(radii: Range, factor: float) -> Range:
+    return (radii[0] * factor, radii[1] * factor)
+
+
+def aggressive(style: DrivingStyle) -> DrivingStyle:
+    """A hurried driver on the same roads: about 4 m/s^2 of acceleration and braking (the normal
+    styles keep under 2.5, a comfortable ride) and of lateral acceleration in turns taken a
+    quarter tighter, lane changes twice as often in half the distance, and stop-and-go traffic
+    between intersections (five slowdowns a km, to at most 4 m/s, a third of them to a stop)."""
+    return replace(
+        style,
+        lateral_acceleration=4.0,
+        acceleration=4.0,
+        deceleration=4.5,
+        lane_change_probability=min(1.0, 2.0 * style.lane_change_probability),
+        lane_change_length=(20.0, 35.0),
+        right_turn_radius=_tighter(style.right_turn_radius, 0.75),
+        left_turn_radius=_tighter(style.left_turn_radius, 0.75),
+        slowdowns_per_km=5.0,
+        slowdown_speed=(1.0, 4.0),
+        slowdown_stop_share=1 / 3,
+        slowdown_wait=(0.5, 3.0),
+    )

@@ -30,6 +30,7 @@ class Stream(enum.IntEnum):
     SENSOR = 8  # the sensor's own errors, one draw per car
     RELIEF = 9  # the static relief of surfaces
     SWEEP_EFFECTS = 10  # per-sweep noise of the realistic effects (kept apart from SWEEP)
+    TRAFFIC = 11  # stop-and-go slowdowns along the route
 
 
 def zigzag(value: int) -> int:

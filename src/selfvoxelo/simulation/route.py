@@ -19,7 +19,6 @@ from .random_streams import Stream, generator
 from .road_grid import AXIS_V, RoadGrid
 
 STEP = 0.25  # metres between path samples (grid coordinates)
-LANE_CHANGE_LENGTH = (40.0, 70.0)
 STOP_LINE_GAP = 2.5  # metres between the stop line and the crossing road's curb
 
 
@@ -135,7 +134,7 @@ class _Walker:
                 turn = "straight"  # never circle one block for ever
             radius = self._turn_radius(turn) if turn != "straight" else 0.0
             wants_change = lanes > 1 and rng.random() < driving.lane_change_probability
-            change_length = float(rng.uniform(*LANE_CHANGE_LENGTH))
+            change_length = float(rng.uniform(*driving.lane_change_length))
             change_place = float(rng.random())
             random_lane = int(rng.integers(0, lanes))
 

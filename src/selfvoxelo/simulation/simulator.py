@@ -26,7 +26,7 @@ import time
 from collections import defaultdict, deque
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -34,7 +34,7 @@ from ..errors import ConfigError
 from ..geometry import inverse_pose
 from .agents import AgentSet
 from .materials import Material
-from .profiles import PROFILES
+from .profiles import DRIVING_STYLES, PROFILES, aggressive
 from .random_streams import Stream, generator
 from .ray_caster import RayScene, require_embree
 from .returns import Hits, Relief, foliage_depth, measure, mixed_returns, window_texture
@@ -58,10 +58,13 @@ class SimulationConfig:
     sensor: SensorConfig = field(default_factory=SensorConfig)
     terrain: bool = True  # False: flat ground at z = 0
     suspension: bool = True  # False: no pitch/roll from braking, turning or bumps
+    driving: str = "normal"  # or "aggressive": hard braking, sharp turns, stop-and-go (profiles.aggressive)
 
     def __post_init__(self):
         if self.profile not in PROFILES:
             raise ConfigError(f"--profile: unknown profile '{self.profile}' (choose from {', '.join(PROFILES)})")
+        if self.driving not in DRIVING_STYLES:
+            raise ConfigError(f"--driving: unknown style '{self.driving}' (choose from {', '.join(DRIVING_STYLES)})")
         if not self.agents >= 0:
             raise ConfigError(f"--agents: density must be >= 0, got {self.agents}")
         s = self.sensor
@@ -100,6 +103,8 @@ class SequenceSimulator:
         require_embree()
         self.seed, self.sequence, self.frames, self.config = int(seed), int(sequence), int(frames), config
         profile = PROFILES[config.profile]
+        if config.driving == "aggressive":
+            profile = replace(profile, driving=aggressive(profile.driving))
         self.profile = profile
         errors = LaserErrors.draw(self.seed) if config.sensor.intrinsics else None
         self.sensor = Hdl64(config.sensor, errors)

@@ -1,8 +1,9 @@
 """Ego motion along the route: speed profile, stops, and the full 6-DoF LiDAR pose at any time.
 
 Speed: each edge has a cruise speed (0-25 m/s by district), capped in curves by a lateral
-acceleration limit and brought to 0 at stop lines and at the start; a forward pass limits
-acceleration and a backward pass deceleration. Waits are inserted at stops. The car follows the
+acceleration limit and brought to 0 at stop lines and at the start (and, in stop-and-go traffic,
+to a walking pace or a stop at random places); a forward pass limits acceleration and a backward
+pass deceleration. Waits are inserted at stops. The car follows the
 path's heading; pitch and roll come from the terrain under it plus a suspension response (nose
 down when braking, body rolling out of turns, a few millimetres of bounce), all precomputed on a
 100 Hz grid so that a pose at any time (a sweep, one column of a rolling sweep, an agent's
@@ -11,6 +12,8 @@ route's length: memory is O(route), small next to one sweep.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import lfilter
@@ -45,7 +48,37 @@ def rotation_zyx(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.nda
     return R
 
 
-def speed_profile(route: Route, driving: DrivingStyle, start_at_rest: bool = True) -> np.ndarray:
+@dataclass(frozen=True)
+class Slowdown:
+    index: int  # route sample
+    speed: float  # m/s the car slows to there (0: a stop)
+    wait: float  # seconds at rest, where it stops
+
+
+def slowdowns(route: Route, driving: DrivingStyle, seed: int, sequence: int) -> list[Slowdown]:
+    """Stop-and-go traffic: slowdowns at exponential gaps along the route (`slowdowns_per_km`),
+    none in its first 50 m. Drawn one after another from the start, so a longer route begins with
+    the same ones."""
+    if driving.slowdowns_per_km <= 0:
+        return []
+    rng = generator(seed, sequence, Stream.TRAFFIC)
+    found, s = [], 50.0
+    while True:
+        s += float(rng.exponential(1000.0 / driving.slowdowns_per_km))
+        stops, speed, wait = (
+            rng.random() < driving.slowdown_stop_share,
+            rng.uniform(*driving.slowdown_speed),
+            rng.uniform(*driving.slowdown_wait),
+        )
+        if s >= route.s[-1]:
+            return found
+        index = int(np.searchsorted(route.s, s))
+        found.append(Slowdown(index, 0.0 if stops else float(speed), float(wait) if stops else 0.0))
+
+
+def speed_profile(
+    route: Route, driving: DrivingStyle, start_at_rest: bool = True, slowed: list[Slowdown] = ()
+) -> np.ndarray:
     """Speed at every route sample."""
     edges = route.edges
     cruise = np.array([e.cruise_speed for e in edges])[route.edge_index]
@@ -54,6 +87,8 @@ def speed_profile(route: Route, driving: DrivingStyle, start_at_rest: bool = Tru
     for e in edges:
         if e.stop_s is not None:
             v[np.searchsorted(route.s, e.stop_s)] = 0.0
+    for slowdown in slowed:
+        v[slowdown.index] = min(v[slowdown.index], slowdown.speed)
     if start_at_rest:
         v[0] = 0.0
     ds = np.diff(route.s)
@@ -80,12 +115,14 @@ class Trajectory:
     ):
         self.route, self.terrain, self.mount_height = route, terrain, mount_height
         rng = generator(seed, sequence, Stream.DRIVING)
-        v = speed_profile(route, driving)
+        slowed = slowdowns(route, driving, seed, sequence)
+        v = speed_profile(route, driving, slowed=slowed)
         ds = np.diff(route.s)
         dt = 2.0 * ds / np.maximum(v[:-1] + v[1:], 1e-3)
         knot_t = np.concatenate([[0.0], np.cumsum(dt)])
         knot_s = route.s.copy()
         waits = [(np.searchsorted(route.s, e.stop_s), e.stop_wait) for e in route.edges if e.stop_s is not None]
+        waits += [(slowdown.index, slowdown.wait) for slowdown in slowed if slowdown.wait > 0]
         waits.insert(0, (0, float(rng.uniform(*START_WAIT))))
         for index, wait in sorted(waits, reverse=True):  # insert each wait as a second knot at the same place
             knot_t[index:] += wait
