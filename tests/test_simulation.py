@@ -217,6 +217,30 @@ def test_written_sequence_reads_back_with_lidar_ground_truth(tmp_path):
     np.testing.assert_allclose(first_camera_pose, np.eye(4)[:3].ravel(), atol=1e-12)
 
 
+def test_dropped_sweeps_leave_gaps_that_times_and_poses_show(tmp_path):
+    """`--drops 20` loses 1-5 sweeps after about one written sweep in five: times.txt has gaps of 2
+    to 6 revolutions, each written sweep is the one of its time (its pose is the trajectory's
+    then), and a longer run starts with the same times."""
+    from selfvoxelo.simulation.simulator import sweep_times
+
+    times = sweep_times(2000, 20.0, 7, 0)
+    gaps = np.round(np.diff(times) * 10).astype(int)
+    assert set(gaps) == {1, 2, 3, 4, 5, 6}
+    assert 0.15 < np.mean(gaps > 1) < 0.25
+    assert np.array_equal(sweep_times(500, 20.0, 7, 0), times[:500])
+    np.testing.assert_array_equal(sweep_times(50, 0.0, 7, 0), np.arange(50) / 10)
+
+    out = tmp_path / "sim"
+    args = ["--sequences", "00", "--frames", "12", "--azimuth-step", "2", "--drops", "40", "--ideal"]
+    assert run_cli("simulate", str(out), *args).returncode == 0
+    seq = open_dataset(out, "00")
+    every = SequenceSimulator(7, 0, 80, SimulationConfig(sensor=SensorConfig.ideal(azimuth_step_deg=2.0)))
+    revolutions = np.round(np.asarray(seq.timestamps) * 10).astype(int)
+    np.testing.assert_array_equal(revolutions, np.round(sweep_times(12, 40.0, 7, 0) * 10).astype(int))
+    assert np.diff(revolutions).max() > 1
+    np.testing.assert_allclose(seq.poses, every.poses[revolutions], atol=1e-9)
+
+
 def test_raw_sweeps_keep_per_point_times_and_the_distortion(tmp_path):
     """Points of a raw sweep, moved into the reference frame with the trajectory at each point's
     firing time, lie on the world's surfaces as seen from the reference pose; left raw, those
@@ -520,6 +544,7 @@ def test_agent_plans_are_reproducible():
     [
         (["--profile", "rural"], "--profile: unknown profile 'rural'"),
         (["--driving", "reckless"], "--driving: unknown style 'reckless'"),
+        (["--drops", "150"], "--drops: gaps per 100 sweeps must be in [0, 100]"),
         (["--frames", "1"], "--frames: a sequence needs at least 2 sweeps"),
         (["--seed", "7.5"], "--seed: '7.5' is not an integer"),
         (["--sequences", "x1"], "--sequences: 'x1' is not a sequence number"),

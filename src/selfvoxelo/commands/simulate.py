@@ -61,6 +61,12 @@ def simulate(
         help="normal, or aggressive: about 4 m/s^2 of braking and acceleration, sharp turns, quick lane "
         "changes and stop-and-go traffic",
     ),
+    drops: str = typer.Option(
+        "0",
+        "--drops",
+        metavar="N",
+        help="lose 1-5 sweeps after a written one, N times in 100 (times.txt shows the gaps)",
+    ),
     agents: str = typer.Option(
         "1.0",
         "--agents",
@@ -155,6 +161,7 @@ def simulate(
     config = SimulationConfig(
         profile=profile,
         driving=driving,
+        drops=parse_number(drops, "--drops", float, 0.0),
         agents=parse_number(agents, "--agents", float, 0.0),
         sensor=sensor,
         terrain=not flat,

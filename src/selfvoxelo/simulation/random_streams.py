@@ -31,6 +31,7 @@ class Stream(enum.IntEnum):
     RELIEF = 9  # the static relief of surfaces
     SWEEP_EFFECTS = 10  # per-sweep noise of the realistic effects (kept apart from SWEEP)
     TRAFFIC = 11  # stop-and-go slowdowns along the route
+    DROPS = 12  # sweeps lost between those written
 
 
 def zigzag(value: int) -> int:

@@ -59,12 +59,15 @@ class SimulationConfig:
     terrain: bool = True  # False: flat ground at z = 0
     suspension: bool = True  # False: no pitch/roll from braking, turning or bumps
     driving: str = "normal"  # or "aggressive": hard braking, sharp turns, stop-and-go (profiles.aggressive)
+    drops: float = 0.0  # gaps of 1-5 dropped sweeps per 100 sweeps written (sweep_times)
 
     def __post_init__(self):
         if self.profile not in PROFILES:
             raise ConfigError(f"--profile: unknown profile '{self.profile}' (choose from {', '.join(PROFILES)})")
         if self.driving not in DRIVING_STYLES:
             raise ConfigError(f"--driving: unknown style '{self.driving}' (choose from {', '.join(DRIVING_STYLES)})")
+        if not 0 <= self.drops <= 100:
+            raise ConfigError(f"--drops: gaps per 100 sweeps must be in [0, 100], got {self.drops}")
         if not self.agents >= 0:
             raise ConfigError(f"--agents: density must be >= 0, got {self.agents}")
         s = self.sensor
@@ -74,6 +77,20 @@ class SimulationConfig:
             raise ConfigError(f"--noise: must be >= 0, got {s.range_noise}")
         if not abs(s.vertical_error_deg) <= 2.0:
             raise ConfigError(f"--vertical-error: {s.vertical_error_deg} deg is outside [-2, 2]")
+
+
+def sweep_times(frames: int, drops: float, seed: int, sequence: int) -> np.ndarray:
+    """Times (s) of the sweeps written: every 10 Hz revolution, or with `drops` > 0 gaps of 1-5
+    revolutions lost after a written sweep with a chance of `drops` in 100, as a sensor or a
+    computer that drops sweeps. Drawn sweep by sweep, so a longer run starts with the same times."""
+    if drops <= 0:
+        return np.arange(frames) / FRAME_RATE
+    rng = generator(seed, sequence, Stream.DROPS)
+    revolutions = np.zeros(frames, dtype=np.int64)
+    for k in range(1, frames):
+        lost = int(rng.integers(1, 6)) if rng.random() < drops / 100 else 0
+        revolutions[k] = revolutions[k - 1] + 1 + lost
+    return revolutions / FRAME_RATE
 
 
 @dataclass
@@ -112,7 +129,8 @@ class SequenceSimulator:
         self.grid = RoadGrid(profile, self.seed, self.sequence)
         amplitude = profile.terrain_amplitude if config.terrain else 0.0
         self.terrain = Terrain(amplitude, profile.terrain_wavelength, self.seed, self.sequence)
-        self.duration = (self.frames - 1) / FRAME_RATE
+        self.times = sweep_times(self.frames, config.drops, self.seed, self.sequence)
+        self.duration = float(self.times[-1])
         # route and drive are prefix-stable, so planning them past the sequence changes none of its poses
         self.planned_duration = planned = max(self.duration, AGENT_HORIZON_S)
         top_speed = max(max(d.cruise_speed[1] for d in self.grid.districts), 1.0)
@@ -140,7 +158,6 @@ class SequenceSimulator:
             planned,
         )
         self.world = TiledWorld(self.grid, self.terrain, config.sensor.max_range)
-        self.times = np.arange(self.frames) / FRAME_RATE
         self.world_poses = self.trajectory.poses(self.times)
         self.origin = self.world_poses[0]
         self.poses = inverse_pose(self.origin) @ self.world_poses  # the sequence frame: first sweep at identity
