@@ -40,6 +40,7 @@ ODOMETRY = Outputs(
     paired=(("*.txt", lambda name: name[: -len(".txt")] + "_tum.txt"),),
 )
 BENCHMARK = Outputs("benchmark", files=("table.md", "results.json", "config.yaml"), folders=("plots", "runs"))
+SUITE = Outputs("benchmark --suite", files=("table.md", "results.json"), folders=("conditions",))
 ABLATION = Outputs("ablate", files=("table.md", "results.json", "epsilon.png"), folders=("runs",))
 TRAINING = Outputs(
     "train", files=("config.yaml", "log.csv"), folders=("checkpoints", "tb"), other_way="--resume to continue it, or "

@@ -33,9 +33,28 @@ def paper_split(layout: str, sequences: list[str] | None, train: list[str] | Non
     )
 
 
+def check_suite(suite: str | None, data: Path | None, sequences, frames: str | None, layout: str) -> None:
+    """One line where --suite and the options that choose data are mixed up, or neither is given."""
+    from ..errors import ConfigError
+
+    if suite is None:
+        if data is None:
+            raise ConfigError("--data: give the sequences to run, or --suite stress")
+        return
+    if suite != "stress":
+        raise ConfigError(f"--suite: unknown suite '{suite}' (choose stress)")
+    clashing = [name for name, given in (("--data", data), ("--sequences", sequences), ("--frames", frames)) if given]
+    if layout != "sequences":
+        clashing.append("--layout")
+    if clashing:
+        raise ConfigError(f"--suite stress simulates its own drives and frames; leave out {', '.join(clashing)}")
+
+
 @app.command()
 def benchmark(
-    data: Path = typer.Option(..., "--data", help="KITTI-layout root (or any layout `odometry` reads)"),
+    data: Path | None = typer.Option(
+        None, "--data", help="KITTI-layout root (or any layout `odometry` reads); not with --suite"
+    ),
     out: Path = typer.Option(..., "--out", help="output folder: table.md, results.json, config.yaml, plots/, runs/"),
     sequences: list[str] | None = typer.Option(
         None, "--sequences", help="sequences to run (default: all under --data)"
@@ -66,6 +85,12 @@ def benchmark(
     test_sequences: list[str] | None = typer.Option(
         None, "--test-sequences", help="--layout paper: the test sequences, each and averaged (default 07-10)"
     ),
+    suite: str | None = typer.Option(
+        None,
+        "--suite",
+        help="stress: simulated drives where the last motion is a poor guess (2 and 1 Hz, aggressive driving, "
+        "dropped sweeps) beside a 10 Hz control, simulated into OUT/data; no --data",
+    ),
 ):
     """Run several methods on several sequences; write table.md, results.json, config.yaml and plots."""
     from ..datasets import list_sequences
@@ -74,14 +99,18 @@ def benchmark(
     from ..odometry.benchmark import run_benchmark
     from ..odometry.method import canonical_names, refuse_unused_device
     from ..odometry.method_config import chosen_options
-    from ..output_folder import BENCHMARK, prepare_output
+    from ..odometry.stress_suite import METHODS as STRESS_METHODS
+    from ..odometry.stress_suite import run_suite
+    from ..output_folder import BENCHMARK, SUITE, prepare_output
     from ..threads import choose_threads
 
+    check_suite(suite, data, sequences, frames, layout)
     policy = choose_threads(threads, default_threads())
     threads = policy.threads
     split = paper_split(layout, sequences, split_values(train_sequences), split_values(test_sequences))
-    names = split.sequences if split else split_values(sequences) or list_sequences(data) or [None]
-    chosen = canonical_names(split_values(methods) or CLASSIC)
+    if suite is None:
+        names = split.sequences if split else split_values(sequences) or list_sequences(data) or [None]
+    chosen = canonical_names(split_values(methods) or (list(STRESS_METHODS) if suite else CLASSIC))
     twice = sorted({name for name in chosen if chosen.count(name) > 1})
     if twice:
         raise ConfigError(f"--methods: {', '.join(twice)} named twice (constant-velocity is zero-motion)")
@@ -89,6 +118,11 @@ def benchmark(
     runtime = Runtime(threads=threads, device=device)
     # fail on a bad checkpoint, a missing extra or a device no method uses before hours of running
     refuse_unused_device(device, [make_method(method, options[method], runtime) for method in chosen])
+    if suite:
+        prepare_output(out, SUITE, overwrite)
+        run_suite(out, chosen, options, runtime=runtime, progress=not quiet, thread_policy=policy)
+        typer.echo((out / "table.md").read_text())
+        return
     prepare_output(out, BENCHMARK, overwrite)
     run_benchmark(
         data,
