@@ -473,6 +473,27 @@ def test_highway_has_little_beside_the_road():
     assert highway < 0.5 * urban
 
 
+def test_the_corridor_leaves_motion_along_the_road_unseen():
+    """A road between bare banks: of the point-to-plane information a sweep gives a translation
+    (the sum of n n^T over its normals), the weakest direction is along the road, with under 3 %
+    of it; in town that direction keeps over 8 %."""
+    import small_gicp
+
+    def weakest(profile):
+        sim = SequenceSimulator(31, 0, 200, SimulationConfig(profile=profile, agents=0.0, sensor=COARSE))
+        points = sim.sweep(150).points[:, :3].astype(np.float64)
+        cloud = small_gicp.voxelgrid_sampling(points, 0.5, 2)
+        small_gicp.estimate_normals(cloud, small_gicp.KdTree(cloud, 2), 10, 2)
+        normals = cloud.normals()[:, :3]
+        shares, directions = np.linalg.eigh(normals.T @ normals)
+        return shares[0] / shares.sum(), directions[:, 0]
+
+    corridor, along = weakest("corridor")
+    town, _ = weakest("urban")
+    assert corridor < 0.03 < 0.08 < town, (corridor, town)
+    assert abs(along[0]) > 0.95, along  # the LiDAR's x: forward, along the road
+
+
 def test_highway_verges_carry_marker_posts_every_50_m():
     """Delineators, the white 1 m posts of German roads (KITTI's), stand along every highway block
     side at the profile's spacing, and nowhere in a town or the countryside."""

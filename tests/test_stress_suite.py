@@ -11,9 +11,10 @@ pytest.importorskip("trimesh")
 
 
 def test_the_suite_simulates_once_and_scores_each_condition(tmp_path):
-    """A small suite: the drives are simulated into OUT/data once (a second run reuses them), each
-    condition is a benchmark folder of its own read at its rate, and table.md has a row per method
-    with a column per condition and the pooled stress figure."""
+    """A small suite: the drives are simulated into OUT/data once (a later run simulates only a
+    drive whose settings changed), each condition is a benchmark folder of its own read at its
+    rate, and table.md has a row per method with a column per condition and the pooled stress
+    figure."""
     drives = (Drive("00", "urban", frames=30), Drive("01", "urban", driving="aggressive", drops=30.0, frames=30))
     conditions = (
         Condition("10 Hz (control)", ("00",), control=True),
@@ -30,12 +31,21 @@ def test_the_suite_simulates_once_and_scores_each_condition(tmp_path):
     table = (tmp_path / "table.md").read_text()
     assert "| method | 10 Hz (control) | 2 Hz | hurried, dropped | stress, pooled t_rel |" in table
     assert table.count("| cv+mapping |") == 1 and table.count("| zero-motion |") == 1
-    stamp = (tmp_path / "data" / "suite.json").read_text()
-    first_sweep = tmp_path / "data" / "sequences" / "01" / "velodyne" / "000000.bin"
-    written = first_sweep.stat().st_mtime_ns
-    run_suite(tmp_path, ["zero-motion"], progress=False, drives=drives, conditions=conditions[:1])
-    assert first_sweep.stat().st_mtime_ns == written and (tmp_path / "data" / "suite.json").read_text() == stamp
-    assert json.loads(stamp)["seed"] == 31
+    stamp = json.loads((tmp_path / "data" / "suite.json").read_text())
+    assert stamp["01"] == {
+        "seed": 31,
+        "name": "01",
+        "profile": "urban",
+        "driving": "aggressive",
+        "drops": 30.0,
+        "frames": 30,
+    }
+    kept, changed = (tmp_path / "data" / "sequences" / n / "velodyne" / "000000.bin" for n in ("00", "01"))
+    written = kept.stat().st_mtime_ns, changed.stat().st_mtime_ns
+    longer = (drives[0], Drive("01", "urban", driving="aggressive", drops=30.0, frames=35))
+    run_suite(tmp_path, ["zero-motion"], progress=False, drives=longer, conditions=conditions[2:])
+    assert kept.stat().st_mtime_ns == written[0] and changed.stat().st_mtime_ns != written[1]
+    assert json.loads((tmp_path / "data" / "suite.json").read_text())["01"]["frames"] == 35
 
 
 def test_stress_figures_pool_every_segment_but_the_controls():
@@ -53,12 +63,14 @@ def test_stress_figures_pool_every_segment_but_the_controls():
 
 
 def test_the_suite_covers_every_condition():
-    """2 and 1 Hz reads of the control's drives, aggressive driving and dropped sweeps."""
+    """2 and 1 Hz reads of the control's drives, aggressive driving, dropped sweeps and the
+    degenerate corridor."""
     names = {d.name: d for d in DRIVES}
     control = next(c for c in CONDITIONS if c.control)
     assert {c.step for c in CONDITIONS if c.drives == control.drives} == {1, 5, 10}
     assert any(all(names[n].driving == "aggressive" for n in c.drives) for c in CONDITIONS)
     assert any(all(names[n].drops > 0 for n in c.drives) for c in CONDITIONS)
+    assert any(all(names[n].profile == "corridor" for n in c.drives) for c in CONDITIONS)
 
 
 @pytest.mark.parametrize(

@@ -11,7 +11,8 @@ from ..errors import ConfigError
 
 PROFILE_HELP = (
     "urban (facades, parked cars, trees, poles), suburban (houses and yards), "
-    "highway (little beside the road, like KITTI 01) or mixed (changes along the route)"
+    "highway (little beside the road, like KITTI 01), corridor (a road between bare banks: degenerate "
+    "geometry) or mixed (changes along the route)"
 )
 
 

@@ -8,7 +8,8 @@ control.
 
 Conditions: the same urban and highway drives read at 10 Hz (the control), at 2 Hz and at 1 Hz
 (every fifth and tenth sweep: metres a step); drives of the aggressive style (`simulate --driving
-aggressive`); and a drive whose sensor drops 1-5 sweeps now and then (`simulate --drops`).
+aggressive`); a drive whose sensor drops 1-5 sweeps now and then (`simulate --drops`); and a road
+between bare banks, where a local registration slides along the road (`--profile corridor`).
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ DRIVES = (
     Drive("02", "urban", driving="aggressive"),
     Drive("03", "highway", driving="aggressive"),
     Drive("04", "urban", drops=20.0),
+    Drive("05", "corridor"),
 )
 CONDITIONS = (
     Condition("10 Hz (control)", ("00", "01"), control=True),
@@ -61,6 +63,7 @@ CONDITIONS = (
     Condition("1 Hz", ("00", "01"), step=10),
     Condition("aggressive driving", ("02", "03")),
     Condition("dropped sweeps", ("04",)),
+    Condition("degenerate geometry", ("05",)),
 )
 METHODS = ("net", "net+mapping", "cv+mapping", "kiss-icp", "gicp")
 
@@ -70,23 +73,27 @@ def slug(name: str) -> str:
 
 
 def simulate_drives(data: Path, drives: tuple[Drive, ...], seed: int, progress: bool) -> None:
-    """The suite's sequences under `data`, simulated unless `data/suite.json` says they are there."""
+    """The suite's sequences under `data`: each drive is simulated unless `data/suite.json` records
+    it with the same seed and settings."""
+    record = data / "suite.json"
+    done = json.loads(record.read_text()) if record.is_file() else {}
+    wanted = {d.name: {"seed": seed, **asdict(d)} for d in drives}
+    missing = [d for d in drives if done.get(d.name) != wanted[d.name]]
+    if not missing:
+        return
     from ..extras import require
 
-    stamp = {"seed": seed, "drives": [asdict(d) for d in drives]}
-    record = data / "suite.json"
-    if record.is_file() and json.loads(record.read_text()) == stamp:
-        return
     require("trimesh", "sim", "benchmark --suite (it simulates its drives)")
     from tqdm import tqdm
 
     from ..simulation import SimulationConfig, write_sequence
 
-    for drive in drives:
+    for drive in missing:
         config = SimulationConfig(profile=drive.profile, driving=drive.driving, drops=drive.drops)
         with tqdm(total=drive.frames, desc=f"simulating {drive.name}", unit="sweep", disable=not progress) as bar:
             write_sequence(data, drive.name, drive.frames, seed, config, overwrite=True, progress=bar.update)
-    atomic.write_json(record, stamp)
+        done[drive.name] = wanted[drive.name]
+        atomic.write_json(record, done)  # a drive written is recorded at once: a killed run keeps it
 
 
 def run_suite(

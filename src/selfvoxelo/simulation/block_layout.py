@@ -106,7 +106,8 @@ def _embankment_height(grid: RoadGrid, i, j, side) -> np.ndarray:
     lo = np.array([d.embankment[0] for d in grid.districts])[grid.district(i, j)]
     hi = np.array([d.embankment[1] for d in grid.districts])[grid.district(i, j)]
     u = hash_uniform(grid.seed, grid.sequence, Stream.BLOCK, 1, i, j, side)
-    flat = hash_uniform(grid.seed, grid.sequence, Stream.BLOCK, 2, i, j, side) < 0.3
+    share = np.array([d.embankment_flat_share for d in grid.districts])[grid.district(i, j)]
+    flat = hash_uniform(grid.seed, grid.sequence, Stream.BLOCK, 2, i, j, side) < share
     return np.where(flat, 0.0, lo + u * (hi - lo))
 
 

@@ -60,6 +60,7 @@ class DistrictStyle:
     guard_rail_probability: float
     embankment: Range  # height of the ground beside the road (negative: a ditch)
     delineator_spacing: float = 0.0  # m between the white marker posts along the verge (0: none)
+    embankment_flat_share: float = 0.3  # share of the country block sides left level with the road
 
 
 @dataclass(frozen=True)
@@ -264,6 +265,18 @@ DISTRICTS: dict[str, DistrictStyle] = {
         delineator_spacing=50.0,
     ),
 }
+# A road in a cutting: bare earth banks 3.5-5 m high on both sides, and nothing else beside it.
+DISTRICTS["cutting"] = replace(
+    DISTRICTS["highway"],
+    name="cutting",
+    bushes=0.0,
+    sign_probability=0.0,
+    country_trees=0.0,
+    guard_rail_probability=0.0,
+    embankment=(3.5, 5.0),
+    delineator_spacing=0.0,
+    embankment_flat_share=0.0,
+)
 
 TOWN_DRIVING = DrivingStyle(
     straight_probability=0.55,
@@ -363,6 +376,20 @@ PROFILES: dict[str, Profile] = {
         driving=HIGHWAY_DRIVING,
         agents=HIGHWAY_AGENTS,
         districts=("highway",),
+    ),
+    # degenerate geometry: uniform banks along long, gently bending roads, where a local registration slides
+    "corridor": Profile(
+        name="corridor",
+        block_size=(2600.0, 2200.0),
+        line_jitter=0.15,
+        bend_amplitude=35.0,
+        bend_wavelength=1900.0,
+        terrain_amplitude=1.0,
+        terrain_wavelength=1000.0,
+        road=HIGHWAY_ROAD,
+        driving=HIGHWAY_DRIVING,
+        agents=HIGHWAY_AGENTS,
+        districts=("cutting",),
     ),
     "mixed": Profile(
         name="mixed",
