@@ -192,8 +192,7 @@ class ScanToMap(OdometryMethod):
         starts = [guess]
         if prior is not None:  # a guess that is the last motion (cv+mapping) is never far from it
             last = self._rigid(self.pose @ prior)
-            far_m, far_deg = self._disagreement(guess, last)
-            if far_m > o.second_start_m or far_deg > o.second_start_deg:
+            if self._far_apart(guess, last):
                 starts.append(last)
         with timer.stage("mapping"):
             result = self._align(cloud, starts)
@@ -262,8 +261,7 @@ class ScanToMap(OdometryMethod):
             if other.num_inliers + o.last_motion_margin * size > best.num_inliers:
                 self.also_from_last_motion_kept += 1
                 best, best_start = other, start
-        doubtful = not best.converged or best.num_inliers < o.retry_below_inlier_ratio * size
-        if self.coarse_map is None or not doubtful:
+        if self.coarse_map is None or not self._doubtful(best, size):
             return best
         self.retried += 1
         coarse = small_gicp.align(
@@ -285,14 +283,14 @@ class ScanToMap(OdometryMethod):
         back end alone tries none."""
         return result, start
 
-    def _doubtful_or_far(self, result, start: np.ndarray, size: int) -> bool:
-        """Whether a fit did not converge, kept few inliers, or moved from its start by more than
-        the second-start thresholds."""
-        o = self.options
-        if not result.converged or result.num_inliers < o.retry_below_inlier_ratio * size:
-            return True
-        far_m, far_deg = self._disagreement(start, np.asarray(result.T_target_source))
-        return far_m > o.second_start_m or far_deg > o.second_start_deg
+    def _doubtful(self, result, size: int) -> bool:
+        """A fit that did not converge or kept under `retry_below_inlier_ratio` of the sweep."""
+        return not result.converged or result.num_inliers < self.options.retry_below_inlier_ratio * size
+
+    def _far_apart(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Two poses of a sweep further apart than the second-start thresholds."""
+        metres, degrees = self._disagreement(a, b)
+        return metres > self.options.second_start_m or degrees > self.options.second_start_deg
 
     def _agrees(self, guess: np.ndarray, refined: np.ndarray, interval_s: float) -> bool:
         return self.bounds.check(inverse_pose(guess) @ refined, interval_s) is None
@@ -372,7 +370,8 @@ class NetworkWithMapping(ScanToMap):
         size = max(cloud.size(), 1)
         if self.every_frame or self._previous_points is None:
             return result, start
-        if self._last_trusted is not None and not self._doubtful_or_far(result, start, size):
+        moved_far = self._far_apart(start, np.asarray(result.T_target_source))
+        if self._last_trusted is not None and not (self._doubtful(result, size) or moved_far):
             return result, start  # the last motion, a trusted one, was a good start
         try:
             motion, _, _ = self.network.pair_motion(self._previous_points, points, timer)
