@@ -377,20 +377,6 @@ PROFILES: dict[str, Profile] = {
         agents=HIGHWAY_AGENTS,
         districts=("highway",),
     ),
-    # degenerate geometry: uniform banks along long, gently bending roads, where a local registration slides
-    "corridor": Profile(
-        name="corridor",
-        block_size=(2600.0, 2200.0),
-        line_jitter=0.15,
-        bend_amplitude=35.0,
-        bend_wavelength=1900.0,
-        terrain_amplitude=1.0,
-        terrain_wavelength=1000.0,
-        road=HIGHWAY_ROAD,
-        driving=HIGHWAY_DRIVING,
-        agents=HIGHWAY_AGENTS,
-        districts=("cutting",),
-    ),
     "mixed": Profile(
         name="mixed",
         block_size=(140.0, 120.0),
@@ -406,6 +392,11 @@ PROFILES: dict[str, Profile] = {
         district_wavelength=800.0,
     ),
 }
+
+
+# Degenerate geometry: the highway's long, gently bending roads in a cutting, where a local
+# registration slides along the road.
+PROFILES["corridor"] = replace(PROFILES["highway"], name="corridor", terrain_amplitude=1.0, districts=("cutting",))
 
 
 DRIVING_STYLES = ("normal", "aggressive")
