@@ -45,11 +45,12 @@ TRAINING_TARGET_MS = {"small": 250.0, "paper": 1000.0}
 
 def run_child(args: list[str]) -> float:
     """Run a command; its peak resident MiB, as the kernel kept it for that process alone."""
-    child = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(child.pid, 0)
-    error = child.stderr.read().decode()
-    if os.waitstatus_to_exitcode(status):
-        raise SystemExit(f"{' '.join(args)} failed:\n{error}")
+    with tempfile.TemporaryFile() as errors:  # a file: a full pipe would block the child
+        child = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=errors)
+        _, status, usage = os.wait4(child.pid, 0)
+        if os.waitstatus_to_exitcode(status):
+            errors.seek(0)
+            raise SystemExit(f"{' '.join(args)} failed:\n{errors.read().decode()}")
     return usage.ru_maxrss / 1024
 
 
