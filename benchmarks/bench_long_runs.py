@@ -81,7 +81,9 @@ def train_child(root: str, out: str, minutes: float) -> None:
 
     trainer_module.Trainer._report = watched
     policy = choose_threads(None, default_threads())
-    trainer = Trainer(load_config("small"), root, ["00"], out, minutes=minutes, progress=False, thread_policy=policy)
+    config = load_config("small")  # its 3000 steps would end the run in an hour: the minutes decide
+    config = config.model_copy(update={"train": config.train.model_copy(update={"max_steps": 10**7})})
+    trainer = Trainer(config, root, ["00"], out, minutes=minutes, progress=False, thread_policy=policy)
     summary = trainer.run()
     print(json.dumps({"tenths": tenths, "end": resident_mb() + (summary.steps, minutes)}))
 
