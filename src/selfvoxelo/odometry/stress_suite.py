@@ -15,6 +15,7 @@ between bare banks, where a local registration slides along the road (`--profile
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -69,7 +70,8 @@ METHODS = ("net", "net+mapping", "cv+mapping", "kiss-icp", "gicp")
 
 
 def slug(name: str) -> str:
-    return "".join(c if c.isalnum() else "_" for c in name.lower()).strip("_").replace("__", "_")
+    """A condition's folder name: `10 Hz (control)` -> `10_hz_control`."""
+    return re.sub(r"[^a-z0-9]+", "_", name.lower()).strip("_")
 
 
 def simulate_drives(data: Path, drives: tuple[Drive, ...], seed: int, progress: bool) -> None:
