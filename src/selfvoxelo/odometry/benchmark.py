@@ -89,26 +89,34 @@ def run_benchmark(
     return results
 
 
+def pool_segments(figures: list[dict]) -> dict:
+    """t_rel and r_rel of several scored runs pooled as the devkit pools sequences (each segment
+    counts once), with their segments; NaN figures where none has a segment."""
+    scored = [f for f in figures if f["segments"]]
+    total = sum(f["segments"] for f in scored)
+    if not total:
+        return {"t_rel": float("nan"), "r_rel": float("nan"), "segments": 0}
+    pooled = {k: sum(f[k] * f["segments"] for f in scored) / total for k in ("t_rel", "r_rel")}
+    return {**pooled, "segments": total}
+
+
+def frames_weighted(timings: list[dict], key: str, stage: str | None = None) -> float:
+    """A timing.json figure (or one stage of `ms_per_frame`) over several runs, weighted by frames."""
+    values = [t[key] if stage is None else t[key].get(stage, 0.0) for t in timings]
+    return float(np.average(values, weights=[t["frames"] for t in timings]))
+
+
 def _method_json(runs: MethodRuns) -> dict:
     """Per method: the metrics JSON (docs/file_formats.md) (sequences + pooled `all`) plus timing."""
-    pooled = {"t_rel": float("nan"), "r_rel": float("nan"), "segments": 0}
     seqs = runs.metrics
-    total = sum(m["segments"] for m in seqs.values())
-    if total:
-        pooled = {
-            k: sum(m[k] * m["segments"] for m in seqs.values() if m["segments"]) / total for k in ("t_rel", "r_rel")
-        }
-        pooled["segments"] = total
+    pooled = pool_segments(list(seqs.values()))
+    if pooled["segments"]:
         pooled["by_length"] = {}
         for L in SEGMENT_LENGTHS:
             key = f"{int(L)}"
-            rows = [m["by_length"][key] for m in seqs.values() if key in m.get("by_length", {})]
-            count = sum(r["segments"] for r in rows)
-            if count:
-                pooled["by_length"][key] = {
-                    k: sum(r[k] * r["segments"] for r in rows) / count for k in ("t_rel", "r_rel")
-                }
-                pooled["by_length"][key]["segments"] = count
+            by_length = pool_segments([m["by_length"][key] for m in seqs.values() if key in m.get("by_length", {})])
+            if by_length["segments"]:
+                pooled["by_length"][key] = by_length
     return {"sequences": seqs, "all": pooled, "timing": runs.timing}
 
 
@@ -213,17 +221,11 @@ def format_benchmark(results: dict, sequences: list[str], split: PaperSplit | No
     all_timings = [t for r in results.values() for t in r["timing"].values()]
     for method, r in results.items():
         timings = list(r["timing"].values())
-        frames = np.array([t["frames"] for t in timings], dtype=float)
-
-        def mean_of(key, sub=None):
-            values = [t[key] if sub is None else t[key].get(sub, 0.0) for t in timings]
-            return float(np.average(values, weights=frames))
-
-        median = mean_of("median_total_ms")
-        stages = [mean_of("ms_per_frame", s) for s in STAGES]
+        median = frames_weighted(timings, "median_total_ms")
+        stages = [frames_weighted(timings, "ms_per_frame", s) for s in STAGES]
         fallbacks = sum(len(t["fallback_frames"]) for t in timings)
         lines.append(
-            f"| {method} | {mean_of('points_per_sweep'):.0f} | {median:.1f} | "
+            f"| {method} | {frames_weighted(timings, 'points_per_sweep'):.0f} | {median:.1f} | "
             + " | ".join(f"{v:.1f}" for v in stages)
             + f" | {1000.0 / median if median > 0 else float('inf'):.1f} | {fallbacks} |"
         )

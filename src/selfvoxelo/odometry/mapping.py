@@ -323,8 +323,11 @@ class NetworkWithMapping(ScanToMap):
         runtime = runtime or Runtime()
         reading = NetOptions(**{key: getattr(options, key) for key in NetOptions.model_fields})
         self.network = NetworkOdometry(reading, runtime, net)
-        self.every_frame = options.network == "every-frame"
-        super().__init__(self.network if self.every_frame else ConstantVelocity(), options, runtime)
+        super().__init__(self.network if options.network == "every-frame" else ConstantVelocity(), options, runtime)
+
+    @property
+    def every_frame(self) -> bool:
+        return self.options.network == "every-frame"
 
     @property
     def uses_device(self) -> bool:

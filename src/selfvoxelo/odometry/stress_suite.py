@@ -19,12 +19,10 @@ import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
-
 from .. import atomic
 from ..evaluation.report import format_figure
 from ..threads import ThreadPolicy
-from .benchmark import run_benchmark
+from .benchmark import frames_weighted, pool_segments, run_benchmark
 from .method import Runtime
 
 # No training recipe, test or earlier choice uses this seed.
@@ -132,15 +130,12 @@ def run_suite(
 
 def pooled(results: dict, conditions: list[Condition], method: str, key: str) -> float | None:
     """The devkit's pooling: every segment of every condition counts once."""
-    scored = [results[c.name][method]["all"] for c in conditions if results[c.name][method]["all"]["segments"]]
-    total = sum(r["segments"] for r in scored)
-    return sum(r[key] * r["segments"] for r in scored) / total if total else None
+    figures = pool_segments([results[c.name][method]["all"] for c in conditions])
+    return figures[key] if figures["segments"] else None
 
 
 def _ms(results: dict, condition: Condition, method: str) -> float:
-    timings = list(results[condition.name][method]["timing"].values())
-    frames = np.array([t["frames"] for t in timings], dtype=float)
-    return float(np.average([t["median_total_ms"] for t in timings], weights=frames))
+    return frames_weighted(list(results[condition.name][method]["timing"].values()), "median_total_ms")
 
 
 def format_suite(results: dict, conditions: tuple[Condition, ...], methods: list[str]) -> str:
