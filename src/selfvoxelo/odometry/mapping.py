@@ -50,7 +50,9 @@ MIN_CLOUD_POINTS = 100
 class ScanToMapOptions(DeskewOptions):
     downsampling_m: float = Field(0.25, gt=0.0, description="voxel grid each sweep is downsampled on")
     neighbors: int = Field(10, ge=3, description="points each covariance is estimated from")
-    map_voxel_m: float = Field(1.0, gt=0.0, description="voxel of the Gaussian map")
+    map_voxel_m: float = Field(
+        0.5, gt=0.0, description="voxel of the Gaussian map (1 m voxels let a fit slide along a road)"
+    )
     window_keyframes: int = Field(30, ge=1, description="keyframes a map voxel lives without being touched")
     keyframe_m: float = Field(1.0, gt=0.0, description="a sweep this far from the last keyframe becomes one")
     keyframe_deg: float = Field(5.0, gt=0.0, description="or one turned this far")
@@ -240,7 +242,7 @@ class ScanToMap(OdometryMethod):
         from the last motion too: the fit with more inliers is kept, ties within
         `last_motion_margin` of the sweep going to the last motion (a guess that reads a step short
         converges near itself along a highway's barriers). A best fit that did not converge or kept
-        few inliers (a start beyond the 1 m voxels' reach) is tried again from an alignment to the
+        few inliers (a start beyond the map voxels' reach) is tried again from an alignment to the
         coarse map, whose wider voxels reach further, and kept if it has more inliers."""
         o, size = self.options, max(cloud.size(), 1)
 
