@@ -717,6 +717,38 @@ def test_the_network_when_needed_rescues_steps_beyond_the_maps_reach(sim_kitti):
     assert when_needed.network_read >= 1 and when_needed.network_kept >= 1
 
 
+def test_the_network_when_needed_keeps_no_fit_that_needs_an_impossible_acceleration():
+    """A fit d metres from the last motion's start after t seconds changes the speed at d / t^2:
+    with 20 m/s^2 allowed, more than 5 m after 0.5 s or 0.2 m after 0.1 s is implausible. The
+    network's fit that needs that is not kept, even with more inliers, unless the last motion's fit
+    needs as much; without a trusted last motion nothing is implausible."""
+    from types import SimpleNamespace
+
+    from selfvoxelo.odometry.timing import StageTimer
+
+    def fit(metres_ahead, inliers):
+        pose = np.eye(4)
+        pose[0, 3] = metres_ahead
+        return SimpleNamespace(T_target_source=pose, num_inliers=inliers, converged=True)
+
+    method = make_method("net+mapping", {"network": "when-needed", "max_acceleration_mps2": 20.0})
+    method._interval_s, start = 0.5, np.eye(4)
+    assert not method._implausible(fit(3.0, 1000), start)  # no trusted last motion yet
+    method._last_trusted = np.eye(4)
+    assert method._implausible(fit(5.1, 1000), start) and not method._implausible(fit(4.9, 1000), start)
+    method._interval_s = 0.1
+    assert method._implausible(fit(0.3, 1000), start) and not method._implausible(fit(0.1, 1000), start)
+
+    cloud = SimpleNamespace(size=lambda: 1000)
+    method._previous_points, method._interval_s = np.zeros((5, 4), np.float32), 0.5
+    method.network.pair_motion = lambda previous, current, timer: (np.eye(4), None, None)
+    for network_fit, last_fit, kept in [(8.0, 0.5, False), (8.0, 6.0, True), (1.0, 0.5, True)]:
+        method._align = lambda cloud, starts, f=network_fit: fit(f, 900)
+        doubtful = fit(last_fit, 500)  # a doubtful fit from the last motion: the network is read
+        chosen, _ = method._second_opinion(cloud, None, doubtful, start, StageTimer())
+        assert (chosen is not doubtful) == kept, (network_fit, last_fit)
+
+
 def test_mapping_starts_from_a_rigid_guess_whatever_its_guess(kitti_sweeps):
     """small_gicp keeps the non-rigid part of its initial guess, so a guess that is not quite a
     rotation (a float32 one, or the last motion repeated: cv+mapping) would pass it on to every

@@ -93,6 +93,15 @@ NetWithMappingOptions = create_model(
             "pair only where that motion was not trusted, or its fit is doubtful or moved far from its start",
         ),
     ),
+    max_acceleration_mps2=(
+        float,
+        Field(
+            10.0,
+            gt=0.0,
+            description="when-needed: the network's fit is not kept where it implies a harder acceleration "
+            "than this from the last trusted motion and the last motion's fit does not",
+        ),
+    ),
     checkpoint=(NetOptions.model_fields["checkpoint"].annotation, NetOptions.model_fields["checkpoint"]),
     **inference_overrides(ONE_PLAIN_PASS),
 )
@@ -350,6 +359,7 @@ class NetworkWithMapping(ScanToMap):
         self.network_read = 0  # frames whose pair the network read (when-needed)
         self.network_kept = 0  # and whose fit from the network's motion was kept
         self._previous_points = None  # the last usable sweep, which the network reads a pair from
+        self._interval_s = NOMINAL_INTERVAL_S  # seconds since that sweep
 
     def counts(self) -> dict[str, int]:
         counts = super().counts()
@@ -364,6 +374,7 @@ class NetworkWithMapping(ScanToMap):
         prior: np.ndarray | None = None,
         interval_s: float = NOMINAL_INTERVAL_S,
     ) -> np.ndarray | None:
+        self._interval_s = interval_s
         motion = super().register(points, timer, prior, interval_s)
         self._previous_points = points
         return motion
@@ -371,7 +382,7 @@ class NetworkWithMapping(ScanToMap):
     def _second_opinion(self, cloud, points: np.ndarray, result, start: np.ndarray, timer: StageTimer):
         """When needed (no trusted last motion to start from, or a fit from it that is doubtful or
         far from its start): a fit from the network's motion too, kept where it has more inliers
-        by the last motion's margin."""
+        by the last motion's margin and is physically plausible (`_implausible`)."""
         size = max(cloud.size(), 1)
         if self.every_frame or self._previous_points is None:
             return result, start
@@ -386,10 +397,20 @@ class NetworkWithMapping(ScanToMap):
         network_start = self._rigid(self.pose @ motion)
         with timer.stage("mapping"):
             other = self._align(cloud, [network_start])
-        if other.num_inliers > result.num_inliers + self.options.last_motion_margin * size:
+        more_inliers = other.num_inliers > result.num_inliers + self.options.last_motion_margin * size
+        if more_inliers and not (self._implausible(other, start) and not self._implausible(result, start)):
             self.network_kept += 1
             return other, network_start
         return result, start
+
+    def _implausible(self, result, start: np.ndarray) -> bool:
+        """A fit further from the last trusted motion's start than `max_acceleration_mps2` allows
+        in this interval: along a self-similar road a wrong step can keep as many inliers as the
+        right one, but no car changes speed by metres a step."""
+        if self._last_trusted is None:
+            return False
+        metres, _ = self._disagreement(start, np.asarray(result.T_target_source))
+        return metres > self.options.max_acceleration_mps2 * self._interval_s**2
 
 
 @register_method("cv+mapping", ScanToMapOptions, "the same back end started from the last motion")
