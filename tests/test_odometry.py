@@ -732,20 +732,19 @@ def test_the_network_when_needed_keeps_no_fit_that_needs_an_impossible_accelerat
         return SimpleNamespace(T_target_source=pose, num_inliers=inliers, converged=True)
 
     method = make_method("net+mapping", {"network": "when-needed", "max_acceleration_mps2": 20.0})
-    method._interval_s, start = 0.5, np.eye(4)
-    assert not method._implausible(fit(3.0, 1000), start)  # no trusted last motion yet
+    start = np.eye(4)
+    assert not method._implausible(fit(3.0, 1000), start, 0.5)  # no trusted last motion yet
     method._last_trusted = np.eye(4)
-    assert method._implausible(fit(5.1, 1000), start) and not method._implausible(fit(4.9, 1000), start)
-    method._interval_s = 0.1
-    assert method._implausible(fit(0.3, 1000), start) and not method._implausible(fit(0.1, 1000), start)
+    assert method._implausible(fit(5.1, 1000), start, 0.5) and not method._implausible(fit(4.9, 1000), start, 0.5)
+    assert method._implausible(fit(0.3, 1000), start, 0.1) and not method._implausible(fit(0.1, 1000), start, 0.1)
 
     cloud = SimpleNamespace(size=lambda: 1000)
-    method._previous_points, method._interval_s = np.zeros((5, 4), np.float32), 0.5
+    method._previous_points = np.zeros((5, 4), np.float32)
     method.network.pair_motion = lambda previous, current, timer: (np.eye(4), None, None)
     for network_fit, last_fit, kept in [(8.0, 0.5, False), (8.0, 6.0, True), (1.0, 0.5, True)]:
         method._align = lambda cloud, starts, f=network_fit: fit(f, 900)
         doubtful = fit(last_fit, 500)  # a doubtful fit from the last motion: the network is read
-        chosen, _ = method._second_opinion(cloud, None, doubtful, start, StageTimer())
+        chosen, _ = method._second_opinion(cloud, None, doubtful, start, 0.5, StageTimer())
         assert (chosen is not doubtful) == kept, (network_fit, last_fit)
 
 

@@ -207,7 +207,7 @@ class ScanToMap(OdometryMethod):
                 starts.append(last)
         with timer.stage("mapping"):
             result = self._align(cloud, starts)
-        result, guess = self._second_opinion(cloud, points, result, guess, timer)
+        result, guess = self._second_opinion(cloud, points, result, guess, interval_s, timer)
         refined = np.asarray(result.T_target_source)
         step, turn = self._disagreement(guess, refined)
         inliers = result.num_inliers / max(cloud.size(), 1)
@@ -289,7 +289,9 @@ class ScanToMap(OdometryMethod):
             return retry
         return best
 
-    def _second_opinion(self, cloud, points: np.ndarray, result, start: np.ndarray, timer: StageTimer):
+    def _second_opinion(
+        self, cloud, points: np.ndarray, result, start: np.ndarray, interval_s: float, timer: StageTimer
+    ):
         """(fit, the start it came from) once the method has tried any start beyond its guess's: the
         back end alone tries none."""
         return result, start
@@ -359,7 +361,6 @@ class NetworkWithMapping(ScanToMap):
         self.network_read = 0  # frames whose pair the network read (when-needed)
         self.network_kept = 0  # and whose fit from the network's motion was kept
         self._previous_points = None  # the last usable sweep, which the network reads a pair from
-        self._interval_s = NOMINAL_INTERVAL_S  # seconds since that sweep
 
     def counts(self) -> dict[str, int]:
         counts = super().counts()
@@ -374,12 +375,13 @@ class NetworkWithMapping(ScanToMap):
         prior: np.ndarray | None = None,
         interval_s: float = NOMINAL_INTERVAL_S,
     ) -> np.ndarray | None:
-        self._interval_s = interval_s
         motion = super().register(points, timer, prior, interval_s)
         self._previous_points = points
         return motion
 
-    def _second_opinion(self, cloud, points: np.ndarray, result, start: np.ndarray, timer: StageTimer):
+    def _second_opinion(
+        self, cloud, points: np.ndarray, result, start: np.ndarray, interval_s: float, timer: StageTimer
+    ):
         """When needed (no trusted last motion to start from, or a fit from it that is doubtful or
         far from its start): a fit from the network's motion too, kept where it has more inliers
         by the last motion's margin and is physically plausible (`_implausible`)."""
@@ -398,19 +400,20 @@ class NetworkWithMapping(ScanToMap):
         with timer.stage("mapping"):
             other = self._align(cloud, [network_start])
         more_inliers = other.num_inliers > result.num_inliers + self.options.last_motion_margin * size
-        if more_inliers and not (self._implausible(other, start) and not self._implausible(result, start)):
+        plausible = not self._implausible(other, start, interval_s) or self._implausible(result, start, interval_s)
+        if more_inliers and plausible:
             self.network_kept += 1
             return other, network_start
         return result, start
 
-    def _implausible(self, result, start: np.ndarray) -> bool:
+    def _implausible(self, result, start: np.ndarray, interval_s: float) -> bool:
         """A fit further from the last trusted motion's start than `max_acceleration_mps2` allows
-        in this interval: along a self-similar road a wrong step can keep as many inliers as the
+        in `interval_s`: along a self-similar road a wrong step can keep as many inliers as the
         right one, but no car changes speed by metres a step."""
         if self._last_trusted is None:
             return False
         metres, _ = self._disagreement(start, np.asarray(result.T_target_source))
-        return metres > self.options.max_acceleration_mps2 * self._interval_s**2
+        return metres > self.options.max_acceleration_mps2 * interval_s**2
 
 
 @register_method("cv+mapping", ScanToMapOptions, "the same back end started from the last motion")
