@@ -41,13 +41,12 @@ def deskew(
     if times is None:
         times = azimuth_times(points, period_s)
     half = period_s / 2
-    edges = np.linspace(-half, half, TIME_BINS + 1)
-    centres = 0.5 * (edges[:-1] + edges[1:])
-    bins = np.clip(np.searchsorted(edges, times) - 1, 0, TIME_BINS - 1)
+    centres = (np.arange(TIME_BINS) + 0.5) * (period_s / TIME_BINS) - half
+    bins = np.clip(((times + half) * (TIME_BINS / period_s)).astype(np.int64), 0, TIME_BINS - 1)
     poses = se3_exp(centres[:, None] * twist[None, :])  # [bins, 4, 4]: reference <- firing time
-    rotations = np.take(poses[:, :3, :3], bins, axis=0)
-    xyz = points[:, :3].astype(np.float64)
-    moved = np.einsum("nij,nj->ni", rotations, xyz) + np.take(poses[:, :3, 3], bins, axis=0)
+    rows = poses[:, :3, :].reshape(TIME_BINS, 12).astype(np.float32)[bins]  # each point's [R | t], row by row
+    x, y, z = (points[:, i].astype(np.float32) for i in range(3))
     out = points.copy()
-    out[:, :3] = moved
+    for i in range(3):  # column by column, with no [N, 3, 3] array of rotations
+        out[:, i] = rows[:, 4 * i] * x + rows[:, 4 * i + 1] * y + rows[:, 4 * i + 2] * z + rows[:, 4 * i + 3]
     return out
