@@ -428,8 +428,8 @@ def test_a_non_finite_gradient_skips_the_update_and_many_stop_the_run(kitti_copy
 
     forward = SelfSupervisedModel.forward
 
-    def poisoned(self, prev, curr):  # the loss of the steps in poisoned.steps made NaN
-        out = forward(self, prev, curr)
+    def poisoned(self, prev, curr, teacher=None):  # the loss of the steps in poisoned.steps made NaN
+        out = forward(self, prev, curr, teacher)
         poisoned.calls += 1
         return {**out, "total": out["total"] * float("nan")} if poisoned.calls in poisoned.steps else out
 
@@ -496,7 +496,7 @@ def test_cli_unknown_config_is_one_line(kitti_copy, tmp_path):
     )
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert out.stderr.strip() == (
-        "error: huge: not a config file, nor a built-in config (paper, small, small_sim_highways)"
+        "error: huge: not a config file, nor a built-in config (paper, small, small_sim_highways, small_sim_taught)"
     )
 
 
@@ -601,21 +601,23 @@ def test_augmentation_keeps_the_pair_rigid_and_reverses_about_half():
 
     reversed_ = 0
     for seed in range(200):
-        a, b = augment_pair(prev, curr, np.random.default_rng(seed), augmentation(max_yaw_deg=5.0, reverse_pairs=0.5))
+        a, b, _ = augment_pair(
+            prev, curr, np.random.default_rng(seed), augmentation(max_yaw_deg=5.0, reverse_pairs=0.5)
+        )
         found = fitted(a[:, :3].astype(np.float64), b[:, :3].astype(np.float64))
         # A rotation about z conjugates the motion: same angle and translation length, or their inverse.
         assert np.degrees(g.rotation_angle(found[:3, :3])) == pytest.approx(2.0, abs=1e-3)
         assert np.linalg.norm(found[:3, 3]) == pytest.approx(np.linalg.norm(motion[:3, 3]), abs=1e-4)
         reversed_ += bool(found[0, 3] < 0)
     assert 70 < reversed_ < 130
-    a, b = augment_pair(prev, curr, np.random.default_rng(0), augmentation())
+    a, b, _ = augment_pair(prev, curr, np.random.default_rng(0), augmentation())
     assert a is prev and b is curr
 
     # The shift of the current sweep adds to the translation alone, uniformly within +-1 m in x and
     # in y; the mirror turns the pair's 2 degree left turn into a right one and flips its y.
     shifts = []
     for seed in range(200):
-        a, b = augment_pair(prev, curr, np.random.default_rng(seed), augmentation(relative_shift_m=(1.0, 1.0)))
+        a, b, _ = augment_pair(prev, curr, np.random.default_rng(seed), augmentation(relative_shift_m=(1.0, 1.0)))
         found = fitted(a[:, :3].astype(np.float64), b[:, :3].astype(np.float64))
         np.testing.assert_allclose(found[:3, :3], motion[:3, :3], atol=1e-5)
         shifts.append(found[:3, 3] - motion[:3, 3])
@@ -624,13 +626,37 @@ def test_augmentation_keeps_the_pair_rigid_and_reverses_about_half():
     assert np.abs(shifts[:, 2]).max() < 1e-4
     mirrored = 0
     for seed in range(200):
-        a, b = augment_pair(prev, curr, np.random.default_rng(seed), augmentation(mirror_pairs=0.5))
+        a, b, _ = augment_pair(prev, curr, np.random.default_rng(seed), augmentation(mirror_pairs=0.5))
         found = fitted(a[:, :3].astype(np.float64), b[:, :3].astype(np.float64))
         yaw = np.degrees(np.arctan2(found[1, 0], found[0, 0]))
         assert yaw == pytest.approx(2.0, abs=1e-3) or yaw == pytest.approx(-2.0, abs=1e-3)
         assert found[1, 3] == pytest.approx(0.1 if yaw > 0 else -0.1, abs=1e-4)
         mirrored += bool(yaw < 0)
     assert 70 < mirrored < 130
+
+
+def test_augmentation_carries_a_teacher_motion_to_the_augmented_pair():
+    """Whatever the draw (yaw, shift, mirror, reverse), the motion returned is the rigid motion
+    that takes the augmented previous sweep onto the augmented current one."""
+    import numpy as np
+
+    from selfvoxelo import geometry as g
+    from selfvoxelo.config import TrainConfig
+    from selfvoxelo.training.augment import augment_pair
+
+    cfg = TrainConfig(
+        max_yaw_deg=30.0, relative_shift_m=(0.5, 1.0), mirror_pairs=0.5, point_dropout=0.0, reverse_pairs=0.5
+    )
+    rng = np.random.default_rng(4)
+    prev = np.hstack([rng.uniform(-30, 30, (300, 3)), rng.uniform(0, 1, (300, 1))]).astype(np.float32)
+    motion = g.make_pose(g.so3_exp(np.radians([1.0, -0.5, 7.0])), np.array([2.5, 0.3, 0.1]))
+    curr = prev.copy()
+    curr[:, :3] = prev[:, :3] @ motion[:3, :3].T + motion[:3, 3]
+    for seed in range(50):
+        a, b, m = augment_pair(prev, curr, np.random.default_rng(seed), cfg, motion)
+        moved = a[:, :3].astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+        np.testing.assert_allclose(moved, b[:, :3], atol=2e-4)
+    assert augment_pair(prev, curr, np.random.default_rng(0), cfg)[2] is None
 
 
 def test_the_weight_average_follows_a_step_change_geometrically():
@@ -745,3 +771,39 @@ def test_weights_that_do_not_fit_their_config_are_one_line(tmp_path):
         text=True,
     )
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "do not fit its stored config" in out.stderr
+
+
+def test_a_teacher_trajectory_gives_each_pair_its_motion(kitti_copy, tmp_path):
+    """With a teacher (here one that happens to be exact: the poses file), a pair of any gap comes
+    with the motion that lays its previous sweep onto its current one, and training scores L_tr
+    against it; a training sequence without a teacher file is one line naming the file."""
+    from scipy.spatial import cKDTree
+
+    from selfvoxelo.training.pairs import SweepPairs, open_training_sequences
+    from selfvoxelo.training.teacher import TeacherTrajectories
+
+    teacher = tmp_path / "teacher"
+    teacher.mkdir()
+    shutil.copy(kitti_copy / "poses" / "00.txt", teacher / "00.txt")
+    sequences = open_training_sequences(kitti_copy, ["00"])
+    pairs = SweepPairs(sequences, (1, 3), TeacherTrajectories(teacher, sequences))
+    for k in (0, len(pairs) - 1):  # gaps of 1 and 3 sweeps (0.6 and 2.1 m)
+        prev, curr, motion = pairs[k]
+        above = prev[:, 2] > -1.0  # the structure: the ground's rings move with the sensor
+        tree = cKDTree(curr[curr[:, 2] > -1.0, :3])
+        moved = prev[:, :3] @ motion[:3, :3].T + motion[:3, 3]
+        still, fitted = (float(np.median(tree.query(p[above])[0])) for p in (prev[:, :3], moved))
+        assert fitted < 0.05 and still > 1.5 * fitted, (k, still, fitted)
+    assert SweepPairs(sequences, (1,))[0][2] is None
+
+    config = config_file(tmp_path)
+    run = tmp_path / "taught"
+    Trainer(config, kitti_copy, ["00"], run, max_steps=2, progress=False, teacher=teacher).run()
+    Trainer(config, kitti_copy, ["00"], tmp_path / "plain", max_steps=2, progress=False).run()
+    taught, plain = losses(run), losses(tmp_path / "plain")
+    assert taught[0]["sr"] == pytest.approx(plain[0]["sr"], rel=1e-4)  # the same first prediction
+    assert taught[0]["tr"] != pytest.approx(plain[0]["tr"], rel=1e-3)  # scored against another target
+
+    (teacher / "00.txt").unlink()
+    with pytest.raises(DataError, match="00.txt"):
+        TeacherTrajectories(teacher, sequences)

@@ -35,6 +35,12 @@ def train(
         help="fine-tune: a new run that starts from this "
         "checkpoint's weights (same architecture and grid; the voxel cap may differ)",
     ),
+    teacher: Path | None = typer.Option(
+        None,
+        "--teacher",
+        help="a folder of trajectories (NN.txt, as odometry writes them) of another method on the "
+        "training sweeps: L_tr and L_fs then score the network against its motions (docs/training.md)",
+    ),
     validation: str | None = typer.Option(None, "--val-sequence", help="held-out sequence under --data for validation"),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda"),
     threads: int | None = typer.Option(None, "--threads", min=1, help=THREADS_HELP),
@@ -83,6 +89,7 @@ def train(
         progress=not quiet,
         init_from=init_from,
         thread_policy=policy,
+        teacher=teacher,
     ).run()
     state = "interrupted" if summary.interrupted else "done"
     best = f", best validation score {summary.best_score:.4g}" if summary.best_score is not None else ""

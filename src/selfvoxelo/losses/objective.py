@@ -1,7 +1,9 @@
 """The self-supervised objective L = w1 L_sr + w2 L_ra + w3 L_tr + w4 L_fs (paper Eq. 10), with the
 ablation switches of Table 3: each term on or off, L_eu in place of L_sr, confidence on or off.
 
-It reads only the two sweeps and the network's outputs: never a ground-truth pose.
+It reads only the two sweeps and the network's outputs: never a ground-truth pose. Where a pair
+carries a teacher's motion (another odometry method's, training/teacher.py), that motion is the
+target (R*, t*) of L_tr and L_fs in place of ICP's correction of the prediction.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ class PairInputs:
     confidence_curr: torch.Tensor  # [N] in (0, 1)
     rotation: torch.Tensor  # [3, 3]
     translation: torch.Tensor  # [3]
+    teacher: torch.Tensor | None = None  # [4, 4] the teacher's x_t = M x_{t-1}, or None
 
 
 class SelfSupervisedLoss(nn.Module):
@@ -84,7 +87,10 @@ class SelfSupervisedLoss(nn.Module):
                 partners = moved.detach()
                 terms.setdefault("ra", []).append(range_alignment_loss(pair.points_curr, partners, match, w, cfg.gamma))
             if cfg.transformation_residual or cfg.flow_supervision:
-                R_star, t_star = self.rectified(pair, moved)
+                if pair.teacher is None:
+                    R_star, t_star = self.rectified(pair, moved)
+                else:
+                    R_star, t_star = pair.teacher[:3, :3].to(moved.dtype), pair.teacher[:3, 3].to(moved.dtype)
                 R_stars.append(R_star)
                 t_stars.append(t_star)
                 if cfg.transformation_residual:

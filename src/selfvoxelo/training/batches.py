@@ -1,5 +1,6 @@
 """From pair indices to network input: read both sweeps, augment, preprocess (normals, voxels),
-collate into two VoxelBatches. Runs in DataLoader workers, on the CPU."""
+collate into two VoxelBatches and the teacher's motions (training/teacher.py) where there is a
+teacher. Runs in DataLoader workers, on the CPU."""
 
 from __future__ import annotations
 
@@ -15,8 +16,9 @@ from .pairs import SweepPairs
 
 
 class PreprocessedPairs(torch.utils.data.Dataset):
-    """Item (epoch, k) -> (Voxels of sweep t-gap, Voxels of sweep t), augmented by an RNG seeded
-    from (seed, epoch, k) so the result does not depend on which worker made it."""
+    """Item (epoch, k) -> (Voxels of sweep t-gap, Voxels of sweep t, teacher's 4x4 motion or None),
+    augmented by an RNG seeded from (seed, epoch, k) so the result does not depend on which worker
+    made it."""
 
     def __init__(self, pairs: SweepPairs, preprocess, train):
         self.pairs = pairs
@@ -29,12 +31,13 @@ class PreprocessedPairs(torch.utils.data.Dataset):
     def __getitem__(self, item):
         epoch, k = item
         try:
-            prev, curr = self.pairs[k]
+            prev, curr, motion = self.pairs[k]
             rng = np.random.default_rng([self.train.seed, epoch, k])
-            prev, curr = augment_pair(prev, curr, rng, self.train)
+            prev, curr, motion = augment_pair(prev, curr, rng, self.train, motion)
             return (
                 preprocess_sweep(torch.from_numpy(prev), self.preprocess),
                 preprocess_sweep(torch.from_numpy(curr), self.preprocess),
+                motion,
             )
         except SelfVoxeLOError as error:  # handed back, not raised: see raise_worker_errors
             return error
@@ -44,13 +47,17 @@ class CollatePairs:
     def __init__(self, preprocess):
         self.grid = grid_of(preprocess)
 
-    def __call__(self, items) -> tuple[VoxelBatch, VoxelBatch] | SelfVoxeLOError:
+    def __call__(self, items) -> tuple[VoxelBatch, VoxelBatch, torch.Tensor | None] | SelfVoxeLOError:
+        """Both sweeps' batches and the teacher's motions [B, 4, 4] float32 (None without a teacher)."""
         for item in items:
             if isinstance(item, SelfVoxeLOError):
                 return item
+        motions = [m for _, _, m in items]
+        teacher = None if motions[0] is None else torch.from_numpy(np.stack(motions)).float()
         return (
-            VoxelBatch.collate([p for p, _ in items], self.grid),
-            VoxelBatch.collate([c for _, c in items], self.grid),
+            VoxelBatch.collate([p for p, _, _ in items], self.grid),
+            VoxelBatch.collate([c for _, c, _ in items], self.grid),
+            teacher,
         )
 
 

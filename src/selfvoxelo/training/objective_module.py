@@ -24,9 +24,10 @@ def pair_inputs(
     confidence_curr: torch.Tensor,
     rotation: torch.Tensor,
     translation: torch.Tensor,
+    teacher: torch.Tensor | None = None,
 ) -> list[PairInputs]:
-    """Split a batch of B pairs, their voxels' confidences and their motions [B, 3, 3], [B, 3], into
-    the per-pair tensors the losses take."""
+    """Split a batch of B pairs, their voxels' confidences, their motions [B, 3, 3], [B, 3] and the
+    teacher's motions [B, 4, 4] (or None), into the per-pair tensors the losses take."""
     pairs = []
     for b, (sp, sc) in enumerate(zip(prev.sweep_slices(), curr.sweep_slices())):
         pairs.append(
@@ -38,6 +39,7 @@ def pair_inputs(
                 confidence_curr[sc],
                 rotation[b],
                 translation[b],
+                None if teacher is None else teacher[b],
             )
         )
     return pairs
@@ -56,10 +58,11 @@ class SelfSupervisedModel(nn.Module):
         self.net = net
         self.loss = loss
 
-    def forward(self, prev: VoxelBatch, curr: VoxelBatch) -> dict[str, torch.Tensor]:
+    def forward(
+        self, prev: VoxelBatch, curr: VoxelBatch, teacher: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
         out = self.net(prev, curr)
         rotation, translation = scored_motion(out, self.loss.config.motion, prev.batch_size)
         flows = [(f.centres, f.batch_index, f.flow) for f in out.flows]
-        return self.loss(
-            pair_inputs(prev, curr, out.confidence_prev, out.confidence_curr, rotation, translation), flows
-        )
+        pairs = pair_inputs(prev, curr, out.confidence_prev, out.confidence_curr, rotation, translation, teacher)
+        return self.loss(pairs, flows)

@@ -1,5 +1,6 @@
-"""Training pairs: consecutive sweeps (t-1, t) and skip-one pairs (t-2, t) of several sequences,
-opened without ground truth, read on demand (in DataLoader workers)."""
+"""Training pairs: sweeps (t - gap, t) of several sequences for each gap (consecutive and skip-one
+by default), opened without ground truth, read on demand (in DataLoader workers), with a teacher's
+motion of the pair where one is given (teacher.py)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import torch
 
 from ..datasets import LidarSequence, open_dataset
 from ..errors import DataError
+from .teacher import TeacherTrajectories
 
 
 def open_training_sequences(root: str | Path, names: list[str | None]) -> list[LidarSequence]:
@@ -21,10 +23,17 @@ def open_training_sequences(root: str | Path, names: list[str | None]) -> list[L
 
 
 class SweepPairs(torch.utils.data.Dataset):
-    """Item k -> (sweep t-gap, sweep t) as float32 [N, 4] arrays, for every gap in `gaps`."""
+    """Item k -> (sweep t-gap, sweep t, motion) for every gap in `gaps`: float32 [N, 4] arrays and
+    the teacher's 4x4 motion x_t = M x_{t-gap}, its sweeps deskewed by it (None without a teacher)."""
 
-    def __init__(self, sequences: list[LidarSequence], gaps: tuple[int, ...] = (1, 2)):
+    def __init__(
+        self,
+        sequences: list[LidarSequence],
+        gaps: tuple[int, ...] = (1, 2),
+        teacher: TeacherTrajectories | None = None,
+    ):
         self.sequences = sequences
+        self.teacher = teacher
         self.index = np.array(
             [(s, t - gap, t) for s, seq in enumerate(sequences) for gap in gaps for t in range(gap, len(seq))],
             dtype=np.int64,
@@ -35,7 +44,10 @@ class SweepPairs(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return len(self.index)
 
-    def __getitem__(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        s, prev, curr = self.index[k]
+    def __getitem__(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        s, prev, curr = (int(i) for i in self.index[k])
         seq = self.sequences[s]
-        return seq[int(prev)], seq[int(curr)]
+        if self.teacher is None:
+            return seq[prev], seq[curr], None
+        sweeps = (self.teacher.deskewed(s, i, seq[i]) for i in (prev, curr))
+        return *sweeps, self.teacher.motion(s, prev, curr)

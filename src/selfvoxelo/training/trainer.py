@@ -42,6 +42,7 @@ from .pairs import SweepPairs, open_training_sequences
 from .run_checkpoints import RunCheckpoints
 from .sampler import ResumableSampler
 from .stop import StopRequest
+from .teacher import TeacherTrajectories
 from .validation import Validations, Validator
 from .weight_average import WeightAverage
 
@@ -71,6 +72,7 @@ class Trainer:
         progress: bool = True,
         init_from: str | Path | None = None,
         thread_policy: ThreadPolicy | None = None,
+        teacher: str | Path | None = None,
     ):
         self.config = config
         self.train_cfg = config.train
@@ -90,7 +92,11 @@ class Trainer:
         self.run_record = {"data": str(data), "sequences": [str(s) for s in sequences], "config": config.name}
         if init_from:
             self.run_record["init_from"] = str(init_from)
-        self.pairs = SweepPairs(open_training_sequences(data, sequences), tuple(self.train_cfg.gaps))
+        if teacher:
+            self.run_record["teacher"] = str(teacher)
+        training_sequences = open_training_sequences(data, sequences)
+        trajectories = TeacherTrajectories(teacher, training_sequences) if teacher else None
+        self.pairs = SweepPairs(training_sequences, tuple(self.train_cfg.gaps), trajectories)
         if len(self.pairs) < self.train_cfg.batch_size * self.dist.world_size:
             raise ConfigError(
                 f"{data}: {len(self.pairs)} training pairs, fewer than one batch "
@@ -191,10 +197,10 @@ class Trainer:
             while state["step"] < self.max_steps:
                 sampler.set_position(state["epoch"], state["position"] * self.train_cfg.batch_size)
                 tick = time.perf_counter()
-                for prev, curr in raise_worker_errors(self._loader(sampler)):
+                for prev, curr, teacher in raise_worker_errors(self._loader(sampler)):
                     if self.thread_policy is not None:
                         self.thread_policy.poll()
-                    losses = self._step(wrapped, model, optimizer, average, nonfinite, prev, curr, state)
+                    losses = self._step(wrapped, model, optimizer, average, nonfinite, (prev, curr, teacher), state)
                     scheduler.step()
                     state["step"] += 1
                     state["position"] += 1
@@ -251,9 +257,12 @@ class Trainer:
             self._saved_at = now
         return due
 
-    def _step(self, wrapped, model, optimizer, average, nonfinite, prev, curr, state) -> dict:
+    def _step(self, wrapped, model, optimizer, average, nonfinite, batch, state) -> dict:
         """One optimiser step on a batch of pairs (skipped where the gradient is not finite)."""
-        losses = wrapped(prev.to(self.device), curr.to(self.device))
+        prev, curr, teacher = batch
+        losses = wrapped(
+            prev.to(self.device), curr.to(self.device), None if teacher is None else teacher.to(self.device)
+        )
         optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         norm = torch.nn.utils.clip_grad_norm_(model.parameters(), self.train_cfg.grad_clip)
