@@ -73,9 +73,7 @@ def test_the_wheel_carries_the_shipped_model_and_the_configs(tmp_path):
     (wheel,) = tmp_path.glob("selfvoxelo-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     assert "selfvoxelo/zoo/selfvoxelo-small-sim.pt" in names
-    assert {
-        f"selfvoxelo/configs/{n}.yaml" for n in ("paper", "small", "small_sim_highways", "small_sim_taught")
-    } <= names
+    assert {f"selfvoxelo/configs/{n}.yaml" for n in ("paper", "small", "small_sim_highways")} <= names
 
 
 def run(*args, **kwargs):

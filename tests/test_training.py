@@ -496,7 +496,7 @@ def test_cli_unknown_config_is_one_line(kitti_copy, tmp_path):
     )
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert out.stderr.strip() == (
-        "error: huge: not a config file, nor a built-in config (paper, small, small_sim_highways, small_sim_taught)"
+        "error: huge: not a config file, nor a built-in config (paper, small, small_sim_highways)"
     )
 
 

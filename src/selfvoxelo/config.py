@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from .errors import ConfigError
 
-BUILTIN_CONFIGS = ("paper", "small", "small_sim_highways", "small_sim_taught")
+BUILTIN_CONFIGS = ("paper", "small", "small_sim_highways")
 
 Vec3 = tuple[float, float, float]
 Metres = Annotated[float, Field(ge=0.0)]

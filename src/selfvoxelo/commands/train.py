@@ -39,7 +39,7 @@ def train(
         None,
         "--teacher",
         help="a folder of trajectories (NN.txt, as odometry writes them) of another method on the "
-        "training sweeps: L_tr and L_fs then score the network against its motions (docs/training.md)",
+        "training sweeps: L_tr and L_fs then score the network against its motions (docs/getting_started.md)",
     ),
     validation: str | None = typer.Option(None, "--val-sequence", help="held-out sequence under --data for validation"),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda"),

@@ -30,6 +30,7 @@ def rotate_about_z(points: np.ndarray, angle: float) -> np.ndarray:
 
 
 def rotation_about_z(angle: float) -> np.ndarray:
+    """The 4x4 pose of `rotate_about_z`: what conjugates a pair's motion."""
     c, s = np.cos(angle), np.sin(angle)
     T = np.eye(4)
     T[:2, :2] = [[c, -s], [s, c]]

@@ -1,8 +1,8 @@
 """A teacher trajectory: the motions of another odometry method on the training sweeps, as targets.
 
 `selfvoxelo odometry` of any method (the scan-to-map back end, say) run on the training sequences
-writes one KITTI poses file a sequence; no ground truth is read to make it. With `train.teacher`
-set to a folder of those files (`NN.txt`), L_tr and L_fs score the network against the teacher's
+writes one KITTI poses file a sequence; no ground truth is read to make it. Given a folder of
+those files (`NN.txt`; `train --teacher DIR`), L_tr and L_fs score the network against the teacher's
 motion of each pair instead of ICP's correction of the network's own guess. A pair of any gap gets
 its motion from the teacher's poses, so a network can learn to read steps that a local
 registration cannot reach from the identity. Raw sweeps are deskewed with the teacher's motion, as
