@@ -141,6 +141,17 @@ def test_displacement_probe(sim_kitti):
     assert "| +1.00 |" in out.stdout
 
 
+def test_step_error_probe(sim_kitti):
+    out = run(
+        sys.executable, "research/step_error.py", "--data", sim_kitti, "--sequence", "00", "--gaps", "1", "3",
+        "--frames", "2", "5",
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    rows = [line for line in out.stdout.splitlines() if "selfvoxelo-small-sim.pt" in line]
+    assert [row.split("|")[2].strip() for row in rows] == ["1", "3"]
+    assert all(float(row.split("|")[3]) < 5.0 for row in rows)  # metres: a reading, not garbage
+
+
 def test_sim_vs_kitti_probe(sim_kitti, tmp_path):
     png = tmp_path / "panels.png"
     out = run(sys.executable, "research/sim_vs_kitti.py", "--out", png, "--kitti", sim_kitti, "--frame", "5")
