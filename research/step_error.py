@@ -22,7 +22,7 @@ from selfvoxelo.errors import SelfVoxeLOError
 from selfvoxelo.geometry import inverse_pose
 from selfvoxelo.inference import MotionPredictor
 from selfvoxelo.model.checkpoint import load_model
-from selfvoxelo.odometry.deskew import deskew
+from selfvoxelo.training.teacher import deskewed_by
 from selfvoxelo.zoo import shipped_model
 
 PLAIN = {"refine_passes": 1, "mirror_average": False, "reverse_average": False}
@@ -40,16 +40,13 @@ def main() -> None:
         seq = open_dataset(args.data, args.sequence)
         if seq.poses is None:
             raise SelfVoxeLOError(f"{args.data}: sequence {args.sequence} has no ground truth to score against")
-        poses, times = seq.poses, seq.timestamps
+        poses = seq.poses
         last = max(args.frames) + max(args.gaps)
         if min(args.frames) < 1 or last >= len(seq):
             raise SelfVoxeLOError(f"frames and gaps reach sweep {last}; the sequence has {len(seq)} (from 1)")
 
         def deskewed(k: int) -> np.ndarray:
-            points = seq[k]
-            if not seq.raw_sweeps:
-                return points
-            return deskew(points, inverse_pose(poses[k - 1]) @ poses[k], float(times[k] - times[k - 1]))
+            return deskewed_by(seq, poses, k, seq[k])
 
         print("| checkpoint | gap | median error m | read m (first 4) | true m (first 4) |")
         print("|---|---|---|---|---|")

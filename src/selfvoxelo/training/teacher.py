@@ -22,6 +22,17 @@ from ..odometry.deskew import deskew
 from ..odometry.method import NOMINAL_INTERVAL_S
 
 
+def deskewed_by(seq: LidarSequence, poses: np.ndarray, index: int, points: np.ndarray) -> np.ndarray:
+    """Sweep `index` of `seq` deskewed with the motion `poses` (LiDAR frame, one a sweep) give into
+    it (out of it, for the first sweep); sweeps already compensated are returned as they are."""
+    if not seq.raw_sweeps or len(seq) < 2:
+        return points
+    before, after = (index - 1, index) if index > 0 else (0, 1)
+    interval = float(seq.timestamps[after] - seq.timestamps[before])
+    motion = inverse_pose(poses[before]) @ poses[after]  # inv(T_before) T_after
+    return deskew(points, motion, interval if interval > 0 else NOMINAL_INTERVAL_S)
+
+
 class TeacherTrajectories:
     """Per training sequence, the teacher's LiDAR poses and the sweeps' times."""
 
@@ -43,12 +54,5 @@ class TeacherTrajectories:
         return inverse_pose(poses[curr]) @ poses[prev]
 
     def deskewed(self, s: int, index: int, points: np.ndarray) -> np.ndarray:
-        """Sweep `index` of sequence `s` deskewed with the teacher's motion into it (out of it, for
-        the first sweep); sweeps already compensated are returned as they are."""
-        seq = self.sequences[s]
-        if not seq.raw_sweeps or len(seq) < 2:
-            return points
-        before, after = (index - 1, index) if index > 0 else (0, 1)
-        interval = float(seq.timestamps[after] - seq.timestamps[before])
-        motion = inverse_pose(self.poses[s][before]) @ self.poses[s][after]  # inv(T_before) T_after
-        return deskew(points, motion, interval if interval > 0 else NOMINAL_INTERVAL_S)
+        """Sweep `index` of sequence `s` deskewed with the teacher's motion (`deskewed_by`)."""
+        return deskewed_by(self.sequences[s], self.poses[s], index, points)
