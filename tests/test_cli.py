@@ -94,8 +94,9 @@ def test_checkpoint_show_and_set(tmp_path):
     assert out.returncode == 0, out.stderr
     shown = yaml.safe_load(out.stdout)
     assert shown["inference"]["refine_passes"] == 3 and shown["inference"]["mirror_average"] is True
-    assert shown["config"] == "small_sim_highways" and shown["steps"] == 3716
-    assert [run["steps"] for run in shown["training_runs"]] == [3988, 4618, 3716]
+    assert shown["config"] == "small_sim_highways" and shown["steps"] == 2704
+    assert [run["steps"] for run in shown["training_runs"]] == [3988, 4618, 3716, 2704]
+    assert shown["training_runs"][-1]["teacher"].startswith("results/teacher_cv/poses")
     assert shown["architecture"]["model"]["encoder_channels"] == [8, 16, 32, 32]
     copy = shutil.copy(shipped_model(), tmp_path / "copy.pt")
     out = run_cli("checkpoint", "set", copy, "refine_passes=1", "inference.mirror_average=false")
