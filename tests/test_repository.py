@@ -152,6 +152,14 @@ def test_step_error_probe(sim_kitti):
     assert all(float(row.split("|")[3]) < 5.0 for row in rows)  # metres: a reading, not garbage
 
 
+def test_weak_directions_probe(sim_kitti):
+    out = run(sys.executable, "research/weak_directions.py", "--data", sim_kitti, "--sequence", "00", "--frames", "0:6")
+    assert out.returncode == 0, out.stderr
+    bands = [line.split() for line in out.stdout.splitlines()[2:]]
+    assert sum(int(band[1]) for band in bands) == 5  # every fit falls in one band of shares
+    assert "5 fits" in out.stdout
+
+
 def test_sim_vs_kitti_probe(sim_kitti, tmp_path):
     png = tmp_path / "panels.png"
     out = run(sys.executable, "research/sim_vs_kitti.py", "--out", png, "--kitti", sim_kitti, "--frame", "5")
