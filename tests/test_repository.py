@@ -6,6 +6,7 @@ import re
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 
 import pytest
 from conftest import REPO
@@ -158,6 +159,14 @@ def test_weak_directions_probe(sim_kitti):
     bands = [line.split() for line in out.stdout.splitlines()[2:]]
     assert sum(int(band[1]) for band in bands) == 5  # every fit falls in one band of shares
     assert "5 fits" in out.stdout
+
+
+def test_step_lengths_probe(sim_kitti):
+    truth = Path(sim_kitti) / "poses" / "00.txt"  # the truth read as an estimate: no shortfall
+    out = run(sys.executable, "research/step_lengths.py", "--data", sim_kitti, "--sequence", "00", "--estimate", truth)
+    assert out.returncode == 0, out.stderr
+    rows = [line.split() for line in out.stdout.splitlines()[1:]]
+    assert rows and all(float(row[1]) > 0.1 and abs(float(row[2])) < 1e-3 for row in rows)
 
 
 def test_sim_vs_kitti_probe(sim_kitti, tmp_path):
