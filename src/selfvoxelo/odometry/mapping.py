@@ -70,9 +70,6 @@ class ScanToMapOptions(DeskewOptions):
     last_motion_margin: float = Field(
         0.02, ge=0.0, description="share of the sweep by which the last motion's fit wins a tie of inliers"
     )
-    tie_to_guess_m: float = Field(
-        0.0, ge=0.0, description="a tie between the guess's fit and the last motion's this near goes to the guess"
-    )
     min_inliers: int = Field(200, ge=1, description="fewer inliers: the registration is not trusted")
     min_inlier_ratio: float = Field(0.3, ge=0.0, le=1.0, description="a smaller share of the sweep: not trusted")
     max_disagreement_mps: float = Field(15.0, gt=0.0, description="how far a fit may move from its start, m/s")
@@ -272,10 +269,6 @@ class ScanToMap(OdometryMethod):
         for start in starts[1:]:
             self.also_from_last_motion += 1
             other = fine(start)
-            tie = abs(other.num_inliers - best.num_inliers) <= o.last_motion_margin * size
-            near = self._disagreement(np.asarray(best.T_target_source), np.asarray(other.T_target_source))[0]
-            if tie and near <= o.tie_to_guess_m:
-                continue  # the map cannot tell them apart, and the guess reads what it cannot
             if other.num_inliers + o.last_motion_margin * size > best.num_inliers:
                 self.also_from_last_motion_kept += 1
                 best, best_start = other, start
