@@ -19,7 +19,6 @@ import numpy as np
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.errors import SelfVoxeLOError
 from selfvoxelo.geometry import inverse_pose
-from selfvoxelo.geometry.pose_files import read_kitti_poses
 
 
 def step_lengths(poses: np.ndarray) -> np.ndarray:
@@ -31,20 +30,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", required=True)
     parser.add_argument("--sequence", required=True)
-    parser.add_argument("--estimate", required=True, help="a trajectory in KITTI format, one pose a frame")
+    parser.add_argument("--estimate", required=True, help="a trajectory in KITTI format, one pose a sweep")
     parser.add_argument("--block", type=int, default=30, help="frames a row")
     args = parser.parse_args()
     try:
         seq = open_dataset(args.data, args.sequence)
         if seq.poses is None:
             raise SelfVoxeLOError(f"{args.data}: sequence {args.sequence} has no ground truth to score against")
-        estimate = read_kitti_poses(args.estimate)
-    except (SelfVoxeLOError, OSError) as error:
+        estimate = seq.read_estimate(args.estimate)
+    except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")
-    if len(estimate) > len(seq.poses) or len(estimate) < 2:
-        sys.exit(f"error: {args.estimate}: {len(estimate)} poses for a sequence of {len(seq.poses)} frames")
-    true = step_lengths(seq.poses[: len(estimate)])
-    read = step_lengths(estimate)  # lengths do not depend on the frame the poses are written in
+    true, read = step_lengths(seq.poses), step_lengths(estimate)
     print(f"{'frames':>10} {'true step m':>12} {'read - true m':>14}")
     for start in range(0, len(true), args.block):
         end = min(start + args.block, len(true))
