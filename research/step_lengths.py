@@ -18,12 +18,7 @@ import numpy as np
 
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.errors import SelfVoxeLOError
-from selfvoxelo.geometry import inverse_pose
-
-
-def step_lengths(poses: np.ndarray) -> np.ndarray:
-    """[N - 1] metres between consecutive poses of [N, 4, 4]."""
-    return np.array([np.linalg.norm((inverse_pose(a) @ b)[:3, 3]) for a, b in zip(poses[:-1], poses[1:])])
+from selfvoxelo.geometry import relative_poses, translation_norm
 
 
 def main() -> None:
@@ -40,7 +35,7 @@ def main() -> None:
         estimate = seq.read_estimate(args.estimate)
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")
-    true, read = step_lengths(seq.poses), step_lengths(estimate)
+    true, read = (translation_norm(relative_poses(poses)) for poses in (seq.poses, estimate))
     print(f"{'frames':>10} {'true step m':>12} {'read - true m':>14}")
     for start in range(0, len(true), args.block):
         end = min(start + args.block, len(true))

@@ -18,7 +18,7 @@ import numpy as np
 
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.errors import SelfVoxeLOError
-from selfvoxelo.geometry import inverse_pose
+from selfvoxelo.geometry import inverse_pose, relative_poses
 from selfvoxelo.odometry.mapping import ConstantVelocityWithMapping
 from selfvoxelo.odometry.method import Runtime
 from selfvoxelo.odometry.pipeline import OdometryPipeline, parse_frames
@@ -67,9 +67,7 @@ def main() -> None:
     if len(method.records) != len(frames) - 1:
         sys.exit("error: some frames fell back before their fit; the records do not line up with the frames")
     shares, errors = [], []
-    for k, (share, direction) in enumerate(method.records, start=1):
-        estimated = inverse_pose(result.poses[k - 1]) @ result.poses[k]
-        true = inverse_pose(truth[k - 1]) @ truth[k]
+    for (share, direction), estimated, true in zip(method.records, relative_poses(result.poses), relative_poses(truth)):
         off = (inverse_pose(true) @ estimated)[:3, 3]  # in the sweep's frame, as the direction
         shares.append(share)
         errors.append(abs(float(off @ direction)))
