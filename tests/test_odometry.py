@@ -614,6 +614,72 @@ def test_two_starts_ties_go_to_the_last_motion(monkeypatch, guess_inliers, last_
     assert method.retried == 0  # both fits converged with most of the sweep: no coarse retry
 
 
+@pytest.mark.parametrize(
+    "case, last_step, guess_moves, last_inliers, network_wins",
+    [
+        ("both stuck", 0.3, 0.0, 1050, True),  # the map favours the sweep it was built from by 5 %
+        ("the fits met", 0.3, -1.6, 1050, False),  # they found one place: inliers decide
+        ("inliers far apart", 0.3, 0.0, 1150, False),  # 12.5 % more: beyond the 10 % margin
+        ("last motion beyond reach", 3.5, 0.0, 1050, False),
+    ],
+)
+def test_stuck_fits_go_to_the_speed_the_network_reads(
+    monkeypatch, case, last_step, guess_moves, last_inliers, network_wins
+):
+    """Along a bare road a fit stays where it starts, and the one from the last motion keeps a few
+    more inliers: the speed filter hands such a tie to the fit nearer to the speed the network has
+    read, where the map did not choose (the fits end about as far apart as they started) and the
+    step is one the network can read. The network read 2 m a step for ten frames; the fits are
+    scripted by their start."""
+    import small_gicp
+
+    from selfvoxelo.odometry import mapping
+
+    method = make_method("net+mapping")
+    for _ in range(10):
+        method._guessed(g.make_pose(np.eye(3), [2.0, 0, 0]), 0.1)
+    guess_start, last_start = (g.make_pose(np.eye(3), [x, 0, 0]) for x in (2.0, last_step))
+
+    class Fit:
+        def __init__(self, start):
+            from_guess = start[0, 3] == 2.0
+            self.T_target_source = g.make_pose(np.eye(3), [start[0, 3] + (guess_moves if from_guess else 0), 0, 0])
+            self.num_inliers = 1000 if from_guess else last_inliers
+            self.converged = True
+
+    monkeypatch.setattr(mapping.small_gicp, "align", lambda target, source, start, **options: Fit(start))
+    fit = method._align(small_gicp.PointCloud(np.zeros((1200, 3))), [guess_start, last_start])
+    assert bool(fit.T_target_source[0, 3] == 2.0) is network_wins, case
+    assert method.ties_to_filter_network == int(network_wins)
+
+
+@pytest.mark.parametrize("ties, kept", [("speed-filter", 2.0), ("last-motion", 0.0)])
+def test_a_coarse_retry_out_of_the_speed_the_network_reads_is_refused(monkeypatch, ties, kept):
+    """A doubtful fit is tried again from the coarse map, whose 4 m voxels favour the sweep the map
+    was built from: here the retry lands at standstill with more inliers. The speed filter, which
+    has read 2 m a step, refuses it; without the filter it is kept."""
+    import small_gicp
+
+    from selfvoxelo.odometry import mapping
+
+    method = make_method("net+mapping", {"ties": ties})
+    for _ in range(10):
+        method._guessed(g.make_pose(np.eye(3), [2.0, 0, 0]), 0.1)
+
+    class Fit:
+        def __init__(self, x):
+            self.T_target_source = g.make_pose(np.eye(3), [x, 0, 0])
+            self.num_inliers = 900 if x == 2.0 else 1000  # 900 of 1200: doubtful, retried
+            self.converged = True
+
+    def align(target, source, start, **options):
+        return Fit(0.0 if target is method.coarse_map else start[0, 3])
+
+    monkeypatch.setattr(mapping.small_gicp, "align", align)
+    fit = method._align(small_gicp.PointCloud(np.zeros((1200, 3))), [g.make_pose(np.eye(3), [2.0, 0, 0])])
+    assert method.retried == 1 and fit.T_target_source[0, 3] == kept
+
+
 @pytest.mark.parametrize("rescue", ["coarse map", "last motion"])
 def test_a_guess_beyond_the_maps_reach_is_rescued(kitti_sweeps, tmp_path, rescue):
     """A guess 3 m off is beyond the reach of the map's 1 m voxels: registered from it alone, 07's

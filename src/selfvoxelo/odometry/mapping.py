@@ -13,6 +13,11 @@ the last trusted motion than `max_disagreement_mps` / `_dps` allow, is not trust
 keeps the guess (logged) and the map restarts from this sweep there, so that map and trajectory
 agree again. Why each safeguard is there, with its measurements: docs/findings.md.
 
+Where the guess and the last motion are fitted and both fits stay at their starts (along a road
+with nothing beside it the map cannot tell them apart, and its inliers favour the sweep it was
+built from), `ties: speed-filter` keeps the fit nearer to a filter of the network's readings of
+the speed (`StepFilter`): the last motion alone would never pick up a change of speed there.
+
 `net+mapping` with `network: when-needed` starts from the last motion, as `cv+mapping` does, and
 has the network read the pair only where that start is in doubt: no trusted last motion, or a fit
 from it that is doubtful or far from its start. A frame then costs the back end's time but where
@@ -41,6 +46,7 @@ from .method import (
     register_method,
 )
 from .network import NetOptions, NetworkOdometry, inference_overrides
+from .step_filter import StepFilter
 from .timing import StageTimer
 
 # A downsampled sweep with fewer points is unusable: no registration of it could be trusted.
@@ -101,6 +107,56 @@ NetWithMappingOptions = create_model(
             description="when-needed: the network's fit is not kept where it implies a harder acceleration "
             "than this from the last trusted motion and the last motion's fit does not",
         ),
+    ),
+    ties=(
+        Literal["last-motion", "speed-filter"],
+        Field(
+            "speed-filter",
+            description="every-frame: which of the fits from the network and from the last motion wins where they "
+            "end about as far apart as they started, with about as many inliers (the map did not choose); "
+            "last-motion: the last motion's, as in any tie; speed-filter: the one nearer to a filter of the "
+            "network's readings of the speed, which also refuses a coarse retry out of it (along a bare road a fit "
+            "keeps its start, and the last motion's sticks)",
+        ),
+    ),
+    filter_acceleration_mps2=(
+        float,
+        Field(2.0, gt=0.0, description="speed-filter: how fast the car's velocity may change, m/s^2 (one sigma)"),
+    ),
+    network_step_error_m=(
+        float,
+        Field(0.3, gt=0.0, description="speed-filter: the network's error on a step's translation, m (one sigma)"),
+    ),
+    tie_inlier_margin=(
+        float,
+        Field(
+            0.1,
+            ge=0.0,
+            le=1.0,
+            description="speed-filter: fits whose inliers differ by more than this share of the sweep are no tie",
+        ),
+    ),
+    tie_apart_share=(
+        float,
+        Field(
+            0.5,
+            ge=0.0,
+            description="speed-filter: two fits that end further apart than this share of their starts' "
+            "distance found no one place: the map did not choose between them",
+        ),
+    ),
+    network_reach_m=(
+        float,
+        Field(
+            3.0,
+            gt=0.0,
+            description="speed-filter: longer steps are beyond what the network reads (it reads them short); "
+            "where the last motion or the filter is longer, ties go to the last motion",
+        ),
+    ),
+    network_reach_deg=(
+        float,
+        Field(5.0, gt=0.0, description="speed-filter: nor does it read a turn sharper than this, deg a step"),
     ),
     checkpoint=(NetOptions.model_fields["checkpoint"].annotation, NetOptions.model_fields["checkpoint"]),
     **inference_overrides(ONE_PLAIN_PASS),
@@ -199,6 +255,8 @@ class ScanToMap(OdometryMethod):
             return None
         if predicted is None:  # the guess had no previous sweep (a network that failed on it): the prior
             predicted = prior if prior is not None else np.eye(4)
+        else:
+            self._guessed(predicted, interval_s)
         guess = self._rigid(self.pose @ predicted)
         starts = [guess]
         if prior is not None:  # a guess that is the last motion (cv+mapping) is never far from it
@@ -269,7 +327,7 @@ class ScanToMap(OdometryMethod):
         for start in starts[1:]:
             self.also_from_last_motion += 1
             other = fine(start)
-            if other.num_inliers + o.last_motion_margin * size > best.num_inliers:
+            if self._last_motion_wins(best, best_start, other, start, size):
                 self.also_from_last_motion_kept += 1
                 best, best_start = other, start
         if self.coarse_map is None or not self._doubtful(best, size):
@@ -284,10 +342,24 @@ class ScanToMap(OdometryMethod):
             max_iterations=o.coarse_iterations,
         )
         retry = fine(np.asarray(coarse.T_target_source))
-        if retry.num_inliers > best.num_inliers:
+        if self._retry_wins(best, retry):
             self.retries_kept += 1
             return retry
         return best
+
+    def _guessed(self, motion: np.ndarray, interval_s: float) -> None:
+        """Sees the guess's motion before any fit starts from it: the back end alone needs nothing."""
+
+    def _last_motion_wins(
+        self, guess_fit, guess_start: np.ndarray, last_fit, last_start: np.ndarray, size: int
+    ) -> bool:
+        """Of the fits from the guess and from the last motion: more inliers wins, and a tie within
+        `last_motion_margin` of the sweep goes to the last motion."""
+        return last_fit.num_inliers + self.options.last_motion_margin * size > guess_fit.num_inliers
+
+    def _retry_wins(self, fit, retry) -> bool:
+        """The retry from the coarse map replaces a doubtful fit where it keeps more inliers."""
+        return retry.num_inliers > fit.num_inliers
 
     def _second_opinion(
         self, cloud, points: np.ndarray, result, start: np.ndarray, interval_s: float, timer: StageTimer
@@ -360,12 +432,22 @@ class NetworkWithMapping(ScanToMap):
         self.network.reset()
         self.network_read = 0  # frames whose pair the network read (when-needed)
         self.network_kept = 0  # and whose fit from the network's motion was kept
+        self.ties_to_filter = 0  # ties of two fits the speed filter decided
+        self.ties_to_filter_network = 0  # and gave to the network's fit
         self._previous_points = None  # the last usable sweep, which the network reads a pair from
+        self.speed = StepFilter(self.options.filter_acceleration_mps2)
+        self._interval_s = NOMINAL_INTERVAL_S
+
+    @property
+    def filters_speed(self) -> bool:
+        return self.every_frame and self.options.ties == "speed-filter"
 
     def counts(self) -> dict[str, int]:
         counts = super().counts()
         if not self.every_frame:
             counts.update(network_read=self.network_read, network_kept=self.network_kept)
+        if self.filters_speed:
+            counts.update(ties_to_filter=self.ties_to_filter, ties_to_filter_network=self.ties_to_filter_network)
         return counts
 
     def register(
@@ -378,6 +460,69 @@ class NetworkWithMapping(ScanToMap):
         motion = super().register(points, timer, prior, interval_s)
         self._previous_points = points
         return motion
+
+    def _guessed(self, motion: np.ndarray, interval_s: float) -> None:
+        """speed-filter: the network's reading, within its reach, is the filter's measurement."""
+        self._interval_s = interval_s
+        if not self.filters_speed:
+            return
+        self.speed.predict(interval_s)
+        if self._within_reach(motion):
+            self.speed.measure(motion[:3, 3], interval_s, self.options.network_step_error_m)
+
+    def _within_reach(self, motion: np.ndarray) -> bool:
+        """A step the network can read: no longer than `network_reach_m`, no sharper than `_deg`."""
+        o = self.options
+        turn = np.degrees(rotation_angle(motion[:3, :3]))
+        return translation_norm(motion) <= o.network_reach_m and turn <= o.network_reach_deg
+
+    def _last_motion_wins(
+        self, guess_fit, guess_start: np.ndarray, last_fit, last_start: np.ndarray, size: int
+    ) -> bool:
+        """speed-filter: where the two fits end about as far apart as they started, with about as
+        many inliers, the map did not choose between them (its inliers favour the sweep it was
+        built from there): the fit nearer to the filter's step wins, where both that step and the
+        last motion are within the network's reach."""
+        o = self.options
+        plain = super()._last_motion_wins(guess_fit, guess_start, last_fit, last_start, size)
+        expected = self.speed.step(self._interval_s)
+        if not self.filters_speed or expected is None:
+            return plain
+        if abs(last_fit.num_inliers - guess_fit.num_inliers) > o.tie_inlier_margin * size:
+            return plain
+        starts = [self._step(start) for start in (guess_start, last_start)]
+        ends = [self._step(np.asarray(fit.T_target_source)) for fit in (guess_fit, last_fit)]
+        apart = np.linalg.norm(starts[1] - starts[0])
+        if apart <= o.second_start_m:
+            return plain
+        if np.linalg.norm(ends[1] - ends[0]) < o.tie_apart_share * apart:
+            return plain  # the fits found one place: the map has a say
+        last_motion = inverse_pose(self.pose) @ last_start
+        if not self._within_reach(last_motion) or np.linalg.norm(expected) > o.network_reach_m:
+            return plain
+        self.ties_to_filter += 1
+        network_nearer = np.linalg.norm(ends[0] - expected) < np.linalg.norm(ends[1] - expected)
+        self.ties_to_filter_network += int(network_nearer)
+        return not network_nearer
+
+    def _retry_wins(self, fit, retry) -> bool:
+        """speed-filter: nor where it takes a step the network reads as out of the filter's gate
+        from a fit that was inside it: the coarse map's wide voxels favour the sweep it was built
+        from too."""
+        wins = super()._retry_wins(fit, retry)
+        if not wins or not self.filters_speed:
+            return wins
+        return self._plausible(retry) or not self._plausible(fit)
+
+    def _plausible(self, fit) -> bool:
+        """A fit whose step is within the speed filter's gate (any fit while the filter is empty)."""
+        return self.speed.admits(
+            self._step(np.asarray(fit.T_target_source)), self._interval_s, self.options.network_step_error_m
+        )
+
+    def _step(self, pose: np.ndarray) -> np.ndarray:
+        """The translation from the previous sweep to this pose of the sweep, in that sweep's frame."""
+        return (inverse_pose(self.pose) @ pose)[:3, 3]
 
     def _second_opinion(
         self, cloud, points: np.ndarray, result, start: np.ndarray, interval_s: float, timer: StageTimer
