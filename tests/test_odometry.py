@@ -653,6 +653,32 @@ def test_stuck_fits_go_to_the_speed_the_network_reads(
     assert method.ties_to_filter_network == int(network_wins)
 
 
+@pytest.mark.parametrize("guess_step, kept", [(3.0, 12.0), (11.0, 11.0)])
+def test_beyond_the_networks_reach_its_fit_must_be_drivable(monkeypatch, guess_step, kept):
+    """At 2 Hz a highway step of 12 m is beyond what the network reads: it reads 3 m, and along
+    the barriers its fit there keeps more inliers. A fit 9 m from the last motion's start needs
+    36 m/s^2, over the 10 allowed, so the last motion's fit wins; one 1 m from it wins by its
+    inliers."""
+    import small_gicp
+
+    from selfvoxelo.odometry import mapping
+
+    method = make_method("net+mapping")
+    method._guessed(g.make_pose(np.eye(3), [guess_step, 0, 0]), 0.5)
+    method._last_trusted = g.make_pose(np.eye(3), [12.0, 0, 0])
+
+    class Fit:
+        def __init__(self, start):
+            self.T_target_source = start
+            self.num_inliers = 1000 if start[0, 3] == 12.0 else 1150
+            self.converged = True
+
+    monkeypatch.setattr(mapping.small_gicp, "align", lambda target, source, start, **options: Fit(start))
+    starts = [g.make_pose(np.eye(3), [x, 0, 0]) for x in (guess_step, 12.0)]
+    fit = method._align(small_gicp.PointCloud(np.zeros((1200, 3))), starts)
+    assert fit.T_target_source[0, 3] == kept
+
+
 @pytest.mark.parametrize("ties, kept", [("speed-filter", 2.0), ("last-motion", 0.0)])
 def test_a_coarse_retry_out_of_the_speed_the_network_reads_is_refused(monkeypatch, ties, kept):
     """A doubtful fit is tried again from the coarse map, whose 4 m voxels favour the sweep the map

@@ -13,10 +13,11 @@ the last trusted motion than `max_disagreement_mps` / `_dps` allow, is not trust
 keeps the guess (logged) and the map restarts from this sweep there, so that map and trajectory
 agree again. Why each safeguard is there, with its measurements: docs/findings.md.
 
-Where the guess and the last motion are fitted and both fits stay at their starts (along a road
-with nothing beside it the map cannot tell them apart, and its inliers favour the sweep it was
-built from), `ties: speed-filter` keeps the fit nearer to a filter of the network's readings of
-the speed (`StepFilter`): the last motion alone would never pick up a change of speed there.
+Where the fits from the guess and from the last motion end about as far apart as they started,
+with about as many inliers, the map did not choose (along a road with nothing beside it a fit
+keeps its start, and the inliers favour the sweep the map was built from): `ties: speed-filter`
+keeps the fit nearer to a filter of the network's readings of the speed (`StepFilter`), and
+refuses a coarse retry out of it. The last motion alone would never pick up a change of speed.
 
 `net+mapping` with `network: when-needed` starts from the last motion, as `cv+mapping` does, and
 has the network read the pair only where that start is in doubt: no trusted last motion, or a fit
@@ -104,8 +105,9 @@ NetWithMappingOptions = create_model(
         Field(
             10.0,
             gt=0.0,
-            description="when-needed: the network's fit is not kept where it implies a harder acceleration "
-            "than this from the last trusted motion and the last motion's fit does not",
+            description="the network's fit is not kept where it implies a harder acceleration than this from "
+            "the last trusted motion and the last motion's fit does not (every-frame: where the last motion is "
+            "beyond the network's reach)",
         ),
     ),
     ties=(
@@ -150,13 +152,14 @@ NetWithMappingOptions = create_model(
         Field(
             3.0,
             gt=0.0,
-            description="speed-filter: longer steps are beyond what the network reads (it reads them short); "
-            "where the last motion or the filter is longer, ties go to the last motion",
+            description="every-frame: longer steps are beyond what the network reads (it reads them short): "
+            "where the last motion is longer, its fit is held to `max_acceleration_mps2`, and the speed filter "
+            "decides no tie",
         ),
     ),
     network_reach_deg=(
         float,
-        Field(5.0, gt=0.0, description="speed-filter: nor does it read a turn sharper than this, deg a step"),
+        Field(5.0, gt=0.0, description="every-frame: nor does it read a turn sharper than this, deg a step"),
     ),
     checkpoint=(NetOptions.model_fields["checkpoint"].annotation, NetOptions.model_fields["checkpoint"]),
     **inference_overrides(ONE_PLAIN_PASS),
@@ -479,12 +482,21 @@ class NetworkWithMapping(ScanToMap):
     def _last_motion_wins(
         self, guess_fit, guess_start: np.ndarray, last_fit, last_start: np.ndarray, size: int
     ) -> bool:
-        """speed-filter: where the two fits end about as far apart as they started, with about as
-        many inliers, the map did not choose between them (its inliers favour the sweep it was
-        built from there): the fit nearer to the filter's step wins, where both that step and the
-        last motion are within the network's reach."""
+        """Every frame, where the last motion is beyond the network's reach: the network's fit
+        loses where it needs a harder acceleration than the last motion's (`_implausible`).
+        Within it, with the speed filter: where the two fits end about as far apart as they
+        started, with about as many inliers, the map did not choose between them (its inliers
+        favour the sweep it was built from there), and the fit nearer to the filter's step wins."""
         o = self.options
         plain = super()._last_motion_wins(guess_fit, guess_start, last_fit, last_start, size)
+        if not self.every_frame:
+            return plain
+        last_motion = inverse_pose(self.pose) @ last_start
+        if not self._within_reach(last_motion):  # the network reads such a step short
+            dt = self._interval_s
+            return plain or (
+                self._implausible(guess_fit, last_start, dt) and not self._implausible(last_fit, last_start, dt)
+            )
         expected = self.speed.step(self._interval_s)
         if not self.filters_speed or expected is None:
             return plain
@@ -497,8 +509,7 @@ class NetworkWithMapping(ScanToMap):
             return plain
         if np.linalg.norm(ends[1] - ends[0]) < o.tie_apart_share * apart:
             return plain  # the fits found one place: the map has a say
-        last_motion = inverse_pose(self.pose) @ last_start
-        if not self._within_reach(last_motion) or np.linalg.norm(expected) > o.network_reach_m:
+        if np.linalg.norm(expected) > o.network_reach_m:
             return plain
         self.ties_to_filter += 1
         network_nearer = np.linalg.norm(ends[0] - expected) < np.linalg.norm(ends[1] - expected)
