@@ -42,8 +42,8 @@ class RecordingMapping(ConstantVelocityWithMapping):
         super().reset()
         self.records = []  # weakest_translation of each registered frame's fit
 
-    def _align(self, cloud, starts):
-        fit = super()._align(cloud, starts)
+    def _align(self, cloud, starts, interval_s):
+        fit = super()._align(cloud, starts, interval_s)
         self.records.append(weakest_translation(np.asarray(fit.H)))
         return fit
 

@@ -608,7 +608,7 @@ def test_two_starts_ties_go_to_the_last_motion(monkeypatch, guess_inliers, last_
     monkeypatch.setattr(mapping.small_gicp, "align", lambda target, source, start, **options: Fit(start))
     method = mapping.ConstantVelocityWithMapping(mapping.ScanToMapOptions(last_motion_margin=margin))
     cloud = small_gicp.PointCloud(np.zeros((1000, 3)))
-    fit = method._align(cloud, [guess_start, last_start])
+    fit = method._align(cloud, [guess_start, last_start], 0.1)
     assert fit.T_target_source is (last_start if kept == "last motion" else guess_start)
     assert method.also_from_last_motion == 1 and method.also_from_last_motion_kept == int(kept == "last motion")
     assert method.retried == 0  # both fits converged with most of the sweep: no coarse retry
@@ -648,7 +648,7 @@ def test_stuck_fits_go_to_the_speed_the_network_reads(
             self.converged = True
 
     monkeypatch.setattr(mapping.small_gicp, "align", lambda target, source, start, **options: Fit(start))
-    fit = method._align(small_gicp.PointCloud(np.zeros((1200, 3))), [guess_start, last_start])
+    fit = method._align(small_gicp.PointCloud(np.zeros((1200, 3))), [guess_start, last_start], 0.1)
     assert bool(fit.T_target_source[0, 3] == 2.0) is network_wins, case
     assert method.ties_to_filter_network == int(network_wins)
 
@@ -675,7 +675,7 @@ def test_beyond_the_networks_reach_its_fit_must_be_drivable(monkeypatch, guess_s
 
     monkeypatch.setattr(mapping.small_gicp, "align", lambda target, source, start, **options: Fit(start))
     starts = [g.make_pose(np.eye(3), [x, 0, 0]) for x in (guess_step, 12.0)]
-    fit = method._align(small_gicp.PointCloud(np.zeros((1200, 3))), starts)
+    fit = method._align(small_gicp.PointCloud(np.zeros((1200, 3))), starts, 0.5)
     assert fit.T_target_source[0, 3] == kept
 
 
@@ -702,7 +702,7 @@ def test_a_coarse_retry_out_of_the_speed_the_network_reads_is_refused(monkeypatc
         return Fit(0.0 if target is method.coarse_map else start[0, 3])
 
     monkeypatch.setattr(mapping.small_gicp, "align", align)
-    fit = method._align(small_gicp.PointCloud(np.zeros((1200, 3))), [g.make_pose(np.eye(3), [2.0, 0, 0])])
+    fit = method._align(small_gicp.PointCloud(np.zeros((1200, 3))), [g.make_pose(np.eye(3), [2.0, 0, 0])], 0.1)
     assert method.retried == 1 and fit.T_target_source[0, 3] == kept
 
 
@@ -834,7 +834,7 @@ def test_the_network_when_needed_keeps_no_fit_that_needs_an_impossible_accelerat
     method._previous_points = np.zeros((5, 4), np.float32)
     method.network.pair_motion = lambda previous, current, timer: (np.eye(4), None, None)
     for network_fit, last_fit, kept in [(8.0, 0.5, False), (8.0, 6.0, True), (1.0, 0.5, True)]:
-        method._align = lambda cloud, starts, f=network_fit: fit(f, 900)
+        method._align = lambda cloud, starts, interval_s, f=network_fit: fit(f, 900)
         doubtful = fit(last_fit, 500)  # a doubtful fit from the last motion: the network is read
         chosen, _ = method._second_opinion(cloud, None, doubtful, start, 0.5, StageTimer())
         assert (chosen is not doubtful) == kept, (network_fit, last_fit)

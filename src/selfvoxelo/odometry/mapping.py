@@ -267,7 +267,7 @@ class ScanToMap(OdometryMethod):
             if self._far_apart(guess, last):
                 starts.append(last)
         with timer.stage("mapping"):
-            result = self._align(cloud, starts)
+            result = self._align(cloud, starts, interval_s)
         result, guess = self._second_opinion(cloud, points, result, guess, interval_s, timer)
         refined = np.asarray(result.T_target_source)
         step, turn = self._disagreement(guess, refined)
@@ -307,7 +307,7 @@ class ScanToMap(OdometryMethod):
         pose[:3, :3] = nearest_rotation(pose[:3, :3])
         return pose
 
-    def _align(self, cloud, starts: list[np.ndarray]):
+    def _align(self, cloud, starts: list[np.ndarray], interval_s: float):
         """VGICP to the local map from the guess and, where the guess is far from the last motion,
         from the last motion too: the fit with more inliers is kept, ties within
         `last_motion_margin` of the sweep going to the last motion (a guess that reads a step short
@@ -330,7 +330,7 @@ class ScanToMap(OdometryMethod):
         for start in starts[1:]:
             self.also_from_last_motion += 1
             other = fine(start)
-            if self._last_motion_wins(best, best_start, other, start, size):
+            if self._last_motion_wins(best, best_start, other, start, size, interval_s):
                 self.also_from_last_motion_kept += 1
                 best, best_start = other, start
         if self.coarse_map is None or not self._doubtful(best, size):
@@ -345,7 +345,7 @@ class ScanToMap(OdometryMethod):
             max_iterations=o.coarse_iterations,
         )
         retry = fine(np.asarray(coarse.T_target_source))
-        if self._retry_wins(best, retry):
+        if self._retry_wins(best, retry, interval_s):
             self.retries_kept += 1
             return retry
         return best
@@ -354,13 +354,13 @@ class ScanToMap(OdometryMethod):
         """Sees the guess's motion before any fit starts from it: the back end alone needs nothing."""
 
     def _last_motion_wins(
-        self, guess_fit, guess_start: np.ndarray, last_fit, last_start: np.ndarray, size: int
+        self, guess_fit, guess_start: np.ndarray, last_fit, last_start: np.ndarray, size: int, interval_s: float
     ) -> bool:
         """Of the fits from the guess and from the last motion: more inliers wins, and a tie within
         `last_motion_margin` of the sweep goes to the last motion."""
         return last_fit.num_inliers + self.options.last_motion_margin * size > guess_fit.num_inliers
 
-    def _retry_wins(self, fit, retry) -> bool:
+    def _retry_wins(self, fit, retry, interval_s: float) -> bool:
         """The retry from the coarse map replaces a doubtful fit where it keeps more inliers."""
         return retry.num_inliers > fit.num_inliers
 
@@ -439,7 +439,6 @@ class NetworkWithMapping(ScanToMap):
         self.ties_to_filter_network = 0  # and gave to the network's fit
         self._previous_points = None  # the last usable sweep, which the network reads a pair from
         self.speed = StepFilter(self.options.filter_acceleration_mps2)
-        self._interval_s = NOMINAL_INTERVAL_S
 
     @property
     def filters_speed(self) -> bool:
@@ -466,7 +465,6 @@ class NetworkWithMapping(ScanToMap):
 
     def _guessed(self, motion: np.ndarray, interval_s: float) -> None:
         """speed-filter: the network's reading, within its reach, is the filter's measurement."""
-        self._interval_s = interval_s
         if not self.filters_speed:
             return
         self.speed.predict(interval_s)
@@ -480,7 +478,7 @@ class NetworkWithMapping(ScanToMap):
         return translation_norm(motion) <= o.network_reach_m and turn <= o.network_reach_deg
 
     def _last_motion_wins(
-        self, guess_fit, guess_start: np.ndarray, last_fit, last_start: np.ndarray, size: int
+        self, guess_fit, guess_start: np.ndarray, last_fit, last_start: np.ndarray, size: int, interval_s: float
     ) -> bool:
         """Every frame, where the last motion is beyond the network's reach: the network's fit
         loses where it needs a harder acceleration than the last motion's (`_implausible`).
@@ -488,21 +486,21 @@ class NetworkWithMapping(ScanToMap):
         started, with about as many inliers, the map did not choose between them (its inliers
         favour the sweep it was built from there), and the fit nearer to the filter's step wins."""
         o = self.options
-        plain = super()._last_motion_wins(guess_fit, guess_start, last_fit, last_start, size)
+        plain = super()._last_motion_wins(guess_fit, guess_start, last_fit, last_start, size, interval_s)
         if not self.every_frame:
             return plain
         last_motion = inverse_pose(self.pose) @ last_start
         if not self._within_reach(last_motion):  # the network reads such a step short
-            dt = self._interval_s
             return plain or (
-                self._implausible(guess_fit, last_start, dt) and not self._implausible(last_fit, last_start, dt)
+                self._implausible(guess_fit, last_start, interval_s)
+                and not self._implausible(last_fit, last_start, interval_s)
             )
-        expected = self.speed.step(self._interval_s)
+        expected = self.speed.step(interval_s)
         if not self.filters_speed or expected is None:
             return plain
         if abs(last_fit.num_inliers - guess_fit.num_inliers) > o.tie_inlier_margin * size:
             return plain
-        starts = [self._step(start) for start in (guess_start, last_start)]
+        starts = [self._step(guess_start), last_motion[:3, 3]]
         ends = [self._step(np.asarray(fit.T_target_source)) for fit in (guess_fit, last_fit)]
         apart = np.linalg.norm(starts[1] - starts[0])
         if apart <= o.second_start_m:
@@ -516,19 +514,19 @@ class NetworkWithMapping(ScanToMap):
         self.ties_to_filter_network += int(network_nearer)
         return not network_nearer
 
-    def _retry_wins(self, fit, retry) -> bool:
+    def _retry_wins(self, fit, retry, interval_s: float) -> bool:
         """speed-filter: nor where it takes a step the network reads as out of the filter's gate
         from a fit that was inside it: the coarse map's wide voxels favour the sweep it was built
         from too."""
-        wins = super()._retry_wins(fit, retry)
+        wins = super()._retry_wins(fit, retry, interval_s)
         if not wins or not self.filters_speed:
             return wins
-        return self._plausible(retry) or not self._plausible(fit)
+        return self._plausible(retry, interval_s) or not self._plausible(fit, interval_s)
 
-    def _plausible(self, fit) -> bool:
+    def _plausible(self, fit, interval_s: float) -> bool:
         """A fit whose step is within the speed filter's gate (any fit while the filter is empty)."""
         return self.speed.admits(
-            self._step(np.asarray(fit.T_target_source)), self._interval_s, self.options.network_step_error_m
+            self._step(np.asarray(fit.T_target_source)), interval_s, self.options.network_step_error_m
         )
 
     def _step(self, pose: np.ndarray) -> np.ndarray:
@@ -554,7 +552,7 @@ class NetworkWithMapping(ScanToMap):
         self.network_read += 1
         network_start = self._rigid(self.pose @ motion)
         with timer.stage("mapping"):
-            other = self._align(cloud, [network_start])
+            other = self._align(cloud, [network_start], interval_s)
         more_inliers = other.num_inliers > result.num_inliers + self.options.last_motion_margin * size
         plausible = not self._implausible(other, start, interval_s) or self._implausible(result, start, interval_s)
         if more_inliers and plausible:
