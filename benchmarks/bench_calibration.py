@@ -55,6 +55,7 @@ KITTI_LIKE = SensorConfig.kitti_like()
 ABLATIONS = {
     "KITTI-like": {},
     "no intrinsics": {"intrinsics": False},
+    "no laser offsets": {"laser_offsets": False},
     "no rough surfaces": {"rough_surfaces": False},
     "no noisy foliage": {"noisy_foliage": False},
     "no mixed returns": {"mixed_returns": False},

@@ -169,6 +169,35 @@ def test_step_lengths_probe(sim_kitti):
     assert rows and all(float(row[1]) > 0.1 and abs(float(row[2])) < 1e-3 for row in rows)
 
 
+def laser_offsets_found(root: Path) -> list[float]:
+    """The probe's line over each block on sequence 07: h of the top and bottom laser, metres."""
+    out = run(sys.executable, "research/laser_offsets.py", "--data", root, "--sequence", "07", "--frames", "0", "2")
+    assert out.returncode == 0, out.stderr
+    blocks = re.findall(r"h from (-?[0-9.]+) m \(top laser\) to (-?[0-9.]+) m", out.stdout)
+    return [float(h) for block in blocks for h in block]
+
+
+def test_laser_offsets_probe_reads_the_offsets_the_simulator_was_given(tmp_path):
+    """Sweeps cast from the offsets alone (no other effect, no motion within a sweep) give them back."""
+    import numpy as np
+
+    from selfvoxelo.simulation import SensorConfig, SimulationConfig, write_sequence
+    from selfvoxelo.simulation.sensor import LASER_OFFSETS_M
+
+    sensor = SensorConfig.ideal(laser_offsets=True, azimuth_step_deg=0.5)
+    write_sequence(tmp_path, "07", 3, 5, SimulationConfig(profile="urban", sensor=sensor))
+    np.testing.assert_allclose(laser_offsets_found(tmp_path), LASER_OFFSETS_M[[0, 31, 32, 63]], atol=0.001)
+
+
+def test_laser_offsets_probe_reads_the_offsets_of_real_sweeps(real_kitti):
+    """Real KITTI 07 (0.1 m a frame) gives the line the simulator took from it."""
+    import numpy as np
+
+    from selfvoxelo.simulation.sensor import LASER_OFFSETS_M
+
+    np.testing.assert_allclose(laser_offsets_found(real_kitti), LASER_OFFSETS_M[[0, 31, 32, 63]], atol=0.002)
+
+
 def test_sim_vs_kitti_probe(sim_kitti, tmp_path):
     png = tmp_path / "panels.png"
     out = run(sys.executable, "research/sim_vs_kitti.py", "--out", png, "--kitti", sim_kitti, "--frame", "5")

@@ -23,7 +23,7 @@ from selfvoxelo.simulation.materials import MOVING_LABELS, Label, Material
 from selfvoxelo.simulation.profiles import DISTRICTS
 from selfvoxelo.simulation.returns import RELIEF_RMS, Relief
 from selfvoxelo.simulation.route import build_route
-from selfvoxelo.simulation.sensor import ELEVATIONS_DEG, LaserErrors
+from selfvoxelo.simulation.sensor import ELEVATIONS_DEG, LASER_OFFSETS_M, LaserErrors
 from selfvoxelo.simulation.tiles import HYSTERESIS, TileBuilder
 
 COARSE = SensorConfig(azimuth_step_deg=1.0)  # 360 columns: for facts that do not need the full sensor
@@ -339,6 +339,20 @@ def test_ideal_sweeps_are_the_exact_ones_and_each_effect_changes_the_sweep():
     true_depression = -(np.radians(ELEVATIONS_DEG[laser]) + errors.elevation[laser])
     expected = 1.73 / np.sin(true_depression) + errors.range[laser]
     assert np.median(r) == pytest.approx(expected, abs=0.01)
+
+    # laser offsets: beams start above the axis, the points stay on the surfaces they hit, and a
+    # laser's elevation from the origin is theta + asin(h / r)
+    lifted = sweep(laser_offsets=True)
+    road = np.isin(lifted.labels & 0xFFFF, [Label.ROAD, Label.LANE_MARKING])
+    np.testing.assert_allclose(lifted.points[road, 2], -1.73, atol=2e-4)
+    rings = laser_rings(lifted.points)
+    for laser in (5, 50):
+        points = lifted.points[rings[laser], :3].astype(np.float64)
+        r = np.linalg.norm(points, axis=1)
+        elevation = np.arctan2(points[:, 2], np.hypot(points[:, 0], points[:, 1]))
+        expected = np.radians(ELEVATIONS_DEG[laser]) + np.arcsin(LASER_OFFSETS_M[laser] / r)
+        np.testing.assert_allclose(elevation, expected, atol=1e-5)
+        assert np.ptp(elevation) > np.radians(0.1)  # near points sit visibly higher
 
     # KITTI's vertical error: every elevation written 0.22 deg lower
     low = sweep(vertical_error_deg=0.22)

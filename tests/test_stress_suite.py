@@ -1,5 +1,6 @@
 """The stress suite: its drives simulated once, each condition scored, the stress figures pooled."""
 
+import dataclasses
 import json
 
 import pytest
@@ -15,6 +16,8 @@ def test_the_suite_simulates_once_and_scores_each_condition(tmp_path):
     drive whose settings changed), each condition is a benchmark folder of its own read at its
     rate, and table.md has a row per method with a column per condition and the pooled stress
     figure."""
+    from selfvoxelo.simulation import SensorConfig
+
     drives = (Drive("00", "urban", frames=30), Drive("01", "urban", driving="aggressive", drops=30.0, frames=30))
     conditions = (
         Condition("10 Hz (control)", ("00",), control=True),
@@ -39,6 +42,7 @@ def test_the_suite_simulates_once_and_scores_each_condition(tmp_path):
         "driving": "aggressive",
         "drops": 30.0,
         "frames": 30,
+        "sensor": dataclasses.asdict(SensorConfig()),
     }
     kept, changed = (tmp_path / "data" / "sequences" / n / "velodyne" / "000000.bin" for n in ("00", "01"))
     written = kept.stat().st_mtime_ns, changed.stat().st_mtime_ns

@@ -74,16 +74,19 @@ def slug(name: str) -> str:
 
 def simulate_drives(data: Path, drives: tuple[Drive, ...], seed: int, progress: bool) -> None:
     """The suite's sequences under `data`: each drive is simulated unless `data/suite.json` records
-    it with the same seed and settings."""
+    it with the same seed, settings and sensor (a new default sensor simulates the suite anew)."""
+    from ..extras import require
+
+    require("trimesh", "sim", "benchmark --suite (it simulates its drives, or checks their sensor)")
+    from ..simulation import SensorConfig
+
     record = data / "suite.json"
     done = json.loads(record.read_text()) if record.is_file() else {}
-    wanted = {d.name: {"seed": seed, **asdict(d)} for d in drives}
+    sensor = asdict(SensorConfig())
+    wanted = {d.name: {"seed": seed, **asdict(d), "sensor": sensor} for d in drives}
     missing = [d for d in drives if done.get(d.name) != wanted[d.name]]
     if not missing:
         return
-    from ..extras import require
-
-    require("trimesh", "sim", "benchmark --suite (it simulates its drives)")
     from tqdm import tqdm
 
     from ..simulation import SimulationConfig, write_sequence

@@ -20,6 +20,11 @@ their true directions and written along the nominal ones, as a driver that trust
 calibration writes them. KITTI's sweeps carry one more, shared error (`vertical_error_deg`):
 every elevation is written about 0.22 deg too low (Deschaud, IMLS-SLAM, ICRA 2018; KISS-ICP and
 MAD-ICP correct KITTI scans by 0.205 deg).
+
+Nor do the lasers leave from the axis: each starts `LASER_OFFSETS_M` above it, along the normal of
+its beam in the vertical plane (the calibration's vertical offset, which the driver applies when
+it writes the point). A point at range r then shows an elevation theta + asin(h / r) from the
+origin, so a laser's ring is not one cone: near points sit higher.
 """
 
 from __future__ import annotations
@@ -45,6 +50,11 @@ FRONT_SHADOW = ([21.5, 21.7, 24.8], [0.0, 11.0, 20.5])
 LASER_ELEVATION_SIGMA_DEG = 0.03
 LASER_AZIMUTH_SIGMA_DEG = 0.03
 LASER_RANGE_SIGMA_M = 0.02
+# Where each laser starts above the sensor's axis, metres: a line over each block's 32 lasers,
+# fitted to real KITTI 07 by `research/laser_offsets.py` (docs/simulator.md). An HDL-64E's
+# calibration file holds such an offset per laser (`vert_offset_correction`); its horizontal
+# offset of a few cm is not modelled.
+LASER_OFFSETS_M = np.concatenate([np.linspace(0.209, 0.196, 32), np.linspace(0.125, 0.106, 32)])
 KITTI_VERTICAL_ERROR_DEG = 0.22  # `simulate --vertical-error 0.22`: KITTI's written elevations, too low
 
 
@@ -61,12 +71,13 @@ class SensorConfig:
     distortion: bool = True  # each column from the pose at its own firing time (a raw, skewed sweep)
     compensated: bool = False  # and then moved into the reference frame by the true motion (KITTI's sweeps)
     intrinsics: bool = True  # per-laser elevation, azimuth and range errors (`LaserErrors`)
+    laser_offsets: bool = True  # each laser starts off the axis (`LASER_OFFSETS_M`)
     rough_surfaces: bool = True  # static relief of real surfaces (returns.py)
     noisy_foliage: bool = True  # leaves that move between sweeps, deep in the crown (returns.py)
     mixed_returns: bool = True  # beams straddling a depth edge read a range in between (returns.py)
     vertical_error_deg: float = 0.0  # every elevation written this much too low (KITTI: 0.22)
 
-    EFFECTS = ("distortion", "intrinsics", "rough_surfaces", "noisy_foliage", "mixed_returns")
+    EFFECTS = ("distortion", "intrinsics", "laser_offsets", "rough_surfaces", "noisy_foliage", "mixed_returns")
 
     @classmethod
     def ideal(cls, **values) -> SensorConfig:
@@ -160,26 +171,52 @@ class Hdl64:
         self._written_cos = np.cos(written)[self.live_lasers]
         self._written_sin = np.sin(written)[self.live_lasers]
         self.range_bias = self.errors.range[self.live_lasers]  # metres a live beam reads too far
+        self.offsets = LASER_OFFSETS_M if config.laser_offsets else np.zeros(self.lasers)
+        self._offset = self.offsets[self.live_lasers]
 
     def azimuths(self, phase: float) -> np.ndarray:
         """Column azimuths (counter-clockwise from straight ahead) for a sweep starting at `phase` in [0, 1)."""
         return (np.arange(self.columns) + phase) * self.step
 
+    def _column_angles(self, azimuths: np.ndarray, true: bool) -> tuple[np.ndarray, np.ndarray]:
+        """cos and sin of each live beam's azimuth: the column's, plus the laser's error if `true`."""
+        ca, sa = np.cos(azimuths)[self.live_columns], np.sin(azimuths)[self.live_columns]
+        if true and np.any(self._azimuth_error):  # cos and sin of (column + laser error), by the sum formulas
+            ce, se = self._azimuth_cos, self._azimuth_sin
+            ca, sa = ca * ce - sa * se, sa * ce + ca * se
+        return ca, sa
+
     def directions(self, azimuths: np.ndarray) -> np.ndarray:
         """Unit directions the live beams (`live_lasers`, `live_columns`) truly leave along, sensor
         frame, [n, 3]: the cast ones."""
-        ca, sa = np.cos(azimuths)[self.live_columns], np.sin(azimuths)[self.live_columns]
-        if np.any(self._azimuth_error):  # cos and sin of (column + laser error), by the sum formulas
-            ce, se = self._azimuth_cos, self._azimuth_sin
-            ca, sa = ca * ce - sa * se, sa * ce + ca * se
+        ca, sa = self._column_angles(azimuths, true=True)
         return np.stack([self._true_cos * ca, self._true_cos * sa, self._true_sin], axis=-1)
+
+    def _starts(self, azimuths: np.ndarray, true: bool) -> np.ndarray | None:
+        """Where the live beams leave the head, sensor frame, [n, 3]: each laser's offset along the
+        normal of its beam in the vertical plane; None where every laser starts at the origin."""
+        if not self.config.laser_offsets:
+            return None
+        ca, sa = self._column_angles(azimuths, true)
+        cos, sin = (self._true_cos, self._true_sin) if true else (self._written_cos, self._written_sin)
+        h = self._offset
+        return np.stack([-h * sin * ca, -h * sin * sa, h * cos], axis=-1)
+
+    def starts(self, azimuths: np.ndarray) -> np.ndarray | None:
+        """Where the beams truly leave: the cast ones (None: from the origin)."""
+        return self._starts(azimuths, true=True)
+
+    def written_starts(self, azimuths: np.ndarray) -> np.ndarray | None:
+        """Where the driver puts the beams' starts when it writes the points: along the
+        calibration's angles (None: at the origin)."""
+        return self._starts(azimuths, true=False)
 
     def written_directions(self, azimuths: np.ndarray, true: np.ndarray) -> np.ndarray:
         """The directions the points are written along: the calibration's nominal ones (`true`
         itself where the sensor is exact)."""
         if not self.errors.any and not self.config.vertical_error_deg:
             return true
-        ca, sa = np.cos(azimuths)[self.live_columns], np.sin(azimuths)[self.live_columns]
+        ca, sa = self._column_angles(azimuths, true=False)
         return np.stack([self._written_cos * ca, self._written_cos * sa, self._written_sin], axis=-1)
 
     def firing_offsets(self, azimuths: np.ndarray) -> np.ndarray:

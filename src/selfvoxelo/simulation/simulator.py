@@ -177,18 +177,24 @@ class SequenceSimulator:
         azimuths = sensor.azimuths(rng.random())
         offsets = sensor.firing_offsets(azimuths)
         local = sensor.directions(azimuths)  # [n, 3] live beams as they leave, sensor frame, KITTI order
+        starts = sensor.starts(azimuths)  # [n, 3] where they leave the head, or None: the origin
         columns = sensor.live_columns
         reference = self.world_poses[index]
         if config.distortion:  # every column from the pose at its own firing time
             column_poses = self.trajectory.poses(t_ref + offsets)  # [C, 4, 4]
             # per column, then gathered per beam along axis 0 (np.take: a 2D fancy index is slow)
-            directions = np.einsum("nij,nj->ni", np.take(column_poses[:, :3, :3], columns, axis=0), local)
+            rotations = np.take(column_poses[:, :3, :3], columns, axis=0)
+            directions = np.einsum("nij,nj->ni", rotations, local)
             origins = np.take(column_poses[:, :3, 3], columns, axis=0)
+            if starts is not None:
+                origins += np.einsum("nij,nj->ni", rotations, starts)
         else:
             # einsum, not `@`: a BLAS call this large wakes OpenBLAS worker threads, which then spin on
             # the core that the other sweep in flight and the ray casting need (docs/findings.md)
             directions = np.einsum("nj,ij->ni", local, reference[:3, :3])
             origins = reference[:3, 3]  # one origin for every beam
+            if starts is not None:
+                origins = origins + np.einsum("nj,ij->ni", starts, reference[:3, :3])
         with self._world_lock:  # sweeps render in parallel; the tiled world is shared
             static = self.world.scene_around(*self.world_poses[self.scene_centres[index], :2, 3])
         clock.lap("world")
@@ -230,6 +236,9 @@ class SequenceSimulator:
         points = np.empty((len(keep), 4), dtype=np.float32)
         local_points = np.take(written, keep, axis=0)
         local_points *= measured[seen][:, None]
+        written_starts = sensor.written_starts(azimuths)
+        if written_starts is not None:
+            local_points += np.take(written_starts, keep, axis=0)
         if config.distortion and config.compensated:  # each point into the reference frame, by the true motion
             moved = inverse_pose(reference) @ column_poses  # [C, 4, 4]: reference <- column
             at = columns[keep]
@@ -278,7 +287,7 @@ class SequenceSimulator:
         bearing = np.arctan2(ay - y, ax - x) - heading
         half = np.where(dist > radius, np.arcsin(np.clip(radius / np.maximum(dist, 1e-6), 0, 1)), np.pi)
         near_d = np.maximum(dist - radius, 0.3)
-        low = np.arctan2(az - z, near_d) - AGENT_ELEVATION_MARGIN
+        low = np.arctan2(az - z - sensor.offsets.max(), near_d) - AGENT_ELEVATION_MARGIN  # beams start above z
         high = np.arctan2(az + height - z, near_d) + AGENT_ELEVATION_MARGIN
         # a [lasers, columns] mask: the union of the agents' boxes of rows and (wrapping) columns
         rows = (sensor.elevations[None, :] >= low[:, None]) & (sensor.elevations[None, :] <= high[:, None])
