@@ -71,8 +71,8 @@ class SensorConfig:
     distortion: bool = True  # each column from the pose at its own firing time (a raw, skewed sweep)
     compensated: bool = False  # and then moved into the reference frame by the true motion (KITTI's sweeps)
     intrinsics: bool = True  # per-laser elevation, azimuth and range errors (`LaserErrors`)
-    # each laser starts off the axis (`LASER_OFFSETS_M`); off by default: LOAM's rings from elevation,
-    # L_ra's range image and GenZ-ICP on the simulated sample do not hold with it yet
+    # each laser starts off the axis (`LASER_OFFSETS_M`); off by default until the tests of LOAM, L_ra
+    # and GenZ-ICP on the simulated sample hold with it (docs/lab/simulator_calibration.md)
     laser_offsets: bool = False
     rough_surfaces: bool = True  # static relief of real surfaces (returns.py)
     noisy_foliage: bool = True  # leaves that move between sweeps, deep in the crown (returns.py)
