@@ -51,7 +51,7 @@ SEED = 700  # sequence NN of the suite is seed SEED + NN: no town seen in traini
 # published KITTI figures, t_rel %: KISS-ICP on 00-10 (Vizzo et al., RA-L 2023); the paper's Table 1 on 07-10
 PUBLISHED = {"kiss-icp": 0.50, "gicp": 1.38, "icp-po2pl": 4.01, "icp-po2po": 7.76, "cv+mapping": None}
 METHODS = ("kiss-icp", "gicp", "icp-po2pl", "cv+mapping")
-KITTI_LIKE = SensorConfig.kitti_like(laser_offsets=True)  # the lasers off the axis, as KITTI's
+KITTI_LIKE = SensorConfig.kitti_like()
 ABLATIONS = {
     "KITTI-like": {},
     "no intrinsics": {"intrinsics": False},

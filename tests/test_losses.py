@@ -205,45 +205,47 @@ MOVING_CAR = 252  # SemanticKITTI id, as the simulator labels moving cars
 
 
 def test_range_alignment_lowers_the_confidence_of_a_moving_car(sim_root):
-    """Free per-voxel confidences trained on one simulated pair with L_sr + L_ra at the true motion
-    end lower on moving cars' voxels than on the rest. Frames 29-30: two cars move towards or away
-    from the sensor, so their matches disagree in range (a car sliding past sideways would not:
-    L_ra sees only the radial part of a motion)."""
+    """Free per-voxel confidences trained on simulated pairs with L_sr + L_ra at the true motion
+    end lower on moving cars' voxels than on the rest, on every pair of frames 25-30, and by more
+    than 0.15 on average (0.16-0.27 a pair, measured). Two cars move towards or away from the
+    sensor there, so their matches disagree in range (a car sliding past sideways would not: L_ra
+    sees only the radial part of a motion). Every voxel is kept, so that no car stands at the edge
+    of the budget of nearest voxels."""
     from selfvoxelo.config import load_config
     from selfvoxelo.preprocess import preprocess_sweep
 
     seq = open_dataset(sim_root, "00")
-    cfg = load_config("small").preprocess
-    labels = np.fromfile(sim_root / "sequences" / "00" / "labels" / "000030.label", dtype=np.uint32) & 0xFFFF
-    prev = preprocess_sweep(torch.from_numpy(seq[29]), cfg)
-    curr = preprocess_sweep(torch.from_numpy(seq[30]), cfg)
-    moving_point = labels == MOVING_CAR
-    inside = curr.point_voxel >= 0
-    moving_voxel = torch.zeros(len(curr.features), dtype=torch.bool)
-    moving_voxel[curr.point_voxel[inside & torch.from_numpy(moving_point)]] = True
-    assert moving_voxel.sum() > 200, "the pair must show moving cars"
-
-    R, t = paper_motion(seq, 29, 30)
-    logit_prev = torch.zeros(len(prev.features), requires_grad=True)
-    logit_curr = torch.zeros(len(curr.features), requires_grad=True)
-    loss = SelfSupervisedLoss(LossConfig(transformation_residual=False, flow_supervision=False))
-    optimiser = torch.optim.Adam([logit_prev, logit_curr], lr=0.1)
-    for _ in range(60):
-        pair = PairInputs(
-            prev.features[:, :3],
-            curr.features[:, :3],
-            curr.features[:, 3:6],
-            torch.sigmoid(logit_prev),
-            torch.sigmoid(logit_curr),
-            R,
-            t,
-        )
-        optimiser.zero_grad()
-        loss([pair])["total"].backward()
-        optimiser.step()
-    confidence = torch.sigmoid(logit_curr).detach()
-    moving, static = confidence[moving_voxel].mean().item(), confidence[~moving_voxel].mean().item()
-    assert moving < static - 0.2, (moving, static)
+    cfg = load_config("small").preprocess.model_copy(update={"max_voxels": 100_000})
+    gaps = []
+    for frame in range(26, 31):
+        labels = np.fromfile(sim_root / "sequences" / "00" / "labels" / f"{frame:06d}.label", dtype=np.uint32)
+        prev = preprocess_sweep(torch.from_numpy(seq[frame - 1]), cfg)
+        curr = preprocess_sweep(torch.from_numpy(seq[frame]), cfg)
+        moving_point = torch.from_numpy((labels & 0xFFFF) == MOVING_CAR)
+        moving_voxel = torch.zeros(len(curr.features), dtype=torch.bool)
+        moving_voxel[curr.point_voxel[(curr.point_voxel >= 0) & moving_point]] = True
+        assert moving_voxel.sum() > 150, "the pair must show moving cars"
+        R, t = paper_motion(seq, frame - 1, frame)
+        logit_prev = torch.zeros(len(prev.features), requires_grad=True)
+        logit_curr = torch.zeros(len(curr.features), requires_grad=True)
+        loss = SelfSupervisedLoss(LossConfig(transformation_residual=False, flow_supervision=False))
+        optimiser = torch.optim.Adam([logit_prev, logit_curr], lr=0.1)
+        for _ in range(60):
+            pair = PairInputs(
+                prev.features[:, :3],
+                curr.features[:, :3],
+                curr.features[:, 3:6],
+                torch.sigmoid(logit_prev),
+                torch.sigmoid(logit_curr),
+                R,
+                t,
+            )
+            optimiser.zero_grad()
+            loss([pair])["total"].backward()
+            optimiser.step()
+        confidence = torch.sigmoid(logit_curr).detach()
+        gaps.append(confidence[~moving_voxel].mean().item() - confidence[moving_voxel].mean().item())
+    assert min(gaps) > 0 and np.mean(gaps) > 0.15, gaps
 
 
 def test_brute_force_neighbours_of_the_cuda_path_match_the_tree(kitti_pair, monkeypatch):

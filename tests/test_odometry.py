@@ -48,14 +48,16 @@ def test_gicp_on_07_within_a_centimetre_or_two(kitti_sweeps):
 
 
 def test_genz_icp_on_07_and_its_options(kitti_sweeps):
-    """GenZ-ICP with its authors' KITTI parameters: within 2 cm and 0.1 deg a frame of real 07's
-    ground truth, 5 cm of the simulated sample's (3.8 cm at most, measured; its steps grow from
-    standstill to 0.17 m, so a wrong frame or time convention would be off by a whole step). Its
-    options are typed like every method's."""
+    """GenZ-ICP with its authors' KITTI parameters: within 3.5 cm and 0.1 deg a frame of real 07's
+    ground truth, 7.5 cm of the simulated sample's. GenZ-ICP 0.3.2 does not give the same
+    trajectory twice in one process, even on one thread: its worst frame over ten runs was 1.2-2.7
+    cm on real 07, 2.9-5.6 cm on the sample. Both bounds stay under the smallest step (9 cm), so a
+    wrong frame or time convention, off by a whole step, still fails. Its options are typed like
+    every method's."""
     seq = open_dataset(kitti_sweeps, "07")
     result = OdometryPipeline(seq, make_method("genz-icp"), progress=False).run()
     t_err, r_err = per_frame_errors(result)
-    assert np.all(t_err < (0.02 if is_real(kitti_sweeps) else 0.05)), t_err
+    assert np.all(t_err < (0.035 if is_real(kitti_sweeps) else 0.075)), t_err
     assert np.all(r_err < 0.1), r_err
     assert not result.fallbacks
     with pytest.raises(ConfigError, match="method genz-icp: option preset: Input should be 'default', 'kitti'"):

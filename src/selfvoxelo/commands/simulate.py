@@ -96,7 +96,7 @@ def simulate(
         True, "--intrinsics/--no-intrinsics", help="per-laser elevation, azimuth and range errors, one draw per seed"
     ),
     laser_offsets: bool = typer.Option(
-        False,
+        True,
         "--laser-offsets/--no-laser-offsets",
         help="each laser starts 0.1-0.2 m above the sensor's axis, as on a real HDL-64E (measured on KITTI)",
     ),
@@ -131,7 +131,7 @@ def simulate(
     """Simulate a Velodyne HDL-64E driving through procedural towns: KITTI layout, exact ground truth.
 
     Sweeps are raw by default, as a real sensor on a moving car records them: skewed by the motion within the
-    revolution, with per-laser errors, rough surfaces, moving foliage and mixed returns
+    revolution, with per-laser errors and offsets, rough surfaces, moving foliage and mixed returns
     (docs/simulator.md). The pose written for a sweep is the LiDAR pose when its beams face forward. Sweeps
     stream to disk, and the world is generated in tiles along the route and dropped behind it, so memory stays
     flat for sequences of any length.

@@ -5,8 +5,9 @@ A ring is one laser's revolution. KITTI's `.bin` files carry no ring index, but 
 lasers one after another, each a revolution in increasing azimuth from the same start, so the
 azimuth unwrapped along the file counts the rings (`rings: order`; the simulator writes the same
 order). Points in another
-order get the HDL-64E laser whose nominal elevation is nearest (`rings: elevation`); on real KITTI
-that is coarse, as its upper lasers' elevations change with range by more than their spacing.
+order get the HDL-64E laser whose beam passes nearest in elevation, from where the laser leaves
+the head (`rings: elevation`, `hdl64.lasers_by_elevation`); that is coarse on sweeps at speed,
+where the motion within a sweep moves near points by more than the lasers' spacing.
 The smoothness of a point is A-LOAM's: the squared norm of the sum of its ten ring neighbours'
 offsets from it. Each ring is cut into `sectors` of equal length, so that features spread around
 the car; in each, the sharpest local maxima above `edge_threshold` are edges and the smoothest local
@@ -23,13 +24,11 @@ import small_gicp
 from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 from ..geometry import voxel_keys
+from ..hdl64 import lasers_by_elevation
 
 HALF_WINDOW = 5  # ring neighbours on each side of a point in its smoothness
 MAX_GAP_DEG = 1.0  # six of the HDL-64E's 0.17 deg columns
 START_JITTER_TURNS = 0.05 / 360  # a laser may start this far before the first; under half a column
-# The nominal elevations (deg) of the HDL-64E's lasers, top to bottom: 32 from +2.0 to -8.33 and
-# 32 from -8.83 to -24.8 (Velodyne's data sheet; the simulator's sensor).
-HDL64_ELEVATIONS_DEG = np.concatenate([np.linspace(2.0, -8.33, 32), np.linspace(-8.83, -24.8, 32)])
 
 
 @dataclass(frozen=True)
@@ -68,20 +67,11 @@ def rings_by_order(points: np.ndarray) -> np.ndarray:
     return np.floor(turns - turns[0] + START_JITTER_TURNS).astype(np.int64)
 
 
-def rings_by_elevation(points: np.ndarray) -> np.ndarray:
-    """Ring of each point: the HDL-64E laser whose nominal elevation is nearest."""
-    elevation = np.degrees(np.arctan2(points[:, 2], np.linalg.norm(points[:, :2], axis=1)))
-    nominal = HDL64_ELEVATIONS_DEG[::-1]  # increasing, for searchsorted
-    right = np.clip(np.searchsorted(nominal, elevation), 1, len(nominal) - 1)
-    nearer_left = elevation - nominal[right - 1] < nominal[right] - elevation
-    return len(nominal) - 1 - (right - nearer_left)
-
-
 def extract_features(points: np.ndarray, settings: FeatureSettings) -> Features:
     """Edge and planar points of a sweep (float32 [N, >=3]), in its order or by elevation."""
     xyz = np.asarray(points[:, :3], dtype=np.float64)
     xyz = xyz[np.linalg.norm(xyz, axis=1) >= settings.min_range_m]
-    ring = rings_by_order(xyz) if settings.rings == "order" else rings_by_elevation(xyz)
+    ring = rings_by_order(xyz) if settings.rings == "order" else lasers_by_elevation(xyz)
     if settings.rings != "order":
         order = np.lexsort((np.arctan2(xyz[:, 1], xyz[:, 0]), ring))
         xyz, ring = xyz[order], ring[order]

@@ -21,10 +21,9 @@ calibration writes them. KITTI's sweeps carry one more, shared error (`vertical_
 every elevation is written about 0.22 deg too low (Deschaud, IMLS-SLAM, ICRA 2018; KISS-ICP and
 MAD-ICP correct KITTI scans by 0.205 deg).
 
-Nor do the lasers leave from the axis: each starts `LASER_OFFSETS_M` above it, along the normal of
-its beam in the vertical plane (the calibration's vertical offset, which the driver applies when
-it writes the point). A point at range r then shows an elevation theta + asin(h / r) from the
-origin, so a laser's ring is not one cone: near points sit higher.
+Nor do the lasers leave from the axis: each starts `LASER_OFFSETS_M` above it (`hdl64.py`), along
+the normal of its beam in the vertical plane (the calibration's vertical offset, which the driver
+applies when it writes the point).
 """
 
 from __future__ import annotations
@@ -33,11 +32,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..hdl64 import ELEVATIONS_DEG, LASER_OFFSETS_M
 from .random_streams import Stream, generator
 
-UPPER_BLOCK_DEG = np.linspace(2.0, -8.33, 32)
-LOWER_BLOCK_DEG = np.linspace(-8.83, -24.8, 32)
-ELEVATIONS_DEG = np.concatenate([UPPER_BLOCK_DEG, LOWER_BLOCK_DEG])
 # half-width (deg) of the sector hidden by the car body, by beam depression (deg), fitted to KITTI 00/07
 REAR_SHADOW = ([19.0, 19.13, 19.65, 24.8], [0.0, 12.0, 22.0, 34.0])
 FRONT_SHADOW = ([21.5, 21.7, 24.8], [0.0, 11.0, 20.5])
@@ -50,11 +47,6 @@ FRONT_SHADOW = ([21.5, 21.7, 24.8], [0.0, 11.0, 20.5])
 LASER_ELEVATION_SIGMA_DEG = 0.03
 LASER_AZIMUTH_SIGMA_DEG = 0.03
 LASER_RANGE_SIGMA_M = 0.02
-# Where each laser starts above the sensor's axis, metres: a line over each block's 32 lasers,
-# fitted to real KITTI 07 by `research/laser_offsets.py` (docs/simulator.md). An HDL-64E's
-# calibration file holds such an offset per laser (`vert_offset_correction`); its horizontal
-# offset of a few cm is not modelled.
-LASER_OFFSETS_M = np.concatenate([np.linspace(0.209, 0.196, 32), np.linspace(0.125, 0.106, 32)])
 KITTI_VERTICAL_ERROR_DEG = 0.22  # `simulate --vertical-error 0.22`: KITTI's written elevations, too low
 
 
@@ -71,9 +63,7 @@ class SensorConfig:
     distortion: bool = True  # each column from the pose at its own firing time (a raw, skewed sweep)
     compensated: bool = False  # and then moved into the reference frame by the true motion (KITTI's sweeps)
     intrinsics: bool = True  # per-laser elevation, azimuth and range errors (`LaserErrors`)
-    # each laser starts off the axis (`LASER_OFFSETS_M`); off by default until the tests of LOAM, L_ra
-    # and GenZ-ICP on the simulated sample hold with it (docs/lab/simulator_calibration.md)
-    laser_offsets: bool = False
+    laser_offsets: bool = True  # each laser starts off the axis (`LASER_OFFSETS_M`)
     rough_surfaces: bool = True  # static relief of real surfaces (returns.py)
     noisy_foliage: bool = True  # leaves that move between sweeps, deep in the crown (returns.py)
     mixed_returns: bool = True  # beams straddling a depth edge read a range in between (returns.py)
