@@ -198,6 +198,33 @@ def test_laser_offsets_probe_reads_the_offsets_of_real_sweeps(real_kitti):
     np.testing.assert_allclose(laser_offsets_found(real_kitti), LASER_OFFSETS_M[[0, 31, 32, 63]], atol=0.002)
 
 
+def verdicts(root: Path, sequence: str, *frames: int) -> list[str]:
+    """The raw-or-compensated probe's verdict on each frame."""
+    out = run(
+        sys.executable, "research/raw_or_compensated.py", "--data", root, "--sequence", sequence, "--frames", *frames
+    )
+    assert out.returncode == 0, out.stderr
+    return [line.split("deg")[-1].strip() for line in out.stdout.splitlines()[1:]]
+
+
+def test_raw_or_compensated_probe_tells_the_simulators_two_kinds_of_sweep(tmp_path):
+    """Sweeps recorded on the move (no suspension: the probe assumes a smooth motion within a sweep),
+    written raw and compensated by the true motion: the probe names each."""
+    from selfvoxelo.simulation import SensorConfig, SimulationConfig, write_sequence
+
+    for compensated in (False, True):
+        sensor = SensorConfig.ideal(laser_offsets=True, distortion=True, compensated=compensated, azimuth_step_deg=0.5)
+        config = SimulationConfig(profile="urban", sensor=sensor, suspension=False)
+        write_sequence(tmp_path / str(compensated), "00", 24, 5, config)
+        assert verdicts(tmp_path / str(compensated), "00", 20, 22) == ["compensated" if compensated else "raw"] * 2
+
+
+def test_raw_or_compensated_probe_on_real_sweeps(real_kitti):
+    """KITTI compensated 00's sweeps for the motion, not 07's."""
+    assert verdicts(real_kitti, "00", 1, 5) == ["compensated"] * 2
+    assert verdicts(real_kitti, "07", 1, 3) == ["raw"] * 2
+
+
 def test_sim_vs_kitti_probe(sim_kitti, tmp_path):
     png = tmp_path / "panels.png"
     out = run(sys.executable, "research/sim_vs_kitti.py", "--out", png, "--kitti", sim_kitti, "--frame", "5")
