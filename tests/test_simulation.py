@@ -453,18 +453,6 @@ def test_the_drive_accelerates_stops_turns_and_tilts():
     np.testing.assert_allclose(flat.world_poses[:, 2, 3], 1.73)
 
 
-def test_the_speed_changes_smoothly_within_the_driving_styles_limits():
-    """Between route samples the car speeds up or slows down at a constant acceleration, within
-    its style's limits: the speed never jumps (a jump would kick the pitch and skew a sweep)."""
-    for style in ("normal", "aggressive"):
-        sim = SequenceSimulator(7, 0, 1500, SimulationConfig(profile="urban", sensor=COARSE, driving=style))
-        t = np.arange(0, sim.duration, 0.01)
-        speed = np.diff(sim.trajectory.arclength(t)) / 0.01
-        driving = sim.profile.driving
-        assert np.abs(np.diff(speed) / 0.01).max() <= 1.001 * max(driving.acceleration, driving.deceleration), style
-        assert speed.max() > 5.0
-
-
 def test_aggressive_driving_brakes_turns_and_stops_harder():
     """`--driving aggressive` on the same town: braking and acceleration reach about 4 m/s^2 (the
     normal style stays under 2.5), turns are taken with more lateral acceleration, and

@@ -3,8 +3,7 @@
 Speed: each edge has a cruise speed (0-25 m/s by district), capped in curves by a lateral
 acceleration limit and brought to 0 at stop lines and at the start (and, in stop-and-go traffic,
 to a walking pace or a stop at random places); a forward pass limits acceleration and a backward
-pass deceleration, and between route samples the car runs at constant acceleration, so its speed
-never jumps. Waits are inserted at stops. The car follows the
+pass deceleration. Waits are inserted at stops. The car follows the
 path's heading; pitch and roll come from the terrain under it plus a suspension response (nose
 down when braking, body rolling out of turns, a few millimetres of bounce), all precomputed on a
 100 Hz grid so that a pose at any time (a sweep, one column of a rolling sweep, an agent's
@@ -121,7 +120,7 @@ class Trajectory:
         ds = np.diff(route.s)
         dt = 2.0 * ds / np.maximum(v[:-1] + v[1:], 1e-3)
         knot_t = np.concatenate([[0.0], np.cumsum(dt)])
-        knot_s, knot_v = route.s.copy(), v.copy()
+        knot_s = route.s.copy()
         waits = [(np.searchsorted(route.s, e.stop_s), e.stop_wait) for e in route.edges if e.stop_s is not None]
         waits += [(slowdown.index, slowdown.wait) for slowdown in slowed if slowdown.wait > 0]
         waits.insert(0, (0, float(rng.uniform(*START_WAIT))))
@@ -129,20 +128,14 @@ class Trajectory:
             knot_t[index:] += wait
             knot_t = np.insert(knot_t, index, knot_t[index] - wait)
             knot_s = np.insert(knot_s, index, knot_s[index])
-            knot_v = np.insert(knot_v, index, knot_v[index])  # at rest: every wait is at a stop
-        self.knot_t, self.knot_s, self.knot_v = knot_t, knot_s, knot_v
-        # each segment at the constant acceleration that ends it on its next knot, so that the speed
-        # is continuous (with s linear in t it jumps at every route sample, and pitch with it)
-        span = np.diff(knot_t)
-        reach = 2.0 * (np.diff(knot_s) - knot_v[:-1] * span)
-        self.knot_a = np.where(span > 0, reach / np.maximum(span, 1e-9) ** 2, 0.0)
+        self.knot_t, self.knot_s = knot_t, knot_s
         if knot_t[-1] < duration + 1.0:
             raise ValueError(f"route too short: it lasts {knot_t[-1]:.1f} s, {duration:.1f} s asked")
         self.duration = duration
 
         # precomputed motion on a fine grid: speed, accelerations, suspension, bounce
         self.fine_t = np.arange(-1.0, duration + 1.0, 1.0 / FINE_RATE)
-        s = self.arclength(self.fine_t)
+        s = np.interp(self.fine_t, knot_t, knot_s)
         speed = np.gradient(s, self.fine_t)
         longitudinal = np.gradient(speed, self.fine_t)
         lateral = speed**2 * np.interp(s, route.s, route.curvature)
@@ -157,14 +150,8 @@ class Trajectory:
         bounce = np.sin(2 * np.pi * BOUNCE_HZ * self.fine_t[:, None] + phases) @ BOUNCE_METRES
         self.fine_bounce = gain * moving * bounce
 
-    def _segment(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The knot segment each time falls in, and the time into it (clamped to the segment)."""
-        i = np.clip(np.searchsorted(self.knot_t, t, side="right") - 1, 0, len(self.knot_t) - 2)
-        return i, np.clip(t - self.knot_t[i], 0.0, self.knot_t[i + 1] - self.knot_t[i])
-
     def arclength(self, t) -> np.ndarray:
-        i, tau = self._segment(np.asarray(t, dtype=np.float64))
-        return self.knot_s[i] + self.knot_v[i] * tau + 0.5 * self.knot_a[i] * tau**2
+        return np.interp(np.asarray(t, dtype=np.float64), self.knot_t, self.knot_s)
 
     def speed(self, t) -> np.ndarray:
         return np.interp(np.asarray(t, dtype=np.float64), self.fine_t, self.fine_speed)
@@ -172,12 +159,10 @@ class Trajectory:
     def time_at(self, s) -> np.ndarray:
         """First time the car reaches arclength s (before any wait there)."""
         s = np.asarray(s, dtype=np.float64)
-        i = np.clip(np.searchsorted(self.knot_s, s, side="left"), 1, len(self.knot_s) - 1) - 1
-        gone = np.clip(s - self.knot_s[i], 0.0, self.knot_s[i + 1] - self.knot_s[i])
-        v0, a = self.knot_v[i], self.knot_a[i]
-        # gone = v0 tau + a tau^2 / 2, solved in the form that stays exact where a or v0 is 0
-        root = np.sqrt(np.maximum(v0**2 + 2.0 * a * gone, 0.0))
-        return self.knot_t[i] + 2.0 * gone / np.maximum(v0 + root, 1e-12)
+        i = np.clip(np.searchsorted(self.knot_s, s, side="left"), 1, len(self.knot_s) - 1)
+        s0, s1, t0, t1 = self.knot_s[i - 1], self.knot_s[i], self.knot_t[i - 1], self.knot_t[i]
+        w = np.clip((s - s0) / np.where(s1 > s0, s1 - s0, 1.0), 0.0, 1.0)
+        return t0 + w * (t1 - t0)
 
     def ground_point(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """World x, y and heading of the car at times t."""
