@@ -181,8 +181,8 @@ def test_laser_offsets_probe_reads_the_offsets_the_simulator_was_given(tmp_path)
     """Sweeps cast from the offsets alone (no other effect, no motion within a sweep) give them back."""
     import numpy as np
 
+    from selfvoxelo.hdl64 import LASER_OFFSETS_M
     from selfvoxelo.simulation import SensorConfig, SimulationConfig, write_sequence
-    from selfvoxelo.simulation.sensor import LASER_OFFSETS_M
 
     sensor = SensorConfig.ideal(laser_offsets=True, azimuth_step_deg=0.5)
     write_sequence(tmp_path, "07", 3, 5, SimulationConfig(profile="urban", sensor=sensor))
@@ -193,7 +193,7 @@ def test_laser_offsets_probe_reads_the_offsets_of_real_sweeps(real_kitti):
     """Real KITTI 07 (0.1 m a frame) gives the line the simulator took from it."""
     import numpy as np
 
-    from selfvoxelo.simulation.sensor import LASER_OFFSETS_M
+    from selfvoxelo.hdl64 import LASER_OFFSETS_M
 
     np.testing.assert_allclose(laser_offsets_found(real_kitti), LASER_OFFSETS_M[[0, 31, 32, 63]], atol=0.002)
 

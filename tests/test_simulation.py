@@ -15,6 +15,7 @@ from conftest import REPO
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.errors import DataError
 from selfvoxelo.geometry import inverse_pose, se3_log
+from selfvoxelo.hdl64 import ELEVATIONS_DEG, LASER_OFFSETS_M
 from selfvoxelo.odometry.deskew import azimuth_times, deskew
 from selfvoxelo.simulation import PROFILES, SensorConfig, SequenceSimulator, SimulationConfig
 from selfvoxelo.simulation.agents import AgentSet
@@ -23,7 +24,7 @@ from selfvoxelo.simulation.materials import MOVING_LABELS, Label, Material
 from selfvoxelo.simulation.profiles import DISTRICTS
 from selfvoxelo.simulation.returns import RELIEF_RMS, Relief
 from selfvoxelo.simulation.route import build_route
-from selfvoxelo.simulation.sensor import ELEVATIONS_DEG, LASER_OFFSETS_M, LaserErrors
+from selfvoxelo.simulation.sensor import LaserErrors
 from selfvoxelo.simulation.tiles import HYSTERESIS, TileBuilder
 
 COARSE = SensorConfig(azimuth_step_deg=1.0)  # 360 columns: for facts that do not need the full sensor

@@ -164,7 +164,11 @@ class Hdl64:
         self._written_sin = np.sin(written)[self.live_lasers]
         self.range_bias = self.errors.range[self.live_lasers]  # metres a live beam reads too far
         self.offsets = LASER_OFFSETS_M if config.laser_offsets else np.zeros(self.lasers)
-        self._offset = self.offsets[self.live_lasers]
+        # a start h along the normal of a beam at elevation e: -h tan(e) times the beam's horizontal
+        # part, and h cos(e) up; per live beam, for the true and the written elevations
+        h = self.offsets[self.live_lasers]
+        self._true_lift, self._true_rise = -h * self._true_sin / self._true_cos, h * self._true_cos
+        self._written_lift, self._written_rise = -h * self._written_sin / self._written_cos, h * self._written_cos
 
     def azimuths(self, phase: float) -> np.ndarray:
         """Column azimuths (counter-clockwise from straight ahead) for a sweep starting at `phase` in [0, 1)."""
@@ -184,24 +188,21 @@ class Hdl64:
         ca, sa = self._column_angles(azimuths, true=True)
         return np.stack([self._true_cos * ca, self._true_cos * sa, self._true_sin], axis=-1)
 
-    def _starts(self, azimuths: np.ndarray, true: bool) -> np.ndarray | None:
-        """Where the live beams leave the head, sensor frame, [n, 3]: each laser's offset along the
-        normal of its beam in the vertical plane; None where every laser starts at the origin."""
+    def _starts(self, directions: np.ndarray, lift: np.ndarray, rise: np.ndarray) -> np.ndarray | None:
         if not self.config.laser_offsets:
             return None
-        ca, sa = self._column_angles(azimuths, true)
-        cos, sin = (self._true_cos, self._true_sin) if true else (self._written_cos, self._written_sin)
-        h = self._offset
-        return np.stack([-h * sin * ca, -h * sin * sa, h * cos], axis=-1)
+        return np.stack([lift * directions[:, 0], lift * directions[:, 1], rise], axis=-1)
 
-    def starts(self, azimuths: np.ndarray) -> np.ndarray | None:
-        """Where the beams truly leave: the cast ones (None: from the origin)."""
-        return self._starts(azimuths, true=True)
+    def starts(self, directions: np.ndarray) -> np.ndarray | None:
+        """Where the live beams truly leave the head, sensor frame, [n, 3], given the `directions`
+        they leave along: each laser's offset along the normal of its beam in the vertical plane
+        (None where every laser starts at the origin)."""
+        return self._starts(directions, self._true_lift, self._true_rise)
 
-    def written_starts(self, azimuths: np.ndarray) -> np.ndarray | None:
-        """Where the driver puts the beams' starts when it writes the points: along the
-        calibration's angles (None: at the origin)."""
-        return self._starts(azimuths, true=False)
+    def written_starts(self, written: np.ndarray) -> np.ndarray | None:
+        """Where the driver puts the beams' starts when it writes the points along the `written`
+        directions: along the calibration's angles (None: at the origin)."""
+        return self._starts(written, self._written_lift, self._written_rise)
 
     def written_directions(self, azimuths: np.ndarray, true: np.ndarray) -> np.ndarray:
         """The directions the points are written along: the calibration's nominal ones (`true`

@@ -177,7 +177,7 @@ class SequenceSimulator:
         azimuths = sensor.azimuths(rng.random())
         offsets = sensor.firing_offsets(azimuths)
         local = sensor.directions(azimuths)  # [n, 3] live beams as they leave, sensor frame, KITTI order
-        starts = sensor.starts(azimuths)  # [n, 3] where they leave the head, or None: the origin
+        starts = sensor.starts(local)  # [n, 3] where they leave the head, or None: the origin
         columns = sensor.live_columns
         reference = self.world_poses[index]
         if config.distortion:  # every column from the pose at its own firing time
@@ -236,7 +236,7 @@ class SequenceSimulator:
         points = np.empty((len(keep), 4), dtype=np.float32)
         local_points = np.take(written, keep, axis=0)
         local_points *= measured[seen][:, None]
-        written_starts = sensor.written_starts(azimuths)
+        written_starts = sensor.written_starts(written)
         if written_starts is not None:
             local_points += np.take(written_starts, keep, axis=0)
         if config.distortion and config.compensated:  # each point into the reference frame, by the true motion
