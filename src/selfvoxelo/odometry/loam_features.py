@@ -6,8 +6,8 @@ lasers one after another, each a revolution in increasing azimuth from the same 
 azimuth unwrapped along the file counts the rings (`rings: order`; the simulator writes the same
 order). Points in another
 order get the HDL-64E laser whose beam passes nearest in elevation, from where the laser leaves
-the head (`rings: elevation`, `hdl64.lasers_by_elevation`); that is coarse on sweeps at speed,
-where the motion within a sweep moves near points by more than the lasers' spacing.
+the head (`rings: elevation`, `hdl64.lasers_by_elevation`); that is coarse on sweeps compensated
+for the car's motion at speed, as the compensation moves near points off their laser's curve.
 The smoothness of a point is A-LOAM's: the squared norm of the sum of its ten ring neighbours'
 offsets from it. Each ring is cut into `sectors` of equal length, so that features spread around
 the car; in each, the sharpest local maxima above `edge_threshold` are edges and the smoothest local
