@@ -3,7 +3,7 @@ windows + detection + noise + reflectance, writing the KITTI files), ms per stag
 the ray-casting peer (trimesh's own first-hit query on the same scene and beams); memory over a
 long drive; and how the sweeps compare with real KITTI sweeps.
 
-    python benchmarks/bench_simulation.py [--frames 150] [--long 1500] [--profiles urban highway]
+    python benchmarks/bench_simulation.py [--frames 150] [--long 1500] [--profiles urban highway] [--without EFFECT]
 
 Sweeps/s are whole runs (the world's first tiles included), once with two sweeps in flight (the
 default of `selfvoxelo simulate`) and once one at a time; stage ms come from the one-at-a-time
@@ -25,7 +25,7 @@ import numpy as np
 from harness import SHARED_DATA, PeakMemory, machine_line, median_ms, print_table
 
 from selfvoxelo.datasets import open_dataset
-from selfvoxelo.simulation import SequenceSimulator, SimulationConfig, write_sequence
+from selfvoxelo.simulation import SensorConfig, SequenceSimulator, SimulationConfig, write_sequence
 from selfvoxelo.simulation.primitives import to_trimesh
 from selfvoxelo.simulation.ray_caster import THREADS
 
@@ -37,22 +37,27 @@ def rss_mb() -> float:
         return next(int(line.split()[1]) / 1024 for line in f if line.startswith("VmRSS:"))
 
 
-def throughput(profiles: list[str], frames: int, seed: int) -> dict[str, list[np.ndarray]]:
+def throughput(profiles: list[str], frames: int, seed: int, without: list[str] = ()) -> dict[str, list[np.ndarray]]:
+    """The end-to-end table; each effect in `without` adds a row per profile with it turned off."""
     rows, sweeps = [], {}
+    variants = [("", {})] + [(f" without {effect}", {effect: False}) for effect in without]
     with tempfile.TemporaryDirectory() as tmp:
-        for profile in profiles:
-            config = SimulationConfig(profile=profile)
+        # the first run in a process pays one-time costs (imports, allocator growth): not in any row
+        write_sequence(Path(tmp) / "warm-up", "00", 10, seed, SimulationConfig(profile=profiles[0]))
+        for profile, (label, off) in ((p, v) for p in profiles for v in variants):
+            config = SimulationConfig(profile=profile, sensor=SensorConfig(**off))
+            folder = Path(tmp) / (profile + label).replace(" ", "_")
             cpu = time.process_time()
             with PeakMemory() as mem:
-                piped = write_sequence(Path(tmp) / profile, "00", frames, seed, config, workers=2)
+                piped = write_sequence(folder, "00", frames, seed, config, workers=2)
             cpu_ms = 1e3 * (time.process_time() - cpu) / frames  # all threads: spinning ones show here
-            serial = write_sequence(Path(tmp) / profile, "00", frames, seed, config, workers=1, overwrite=True)
+            serial = write_sequence(folder, "00", frames, seed, config, workers=1, overwrite=True)
             records = serial.sweep_stages[3:]
             stage = {s: 1e3 * float(np.median([r.get(s, 0.0) for r in records])) for s in STAGES}
             stage["world"] = 1e3 * float(np.mean([r.get("world", 0.0) for r in serial.sweep_stages]))
             rows.append(
                 [
-                    profile,
+                    profile + label,
                     frames / piped.seconds,
                     frames / serial.seconds,
                     int(piped.mean_points),
@@ -63,8 +68,9 @@ def throughput(profiles: list[str], frames: int, seed: int) -> dict[str, list[np
                     mem.peak_mb,
                 ]
             )
-            seq = open_dataset(Path(tmp) / profile, "00")
-            sweeps[profile] = [seq[i] for i in np.linspace(frames // 3, frames - 1, 3).astype(int)]
+            if not label:
+                seq = open_dataset(folder, "00")
+                sweeps[profile] = [seq[i] for i in np.linspace(frames // 3, frames - 1, 3).astype(int)]
     print_table(
         f"End to end: {frames} sweeps a profile, default sensor, written to disk, {THREADS} ray-casting threads "
         f"({machine_line()})",
@@ -169,8 +175,11 @@ def main() -> None:
     parser.add_argument("--long", type=int, default=1500, help="sweeps of the memory run (0: skip it)")
     parser.add_argument("--profiles", nargs="+", default=["urban", "suburban", "highway", "mixed"])
     parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument(
+        "--without", nargs="+", default=[], choices=SensorConfig.EFFECTS, help="a row per profile with the effect off"
+    )
     args = parser.parse_args()
-    sweeps = throughput(args.profiles, args.frames, args.seed)
+    sweeps = throughput(args.profiles, args.frames, args.seed, args.without)
     peer(args.seed)
     realism(sweeps)
     if args.long:
