@@ -3,10 +3,11 @@
 In a raw sweep every point lies where its laser saw it, in the sensor frame of its own firing
 time, so each laser's elevations follow theta + asin(h / r) from the origin to a thousandth of a
 degree (`laser_offsets.py`). Compensation moves each point by the motion between its firing time
-and the reference time, which shifts near points' elevations by up to a tenth of a degree at 10
-m/s. The probe fits that model to each sweep three ways: as it is, with a compensation by the
-ground-truth motion undone, and with one applied. The way with the smallest spread says what the
-sweep is. It needs the sequence's poses and a car that moves (at standstill all three agree).
+and the reference time, which shifts near points' elevations: at 9 m/s a laser's elevations
+spread by about 0.08 deg (real KITTI 00). The probe fits that model to each sweep three ways:
+as it is, with a compensation by the ground-truth motion undone, and with one applied. The way
+with the smallest spread says what the sweep is. It needs the sequence's poses and a car that
+moves (at standstill all three agree).
 
     python research/raw_or_compensated.py --data ROOT --sequence 00 [--frames 1 5]
 """

@@ -208,8 +208,9 @@ def verdicts(root: Path, sequence: str, *frames: int) -> list[str]:
 
 
 def test_raw_or_compensated_probe_tells_the_simulators_two_kinds_of_sweep(tmp_path):
-    """Sweeps recorded on the move (no suspension: the probe assumes a smooth motion within a sweep),
-    written raw and compensated by the true motion: the probe names each."""
+    """Sweeps recorded on the move, written raw and compensated by the true motion: the probe
+    names each. No suspension: the probe assumes a smooth motion within a sweep, and the
+    suspension's answer to the drive's speed steps kicks the pitch."""
     from selfvoxelo.simulation import SensorConfig, SimulationConfig, write_sequence
 
     for compensated in (False, True):
