@@ -102,9 +102,13 @@ class MotionPredictor:
         """One pass: the reading, averaged with the mirrored and backwards readings where the settings
         say. R is made orthonormal in float64, for a chain of float32 rotations drifts."""
         with (timer or NO_TIMER).stage("regression"):
-            readings = [self._readout(self.net.regress(prev.bev, curr.bev), curr.voxels)]
-            if self.settings.reverse_average:
-                readings.append(self._readout(self.net.regress(curr.bev, prev.bev), prev.voxels))
+            if self.settings.reverse_average:  # both directions in one batch: larger convolutions
+                copies = prev.bev.shape[0]
+                both = self.net.regress(torch.cat([prev.bev, curr.bev]), torch.cat([curr.bev, prev.bev]))
+                R, t = self._readout(both, stack_pair(curr.voxels, prev.voxels))
+                readings = [(R[:copies], t[:copies]), (R[copies:], t[copies:])]
+            else:
+                readings = [self._readout(self.net.regress(prev.bev, curr.bev), curr.voxels)]
             motions = []
             for backwards, (R, t) in enumerate(readings):
                 R, t = R.double().cpu().numpy(), t.double().cpu().numpy()
