@@ -8,6 +8,7 @@ import sys
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import REPO
 
@@ -151,6 +152,29 @@ def test_step_error_probe(sim_kitti):
     rows = [line for line in out.stdout.splitlines() if "selfvoxelo-small-sim.pt" in line]
     assert [row.split("|")[2].strip() for row in rows] == ["1", "3"]
     assert all(float(row.split("|")[3]) < 5.0 for row in rows)  # metres: a reading, not garbage
+
+
+def test_warped_refinement_probe(sim_kitti, tmp_path):
+    """The warp moves a BEV map by whole cells exactly; the probe runs `net` with warped passes."""
+    import importlib.util
+
+    import torch
+
+    spec = importlib.util.spec_from_file_location("warped_refinement", REPO / "research" / "warped_refinement.py")
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    grid = probe.VoxelGrid((0.1, 0.1, 0.2), (-70.4, -38.4, -3.0), (40, 768, 1408))
+    bev = torch.rand(1, 4, 96, 176)
+    still = probe.warp_bev(bev, grid, [(np.eye(3), np.zeros(3))])
+    assert torch.allclose(still, bev, atol=1e-4)  # float32 cell arithmetic
+    ahead = probe.warp_bev(bev, grid, [(np.eye(3), np.array([0.8, 0.0, 0.0]))])  # one cell forward
+    assert torch.allclose(ahead[..., 1:], bev[..., :-1], atol=1e-4) and ahead[..., 0].abs().max() == 0
+    out = run(
+        sys.executable, "research/warped_refinement.py", "odometry", "--data", sim_kitti, "--sequence", "00",
+        "--method", "net", "--option", "refine_passes=2", "--frames", "0:4", "--out", tmp_path / "warped", "--quiet",
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert len((tmp_path / "warped" / "00.txt").read_text().splitlines()) == 4
 
 
 def test_weak_directions_probe(sim_kitti):
