@@ -9,7 +9,7 @@ from conftest import SAMPLES, sample_for
 
 from selfvoxelo.config import load_config
 from selfvoxelo.datasets import open_dataset
-from selfvoxelo.geometry import MIRROR_Y, make_pose, mirror_y
+from selfvoxelo.geometry import MIRROR_Y, inverse_pose, make_pose, mean_motion, mirror_y
 from selfvoxelo.inference import EncodedSweep, MotionPredictor, moved_sweep
 from selfvoxelo.model import build_model, load_model
 from selfvoxelo.preprocess import as_tensor, preprocess_sweep, voxelize_sweeps
@@ -145,6 +145,16 @@ def test_reverse_average_reads_a_reversed_pair_as_the_inverse_rotation(sweeps, s
         undone[backwards] = np.abs(R_ba @ t_ab + t_ba).max()  # what is left of a step there and back
     assert mismatch[True] < 1e-9 < 1e-5 < mismatch[False], mismatch
     assert undone[True] < 1e-3 < 0.01 < undone[False], undone
+
+
+def test_the_backwards_reading_averages_the_reading_of_the_pair_taken_the_other_way(sweeps, shipped):
+    """Both orders are read in one batch; the result is the chordal mean of the forward reading of
+    (a, b) and the inverse of the forward reading of (b, a), each read on its own."""
+    forward = MotionPredictor(shipped).with_settings(refine_passes=1, mirror_average=False, reverse_average=False)
+    both = forward.with_settings(reverse_average=True)
+    a, b = (forward.encode(s) for s in sweeps[:2])
+    expected = mean_motion(make_pose(*forward.read_once(a, b)), inverse_pose(make_pose(*forward.read_once(b, a))))
+    assert np.abs(make_pose(*both.read_once(a, b)) - expected).max() < 1e-6
 
 
 def test_inference_keeps_as_many_voxels_of_a_sweep_as_its_cap_says(sweeps):
