@@ -203,8 +203,6 @@ def laser_offsets_found(root: Path) -> list[float]:
 
 def test_laser_offsets_probe_reads_the_offsets_the_simulator_was_given(tmp_path):
     """Sweeps cast from the offsets alone (no other effect, no motion within a sweep) give them back."""
-    import numpy as np
-
     from selfvoxelo.hdl64 import LASER_OFFSETS_M
     from selfvoxelo.simulation import SensorConfig, SimulationConfig, write_sequence
 
@@ -215,8 +213,6 @@ def test_laser_offsets_probe_reads_the_offsets_the_simulator_was_given(tmp_path)
 
 def test_laser_offsets_probe_reads_the_offsets_of_real_sweeps(real_kitti):
     """Real KITTI 07 (0.1 m a frame) gives the line the simulator took from it."""
-    import numpy as np
-
     from selfvoxelo.hdl64 import LASER_OFFSETS_M
 
     np.testing.assert_allclose(laser_offsets_found(real_kitti), LASER_OFFSETS_M[[0, 31, 32, 63]], atol=0.002)
