@@ -49,6 +49,7 @@ KITTI_SUITE = {
 }
 SEED = 700  # sequence NN of the suite is seed SEED + NN: no town seen in training or tuning
 # published KITTI figures, t_rel %: KISS-ICP on 00-10 (Vizzo et al., RA-L 2023); the paper's Table 1 on 07-10
+PAPER_SEQUENCES = ("07", "08", "09", "10")
 PUBLISHED = {"kiss-icp": 0.50, "gicp": 1.38, "icp-po2pl": 4.01, "icp-po2po": 7.76, "cv+mapping": None}
 METHODS = ("kiss-icp", "gicp", "icp-po2pl", "cv+mapping")
 KITTI_LIKE = SensorConfig.kitti_like()
@@ -77,18 +78,33 @@ def make_suite(root: Path, sensor: SensorConfig, scale: float) -> list[str]:
     return names
 
 
-def score(root: Path, names: list[str], method: str, correction: float) -> tuple[float, float, float]:
+@dataclasses.dataclass
+class Score:
+    """One method over the suite: devkit figures pooled over every segment, and per sequence."""
+
+    t_rel: float
+    r_rel: float
+    ms: float
+    by_sequence: dict[str, SegmentErrors]
+
+    def pooled(self, names: tuple[str, ...]) -> float:
+        """t_rel % pooled over the segments of these sequences (the paper's Table 1 pools 07-10)."""
+        parts = [self.by_sequence[n] for n in names if n in self.by_sequence]
+        return SegmentErrors.concatenate(parts).summary()["t_rel"]
+
+
+def score(root: Path, names: list[str], method: str, correction: float) -> Score:
     """Pooled t_rel %, r_rel deg/100 m and ms a frame of `method` over the suite."""
-    parts, frames, seconds = [], 0, 0.0
+    by_sequence, frames, seconds = {}, 0, 0.0
     for name in names:
         sequence = open_dataset(root, name, vertical_correction_deg=correction)
         started = time.perf_counter()
         result = OdometryPipeline(sequence, make_method(method), progress=False).run()
         seconds += time.perf_counter() - started
         frames += len(result.poses)
-        parts.append(segment_errors(result.ground_truth, result.poses))
-    pooled = SegmentErrors.concatenate(parts).summary()
-    return pooled["t_rel"], pooled["r_rel"], 1e3 * seconds / frames
+        by_sequence[name] = segment_errors(result.ground_truth, result.poses)
+    pooled = SegmentErrors.concatenate(list(by_sequence.values())).summary()
+    return Score(pooled["t_rel"], pooled["r_rel"], 1e3 * seconds / frames, by_sequence)
 
 
 def sweep_statistics(points: np.ndarray) -> list[float]:
@@ -128,7 +144,7 @@ def main() -> None:
         make_suite(args.out / "KITTI-like", KITTI_LIKE, args.scale)
         return
 
-    rows, ablation_rows = [], []
+    rows, ablation_rows, sequence_rows = [], [], []
     for label in args.ablations:
         sensor = dataclasses.replace(KITTI_LIKE, **ABLATIONS[label])
         root = args.out / label.replace(" ", "_").replace("(", "").replace(")", "")
@@ -136,25 +152,26 @@ def main() -> None:
         correction = KISS_ICP_VERTICAL_CORRECTION_DEG if sensor.vertical_error_deg else 0.0
         methods = METHODS if label == "KITTI-like" else ("kiss-icp",)
         for method in methods:
-            t_rel, r_rel, ms = score(root, names, method, correction)
+            s = score(root, names, method, correction)
             if label == "KITTI-like":
                 published = PUBLISHED[method]
-                rows.append([method, t_rel, r_rel, ms, "-" if published is None else published])
+                rows.append([method, s.t_rel, s.r_rel, s.pooled(PAPER_SEQUENCES), s.ms, published or "-"])
+                sequence_rows.append([method] + [s.by_sequence[n].summary()["t_rel"] for n in names])
             else:
-                ablation_rows.append([label, t_rel, r_rel])
-            print(f"{label}: {method} t_rel {t_rel:.3f} % r_rel {r_rel:.3f} deg/100 m", flush=True)
+                ablation_rows.append([label, s.t_rel, s.r_rel])
+            print(f"{label}: {method} t_rel {s.t_rel:.3f} % r_rel {s.r_rel:.3f} deg/100 m", flush=True)
         if label == "KITTI-like":
-            kiss = rows[0][1]
-            ablation_rows.append([label, kiss, rows[0][2]])
+            ablation_rows.append([label, rows[0][1], rows[0][2]])
             real_statistics(root)
     frames = sum(max(int(round(n * args.scale)), 60) for n, _ in KITTI_SUITE.values())
     print(f"\nsuite: KITTI 00-10 kinds at scale {args.scale} ({frames} sweeps), seeds {SEED}+NN")
     if rows:
         print_table(
             "KITTI-like suite (pooled devkit figures)",
-            ["method", "t_rel %", "r_rel deg/100m", "ms/frame", "published KITTI t_rel %"],
+            ["method", "t_rel %", "r_rel deg/100m", "t_rel % 07-10", "ms/frame", "published KITTI t_rel %"],
             rows,
         )
+        print_table("t_rel % per sequence (nan: shorter than 100 m)", ["method", *KITTI_SUITE], sequence_rows)
     print_table("what each effect costs KISS-ICP", ["sensor", "t_rel %", "r_rel deg/100m"], ablation_rows)
 
 
