@@ -10,10 +10,10 @@ KISS-ICP's vertical correction, as KISS-ICP reads KITTI. KISS-ICP, GICP and poin
 (scan to scan from the identity, as the paper's Table 1) and the scan-to-map back end are scored
 (devkit t_rel and r_rel pooled over every segment of the suite) beside their published KITTI
 figures. Ablation rows then turn one effect off at a time (and one row uses raw, skewed sweeps)
-and show what each costs KISS-ICP. Real-sweep statistics (range and ring-spacing histograms,
-scan-to-scan residuals) compare the real sweeps in ../shared/data with simulated ones where the
-data is there. `--suite-only` writes the KITTI-like suite to OUT/KITTI-like and stops, for other
-commands to read (`selfvoxelo benchmark --layout paper`).
+and show what each costs KISS-ICP. Real-sweep statistics (range, a range histogram, how far a
+ring's elevations spread, and scan-to-scan residuals) compare the real sweeps in ../shared/data
+with simulated ones where the data is there. `--suite-only` writes the KITTI-like suite to
+OUT/KITTI-like and stops, for other commands to read (`selfvoxelo benchmark --layout paper`).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import small_gicp
 from harness import REPO, SHARED_DATA, print_table
 
 from selfvoxelo.datasets import open_dataset
@@ -118,19 +119,54 @@ def sweep_statistics(points: np.ndarray) -> list[float]:
     return [float(np.median(r)), float((r > 40).mean()), float(np.median(spread))]
 
 
+RANGE_BINS_M = (0.0, 5.0, 10.0, 20.0, 40.0, 80.0, np.inf)
+
+
+def range_shares(points: np.ndarray) -> list[float]:
+    """Share of a sweep's points in each range bin of `RANGE_BINS_M` (a coarse range histogram)."""
+    counts, _ = np.histogram(np.linalg.norm(points[:, :3], axis=1), bins=RANGE_BINS_M)
+    return (counts / counts.sum()).tolist()
+
+
+def pair_residual_mm(previous: np.ndarray, current: np.ndarray) -> float:
+    """Median point-to-plane distance, mm, of a sweep to the one before once point-to-plane ICP has
+    aligned them: how thick the sensor draws a surface, with no ground truth read."""
+    target = small_gicp.PointCloud(previous[:, :3].astype(np.float64))
+    target = small_gicp.voxelgrid_sampling(target, 0.25)
+    source = small_gicp.voxelgrid_sampling(small_gicp.PointCloud(current[:, :3].astype(np.float64)), 0.25)
+    tree = small_gicp.KdTree(target)
+    small_gicp.estimate_normals(target, tree, 20)
+    fit = small_gicp.align(target, source, tree, registration_type="PLANE_ICP", max_correspondence_distance=1.0)
+    T = np.asarray(fit.T_target_source)
+    moved = source.points()[:, :3] @ T[:3, :3].T + T[:3, 3]
+    index, squared = (np.asarray(a) for a in tree.batch_nearest_neighbor_search(moved))
+    near = squared < 0.5**2
+    offsets = moved[near] - target.points()[index[near], :3]
+    distances = np.abs(np.einsum("ij,ij->i", offsets, target.normals()[index[near], :3]))
+    return 1e3 * float(np.median(distances))
+
+
 def real_statistics(sim_root: Path) -> None:
     real = SHARED_DATA / "kitti_sweeps"
     if not real.is_dir():
         print("(no real KITTI sweeps: the real-sweep statistics are skipped)")
         return
-    rows = []
+    rows, histogram, residuals = [], [], []
     sources = (("real KITTI 00", real, "00"), ("real KITTI 07", real, "07"), ("simulated 00", sim_root, "00"))
     for label, root, name in sources:
         sequence = open_dataset(root, name)
         frames = np.linspace(0, len(sequence) - 1, 5).astype(int)
-        rows.append([label, *np.mean([sweep_statistics(sequence[i]) for i in frames], axis=0).tolist()])
+        sweeps = [sequence[i] for i in frames]
+        rows.append([label, *np.mean([sweep_statistics(p) for p in sweeps], axis=0).tolist()])
+        histogram.append([label, *np.mean([range_shares(p) for p in sweeps], axis=0).tolist()])
+        pairs = [(sequence[i], sequence[i + 1]) for i in range(min(len(sequence) - 1, 4))]
+        residuals.append([label, float(np.median([pair_residual_mm(a, b) for a, b in pairs])), len(pairs)])
     columns = ["sweeps", "median range m", "share > 40 m", "ring elevation spread deg"]
     print_table("sweep statistics (means of 5 sweeps across each sequence)", columns, rows)
+    bins = [f"{a:g}-{b:g} m" for a, b in zip(RANGE_BINS_M[:-1], RANGE_BINS_M[1:])]
+    print_table("share of points by range (means of the same sweeps)", ["sweeps", *bins], histogram)
+    columns = ["sweeps", "median point-to-plane residual mm", "pairs"]
+    print_table("scan-to-scan residual after point-to-plane ICP (first consecutive pairs)", columns, residuals)
 
 
 def main() -> None:
