@@ -131,9 +131,7 @@ def range_shares(points: np.ndarray) -> list[float]:
 def pair_residual_mm(previous: np.ndarray, current: np.ndarray) -> float:
     """Median point-to-plane distance, mm, of a sweep to the one before once point-to-plane ICP has
     aligned them: how thick the sensor draws a surface, with no ground truth read."""
-    target = small_gicp.PointCloud(previous[:, :3].astype(np.float64))
-    target = small_gicp.voxelgrid_sampling(target, 0.25)
-    source = small_gicp.voxelgrid_sampling(small_gicp.PointCloud(current[:, :3].astype(np.float64)), 0.25)
+    target, source = (small_gicp.voxelgrid_sampling(p[:, :3].astype(np.float64), 0.25) for p in (previous, current))
     tree = small_gicp.KdTree(target)
     small_gicp.estimate_normals(target, tree, 20)
     fit = small_gicp.align(target, source, tree, registration_type="PLANE_ICP", max_correspondence_distance=1.0)
