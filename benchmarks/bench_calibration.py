@@ -81,21 +81,20 @@ def make_suite(root: Path, sensor: SensorConfig, scale: float) -> list[str]:
 
 @dataclasses.dataclass
 class Score:
-    """One method over the suite: devkit figures pooled over every segment, and per sequence."""
+    """One method over the suite: each sequence's segment errors, and ms a frame."""
 
-    t_rel: float
-    r_rel: float
-    ms: float
     by_sequence: dict[str, SegmentErrors]
+    ms: float
 
-    def pooled(self, names: tuple[str, ...]) -> float:
-        """t_rel % pooled over the segments of these sequences (the paper's Table 1 pools 07-10)."""
-        parts = [self.by_sequence[n] for n in names if n in self.by_sequence]
-        return SegmentErrors.concatenate(parts).summary()["t_rel"]
+    def pooled(self, names: tuple[str, ...] | None = None) -> dict:
+        """Devkit t_rel % and r_rel deg/100 m pooled over the segments of these sequences (every
+        one by default; the paper's Table 1 pools 07-10)."""
+        names = tuple(self.by_sequence) if names is None else names
+        return SegmentErrors.concatenate([self.by_sequence[n] for n in names if n in self.by_sequence]).summary()
 
 
 def score(root: Path, names: list[str], method: str, correction: float) -> Score:
-    """Pooled t_rel %, r_rel deg/100 m and ms a frame of `method` over the suite."""
+    """`method` run over the suite."""
     by_sequence, frames, seconds = {}, 0, 0.0
     for name in names:
         sequence = open_dataset(root, name, vertical_correction_deg=correction)
@@ -104,8 +103,7 @@ def score(root: Path, names: list[str], method: str, correction: float) -> Score
         seconds += time.perf_counter() - started
         frames += len(result.poses)
         by_sequence[name] = segment_errors(result.ground_truth, result.poses)
-    pooled = SegmentErrors.concatenate(list(by_sequence.values())).summary()
-    return Score(pooled["t_rel"], pooled["r_rel"], 1e3 * seconds / frames, by_sequence)
+    return Score(by_sequence, 1e3 * seconds / frames)
 
 
 def sweep_statistics(points: np.ndarray) -> list[float]:
@@ -153,11 +151,11 @@ def real_statistics(sim_root: Path) -> None:
     sources = (("real KITTI 00", real, "00"), ("real KITTI 07", real, "07"), ("simulated 00", sim_root, "00"))
     for label, root, name in sources:
         sequence = open_dataset(root, name)
-        frames = np.linspace(0, len(sequence) - 1, 5).astype(int)
-        sweeps = [sequence[i] for i in frames]
+        sweeps = [sequence[i] for i in np.linspace(0, len(sequence) - 1, 5).astype(int)]
         rows.append([label, *np.mean([sweep_statistics(p) for p in sweeps], axis=0).tolist()])
         histogram.append([label, *np.mean([range_shares(p) for p in sweeps], axis=0).tolist()])
-        pairs = [(sequence[i], sequence[i + 1]) for i in range(min(len(sequence) - 1, 4))]
+        first = [sequence[i] for i in range(min(len(sequence), 5))]
+        pairs = list(zip(first, first[1:]))
         residuals.append([label, float(np.median([pair_residual_mm(a, b) for a, b in pairs])), len(pairs)])
     columns = ["sweeps", "median range m", "share > 40 m", "ring elevation spread deg"]
     print_table("sweep statistics (means of 5 sweeps across each sequence)", columns, rows)
@@ -187,13 +185,15 @@ def main() -> None:
         methods = METHODS if label == "KITTI-like" else ("kiss-icp",)
         for method in methods:
             s = score(root, names, method, correction)
+            suite = s.pooled()
+            t_rel, r_rel = suite["t_rel"], suite["r_rel"]
             if label == "KITTI-like":
                 published = PUBLISHED[method]
-                rows.append([method, s.t_rel, s.r_rel, s.pooled(PAPER_SEQUENCES), s.ms, published or "-"])
-                sequence_rows.append([method] + [s.by_sequence[n].summary()["t_rel"] for n in names])
+                rows.append([method, t_rel, r_rel, s.pooled(PAPER_SEQUENCES)["t_rel"], s.ms, published or "-"])
+                sequence_rows.append([method] + [s.pooled((n,))["t_rel"] for n in names])
             else:
-                ablation_rows.append([label, s.t_rel, s.r_rel])
-            print(f"{label}: {method} t_rel {s.t_rel:.3f} % r_rel {s.r_rel:.3f} deg/100 m", flush=True)
+                ablation_rows.append([label, t_rel, r_rel])
+            print(f"{label}: {method} t_rel {t_rel:.3f} % r_rel {r_rel:.3f} deg/100 m", flush=True)
         if label == "KITTI-like":
             ablation_rows.append([label, rows[0][1], rows[0][2]])
             real_statistics(root)

@@ -28,16 +28,23 @@ from pathlib import Path
 from harness import machine_line, median_ms, print_table
 
 EXE = [sys.executable, "-m", "selfvoxelo"]
-PLAIN = ["refine_passes=1", "mirror_average=false", "reverse_average=false"]
-TWO_PASSES = ["refine_passes=2", "mirror_average=false"]  # the fast reading of docs/model_zoo.md
+
+
+def options(*settings: str) -> list[str]:
+    """`--option KEY=VALUE` arguments of `odometry`, one pair a setting."""
+    return [a for kv in settings for a in ("--option", kv)]
+
+
+PLAIN = options("refine_passes=1", "mirror_average=false", "reverse_average=false")
+TWO_PASSES = options("refine_passes=2", "mirror_average=false")  # the fast reading of docs/model_zoo.md
 
 # (label, method, extra odometry arguments, target as a ratio to KISS-ICP or in ms)
 RUNS = [
     ("kiss-icp", "kiss-icp", [], None),
     ("cv+mapping", "cv+mapping", [], None),
     ("net, the shipped model's reading", "net", [], ("x", 2.0)),
-    ("net, two passes, not mirrored", "net", [a for kv in TWO_PASSES for a in ("--option", kv)], ("x", 2.0)),
-    ("net, one plain reading", "net", [a for kv in PLAIN for a in ("--option", kv)], ("x", 1.0)),
+    ("net, two passes, not mirrored", "net", TWO_PASSES, ("x", 2.0)),
+    ("net, one plain reading", "net", PLAIN, ("x", 1.0)),
     ("net+mapping", "net+mapping", [], ("x", 1.2)),
     ("net+mapping, the network when needed", "net+mapping", ["--option", "network=when-needed"], ("x", 1.2)),
     ("net, paper config, one plain reading", "net", ["--checkpoint", "{paper}"], ("ms", 150.0)),
