@@ -3,9 +3,10 @@
     python benchmarks/bench_calibration.py [--scale 0.05] [--out results/calibration] [--suite-only]
 
 A suite of simulated sequences shaped like KITTI 00-10 (the same kinds of road and, times
-`--scale`, the same lengths), each with its own seed, is written as KITTI ships its sweeps:
-recorded on the move and compensated for the motion (KITTI used its GPS/IMU), with per-laser errors, rough surfaces,
-moving foliage, mixed returns and KITTI's vertical-angle error; every method reads it with
+`--scale`, the same lengths, started at rest or on the move as each KITTI sequence starts), each
+with its own seed, is written as KITTI ships its sweeps: recorded on the move and compensated for
+the motion (KITTI used its GPS/IMU), with per-laser errors, rough surfaces, moving foliage, mixed
+returns and KITTI's vertical-angle error; every method reads it with
 KISS-ICP's vertical correction, as KISS-ICP reads KITTI. KISS-ICP, GICP and point-to-plane ICP
 (scan to scan from the identity, as the paper's Table 1) and the scan-to-map back end are scored
 (devkit t_rel and r_rel pooled over every segment of the suite) beside their published KITTI
@@ -34,19 +35,21 @@ from selfvoxelo.odometry import make_method
 from selfvoxelo.odometry.pipeline import OdometryPipeline
 from selfvoxelo.simulation import SensorConfig, SimulationConfig, write_sequence
 
-# KITTI 00-10: sweeps and the kind of road (profiles here: urban, suburban, highway, mixed)
+# KITTI 00-10: sweeps, the kind of road (profiles here: urban, suburban, highway, mixed) and the
+# speed it starts at, m/s: its ground truth's first step over 0.1 s (07, 09 and 10 pull away; 06
+# starts at 12.0, past the top speed of this urban town's streets).
 KITTI_SUITE = {
-    "00": (4541, "urban"),
-    "01": (1101, "highway"),
-    "02": (4661, "mixed"),
-    "03": (801, "suburban"),
-    "04": (271, "suburban"),
-    "05": (2761, "urban"),
-    "06": (1101, "urban"),
-    "07": (1101, "urban"),
-    "08": (4071, "mixed"),
-    "09": (1591, "suburban"),
-    "10": (1201, "suburban"),
+    "00": (4541, "urban", 8.6),
+    "01": (1101, "highway", 10.0),
+    "02": (4661, "mixed", 15.3),
+    "03": (801, "suburban", 9.6),
+    "04": (271, "suburban", 13.1),
+    "05": (2761, "urban", 5.7),
+    "06": (1101, "urban", 11.0),
+    "07": (1101, "urban", 0.9),
+    "08": (4071, "mixed", 8.3),
+    "09": (1591, "suburban", 2.9),
+    "10": (1201, "suburban", 1.3),
 }
 SEED = 700  # sequence NN of the suite is seed SEED + NN: no town seen in training or tuning
 # published KITTI figures, t_rel %: KISS-ICP on 00-10 (Vizzo et al., RA-L 2023); the paper's Table 1 on 07-10
@@ -70,11 +73,10 @@ ABLATIONS = {
 
 def make_suite(root: Path, sensor: SensorConfig, scale: float) -> list[str]:
     names = []
-    for name, (frames, profile) in KITTI_SUITE.items():
+    for name, (frames, profile, speed) in KITTI_SUITE.items():
         n = max(int(round(frames * scale)), 60)
-        write_sequence(
-            root, name, n, SEED + int(name), SimulationConfig(profile=profile, sensor=sensor), overwrite=True
-        )
+        config = SimulationConfig(profile=profile, sensor=sensor, start_speed=speed)
+        write_sequence(root, name, n, SEED + int(name), config, overwrite=True)
         names.append(name)
     return names
 
@@ -197,7 +199,7 @@ def main() -> None:
         if label == "KITTI-like":
             ablation_rows.append([label, rows[0][1], rows[0][2]])
             real_statistics(root)
-    frames = sum(max(int(round(n * args.scale)), 60) for n, _ in KITTI_SUITE.values())
+    frames = sum(max(int(round(n * args.scale)), 60) for n, *_ in KITTI_SUITE.values())
     print(f"\nsuite: KITTI 00-10 kinds at scale {args.scale} ({frames} sweeps), seeds {SEED}+NN")
     if rows:
         print_table(

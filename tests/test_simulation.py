@@ -242,6 +242,25 @@ def test_dropped_sweeps_leave_gaps_that_times_and_poses_show(tmp_path):
     np.testing.assert_allclose(seq.poses, every.poses[revolutions], atol=1e-9)
 
 
+def test_a_start_speed_records_the_same_drive_later_and_on_the_move(tmp_path):
+    """`--start-speed 10` takes the first sweep when the car first drives at 10 m/s, as KITTI 01
+    starts: its poses are those of the drive from rest at the same times, a town's first steps at
+    8 m/s are 0.8 m, and times.txt still counts from 0."""
+    late = SequenceSimulator(7, 1, 4, SimulationConfig(profile="highway", start_speed=10.0))
+    from_rest = SequenceSimulator(7, 1, 400, SimulationConfig(profile="highway"))
+    assert late.times[0] > 1.0
+    np.testing.assert_allclose(late.world_poses, from_rest.trajectory.poses(late.times), atol=1e-9)
+    assert from_rest.trajectory.speed(late.times[0] - 0.01) < 10.0 <= from_rest.trajectory.speed(late.times[0])
+
+    out = tmp_path / "sim"
+    args = ["--sequences", "00", "--frames", "3", "--azimuth-step", "2", "--ideal", "--start-speed", "8"]
+    assert run_cli("simulate", str(out), *args).returncode == 0
+    seq = open_dataset(out, "00")
+    np.testing.assert_allclose(seq.timestamps, np.arange(3) / 10.0, atol=1e-6)
+    steps = np.linalg.norm(np.diff(np.asarray(seq.poses)[:, :3, 3], axis=0), axis=1)
+    np.testing.assert_allclose(steps, 0.8, atol=0.05)
+
+
 def test_raw_sweeps_keep_per_point_times_and_the_distortion(tmp_path):
     """Points of a raw sweep, moved into the reference frame with the trajectory at each point's
     firing time, lie on the world's surfaces as seen from the reference pose; left raw, those
@@ -582,6 +601,8 @@ def test_agent_plans_are_reproducible():
         (["--driving", "reckless"], "--driving: unknown style 'reckless'"),
         (["--drops", "150"], "--drops: gaps per 100 sweeps must be in [0, 100]"),
         (["--frames", "1"], "--frames: a sequence needs at least 2 sweeps"),
+        (["--start-speed", "45"], "--start-speed: 45.0 m/s is outside [0, 30]"),
+        (["--start-speed", "29"], "--start-speed: the drive never reaches 29 m/s in its first 300 s"),
         (["--seed", "7.5"], "--seed: '7.5' is not an integer"),
         (["--sequences", "x1"], "--sequences: 'x1' is not a sequence number"),
     ],

@@ -68,6 +68,12 @@ def simulate(
         metavar="N",
         help="lose 1-5 sweeps after a written one, N times in 100 (times.txt shows the gaps)",
     ),
+    start_speed: str = typer.Option(
+        "0",
+        "--start-speed",
+        metavar="M/S",
+        help="take the first sweep when the car first drives this fast (KITTI 00 starts at 8.6); 0: at rest",
+    ),
     agents: str = typer.Option(
         "1.0",
         "--agents",
@@ -170,6 +176,7 @@ def simulate(
         profile=profile,
         driving=driving,
         drops=parse_number(drops, "--drops", float, 0.0),
+        start_speed=parse_number(start_speed, "--start-speed", float, 0.0),
         agents=parse_number(agents, "--agents", float, 0.0),
         sensor=sensor,
         terrain=not flat,

@@ -120,7 +120,7 @@ def write_sequence(
     total_points, stage_records = 0, []
     for index, sweep in enumerate(simulator.sweeps(workers=workers)):
         started = time.perf_counter()
-        writer.add(sweep.points, float(simulator.times[index]), sweep.pose)
+        writer.add(sweep.points, float(simulator.times[index] - simulator.times[0]), sweep.pose)
         if config.sensor.raw:
             atomic.write_with(times_dir / f"{index:06d}.npy", lambda tmp: _save_npy(tmp, sweep.times))
         if labels:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
+from ..errors import ConfigError
 from .profiles import DrivingStyle
 from .random_streams import Stream, generator
 from .route import Route
@@ -155,6 +156,17 @@ class Trajectory:
 
     def speed(self, t) -> np.ndarray:
         return np.interp(np.asarray(t, dtype=np.float64), self.fine_t, self.fine_speed)
+
+    def first_time_at(self, speed: float, latest: float) -> float:
+        """The first time (s, from 0) at which the car drives at `speed` m/s, or a ConfigError if it
+        does not by `latest`."""
+        reached = (self.fine_t >= 0.0) & (self.fine_t <= latest) & (self.fine_speed >= speed)
+        if not reached.any():
+            top = float(self.fine_speed[(self.fine_t >= 0.0) & (self.fine_t <= latest)].max())
+            raise ConfigError(
+                f"--start-speed: the drive never reaches {speed:g} m/s in its first {latest:g} s (top {top:.1f} m/s)"
+            )
+        return float(self.fine_t[np.argmax(reached)])
 
     def time_at(self, s) -> np.ndarray:
         """First time the car reaches arclength s (before any wait there)."""
