@@ -108,15 +108,22 @@ def score(root: Path, names: list[str], method: str, correction: float) -> Score
     return Score(by_sequence, 1e3 * seconds / frames)
 
 
+# z of the sensor frame above which a point is off the ground: 0.43 m above a flat road under a
+# sensor 1.73 m up. The ground pulls a scan-to-scan fit to the identity; the rest pins the motion.
+ABOVE_GROUND_Z_M = -1.3
+
+
 def sweep_statistics(points: np.ndarray) -> list[float]:
-    """Median range, share beyond 40 m, and how far a ring's elevations spread (the median over
-    rings of the median absolute deviation, deg; rings split where the file's azimuth wraps)."""
+    """Median range, share beyond 40 m, how far a ring's elevations spread (the median over rings
+    of the median absolute deviation, deg; rings split where the file's azimuth wraps), and the
+    share of points above the ground (`ABOVE_GROUND_Z_M`)."""
     r = np.linalg.norm(points[:, :3], axis=1)
     elevation = np.degrees(np.arctan2(points[:, 2], np.hypot(points[:, 0], points[:, 1])))
     azimuth = np.degrees(np.arctan2(points[:, 1], points[:, 0])) % 360
     rings = np.split(elevation, np.flatnonzero(np.diff(azimuth) < -90) + 1)
     spread = [np.median(np.abs(e - np.median(e))) for e in rings if len(e) > 100]
-    return [float(np.median(r)), float((r > 40).mean()), float(np.median(spread))]
+    above = float((points[:, 2] > ABOVE_GROUND_Z_M).mean())
+    return [float(np.median(r)), float((r > 40).mean()), float(np.median(spread)), above]
 
 
 RANGE_BINS_M = (0.0, 5.0, 10.0, 20.0, 40.0, 80.0, np.inf)
@@ -150,7 +157,12 @@ def real_statistics(sim_root: Path) -> None:
         print("(no real KITTI sweeps: the real-sweep statistics are skipped)")
         return
     rows, histogram, residuals = [], [], []
-    sources = (("real KITTI 00", real, "00"), ("real KITTI 07", real, "07"), ("simulated 00", sim_root, "00"))
+    sources = (
+        ("real KITTI 00", real, "00"),
+        ("real KITTI 07", real, "07"),
+        ("simulated 00", sim_root, "00"),
+        ("simulated 01 (highway)", sim_root, "01"),
+    )
     for label, root, name in sources:
         sequence = open_dataset(root, name)
         sweeps = [sequence[i] for i in np.linspace(0, len(sequence) - 1, 5).astype(int)]
@@ -159,7 +171,7 @@ def real_statistics(sim_root: Path) -> None:
         first = [sequence[i] for i in range(min(len(sequence), 5))]
         pairs = list(zip(first, first[1:]))
         residuals.append([label, float(np.median([pair_residual_mm(a, b) for a, b in pairs])), len(pairs)])
-    columns = ["sweeps", "median range m", "share > 40 m", "ring elevation spread deg"]
+    columns = ["sweeps", "median range m", "share > 40 m", "ring elevation spread deg", "share above ground"]
     print_table("sweep statistics (means of 5 sweeps across each sequence)", columns, rows)
     bins = [f"{a:g}-{b:g} m" for a, b in zip(RANGE_BINS_M[:-1], RANGE_BINS_M[1:])]
     print_table("share of points by range (means of the same sweeps)", ["sweeps", *bins], histogram)
