@@ -97,7 +97,8 @@ NetWithMappingOptions = create_model(
             "every-frame",
             description="every-frame: each registration starts from the network's motion (and from the last "
             "motion where the two are far apart); when-needed: from the last motion, and the network reads the "
-            "pair only where that motion was not trusted, or its fit is doubtful or moved far from its start",
+            "pair only where that motion was not trusted, or its fit is doubtful or moved far from its start "
+            "(it cannot free a fit stuck at the first pair of a drive that starts on the move)",
         ),
     ),
     max_acceleration_mps2=(
