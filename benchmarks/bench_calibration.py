@@ -6,14 +6,14 @@ A suite of simulated sequences shaped like KITTI 00-10 (the same kinds of road a
 `--scale`, the same lengths, started at rest or on the move as each KITTI sequence starts), each
 with its own seed, is written as KITTI ships its sweeps: recorded on the move and compensated for
 the motion (KITTI used its GPS/IMU), with per-laser errors, rough surfaces, moving foliage, mixed
-returns and KITTI's vertical-angle error; every method reads it with
-KISS-ICP's vertical correction, as KISS-ICP reads KITTI. KISS-ICP, GICP and point-to-plane ICP
-(scan to scan from the identity, as the paper's Table 1) and the scan-to-map back end are scored
-(devkit t_rel and r_rel pooled over every segment of the suite) beside their published KITTI
-figures. Ablation rows then turn one effect off at a time (and one row uses raw, skewed sweeps)
-and show what each costs KISS-ICP. Real-sweep statistics (range, a range histogram, how far a
-ring's elevations spread, and scan-to-scan residuals) compare the real sweeps in ../shared/data
-with simulated ones where the data is there. `--suite-only` writes the KITTI-like suite to
+returns and KITTI's vertical-angle error; every method reads it with KISS-ICP's vertical
+correction, as KISS-ICP reads KITTI. KISS-ICP, GICP and point-to-plane ICP (scan to scan from the
+identity, as the paper's Table 1) and the scan-to-map back end are scored (devkit t_rel and r_rel
+pooled over every segment of the suite) beside their published KITTI figures. Ablation rows then
+turn one effect off at a time (and one row uses raw, skewed sweeps) and show what each costs
+KISS-ICP. Real-sweep statistics (range, a range histogram, how far a ring's elevations spread,
+the share above the ground, and scan-to-scan residuals) compare the real sweeps in
+../shared/data with simulated ones where the data is there. `--suite-only` writes the KITTI-like suite to
 OUT/KITTI-like and stops, for other commands to read (`selfvoxelo benchmark --layout paper`).
 """
 
@@ -71,12 +71,16 @@ ABLATIONS = {
 }
 
 
+def suite_sweeps(frames: int, scale: float) -> int:
+    """Sweeps of a suite sequence: `scale` of its KITTI namesake's, 60 at least."""
+    return max(int(round(frames * scale)), 60)
+
+
 def make_suite(root: Path, sensor: SensorConfig, scale: float) -> list[str]:
     names = []
     for name, (frames, profile, speed) in KITTI_SUITE.items():
-        n = max(int(round(frames * scale)), 60)
         config = SimulationConfig(profile=profile, sensor=sensor, start_speed=speed)
-        write_sequence(root, name, n, SEED + int(name), config, overwrite=True)
+        write_sequence(root, name, suite_sweeps(frames, scale), SEED + int(name), config, overwrite=True)
         names.append(name)
     return names
 
@@ -211,7 +215,7 @@ def main() -> None:
         if label == "KITTI-like":
             ablation_rows.append([label, rows[0][1], rows[0][2]])
             real_statistics(root)
-    frames = sum(max(int(round(n * args.scale)), 60) for n, *_ in KITTI_SUITE.values())
+    frames = sum(suite_sweeps(n, args.scale) for n, *_ in KITTI_SUITE.values())
     print(f"\nsuite: KITTI 00-10 kinds at scale {args.scale} ({frames} sweeps), seeds {SEED}+NN")
     if rows:
         print_table(

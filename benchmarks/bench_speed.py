@@ -46,7 +46,7 @@ RUNS = [
     ("net, two passes, not mirrored", "net", TWO_PASSES, ("x", 2.0)),
     ("net, one plain reading", "net", PLAIN, ("x", 1.0)),
     ("net+mapping", "net+mapping", [], ("x", 1.2)),
-    ("net+mapping, the network when needed", "net+mapping", ["--option", "network=when-needed"], ("x", 1.2)),
+    ("net+mapping, the network when needed", "net+mapping", options("network=when-needed"), ("x", 1.2)),
     ("net, paper config, one plain reading", "net", ["--checkpoint", "{paper}"], ("ms", 150.0)),
 ]
 TRAINING_TARGET_MS = {"small": 250.0, "paper": 1000.0}

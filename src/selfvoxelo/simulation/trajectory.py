@@ -160,9 +160,10 @@ class Trajectory:
     def first_time_at(self, speed: float, latest: float) -> float:
         """The first time (s, from 0) at which the car drives at `speed` m/s, or a ConfigError if it
         does not by `latest`."""
-        reached = (self.fine_t >= 0.0) & (self.fine_t <= latest) & (self.fine_speed >= speed)
+        window = (self.fine_t >= 0.0) & (self.fine_t <= latest)
+        reached = window & (self.fine_speed >= speed)
         if not reached.any():
-            top = float(self.fine_speed[(self.fine_t >= 0.0) & (self.fine_t <= latest)].max())
+            top = float(self.fine_speed[window].max())
             raise ConfigError(
                 f"--start-speed: the drive never reaches {speed:g} m/s in its first {latest:g} s (top {top:.1f} m/s)"
             )
