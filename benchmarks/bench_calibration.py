@@ -14,7 +14,9 @@ figures. Ablation rows then turn one effect off at a time (and one row uses raw,
 and show what each costs KISS-ICP. Real-sweep statistics (range, a range histogram, how far a
 ring's elevations spread, the share above the ground, how often the open ground returns a beam,
 and scan-to-scan residuals) compare the real sweeps in ../shared/data with simulated ones where
-the data is there. `--suite-only` writes the KITTI-like suite to OUT/KITTI-like and stops, for
+the data is there. A real method's published trajectories (IMLS-SLAM) are scored over the same
+frames of the real sequences, since the suite's short sequences hold fewer and shorter segments.
+`--suite-only` writes the KITTI-like suite to OUT/KITTI-like and stops, for
 other commands to read (`selfvoxelo benchmark --layout paper`).
 """
 
@@ -31,7 +33,8 @@ from harness import REPO, SHARED_DATA, print_table
 
 from selfvoxelo.datasets import open_dataset
 from selfvoxelo.datasets.kitti import KISS_ICP_VERTICAL_CORRECTION_DEG
-from selfvoxelo.evaluation import SegmentErrors, segment_errors
+from selfvoxelo.evaluation import SEGMENT_LENGTHS, SegmentErrors, segment_errors
+from selfvoxelo.geometry.pose_files import read_kitti_poses
 from selfvoxelo.odometry import make_method
 from selfvoxelo.odometry.pipeline import OdometryPipeline
 from selfvoxelo.simulation import SensorConfig, SimulationConfig, write_sequence
@@ -221,6 +224,31 @@ def real_statistics(sim_root: Path) -> None:
     print_table("scan-to-scan residual after point-to-plane ICP (first consecutive pairs)", columns, residuals)
 
 
+def real_reference(scale: float) -> list[list]:
+    """A real method's figures over the frames the suite covers: IMLS-SLAM's published KITTI
+    trajectories (../shared/data/reference_results) scored on the first `suite_sweeps` frames of
+    each sequence, and on whole sequences. The suite's figures read against the first row: fewer,
+    shorter segments, near each sequence's start."""
+    poses, reference = SHARED_DATA / "kitti_poses", SHARED_DATA / "reference_results" / "IMLS"
+    if not all((d / f"{n}.txt").is_file() for d in (poses, reference) for n in KITTI_SUITE):
+        print("(no IMLS reference trajectories: the real reference is skipped)")
+        return []
+    rows = []
+    for label, part in ((f"first {scale:g} of each", True), ("whole sequences", False)):
+        by_sequence = {}
+        for name, (frames, *_) in KITTI_SUITE.items():
+            gt, est = read_kitti_poses(poses / f"{name}.txt"), read_kitti_poses(reference / f"{name}.txt")
+            n = suite_sweeps(frames, scale) if part else len(gt)
+            by_sequence[name] = segment_errors(gt[:n], est[:n])
+        rows.append([f"IMLS-SLAM on real KITTI, {label}", Score(by_sequence, float("nan"))])
+    return rows
+
+
+def by_length_row(label: str, s: Score) -> list:
+    lengths = SegmentErrors.concatenate(list(s.by_sequence.values())).by_length()
+    return [label] + [lengths[L]["t_rel"] if L in lengths else float("nan") for L in SEGMENT_LENGTHS]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--scale", type=float, default=0.05, help="share of each KITTI sequence's length")
@@ -232,7 +260,7 @@ def main() -> None:
         make_suite(args.out / "KITTI-like", KITTI_LIKE, args.scale)
         return
 
-    rows, ablation_rows, sequence_rows = [], [], []
+    rows, ablation_rows, sequence_rows, length_rows = [], [], [], []
     for label in args.ablations:
         sensor = dataclasses.replace(KITTI_LIKE, **ABLATIONS[label])
         root = args.out / label.replace(" ", "_").replace("(", "").replace(")", "")
@@ -247,6 +275,7 @@ def main() -> None:
                 published = PUBLISHED[method]
                 rows.append([method, t_rel, r_rel, s.pooled(PAPER_SEQUENCES)["t_rel"], s.ms, published or "-"])
                 sequence_rows.append([method] + [s.pooled((n,))["t_rel"] for n in names])
+                length_rows.append(by_length_row(method, s))
             else:
                 ablation_rows.append([label, t_rel, r_rel])
             print(f"{label}: {method} t_rel {t_rel:.3f} % r_rel {r_rel:.3f} deg/100 m", flush=True)
@@ -262,6 +291,17 @@ def main() -> None:
             rows,
         )
         print_table("t_rel % per sequence (nan: shorter than 100 m)", ["method", *KITTI_SUITE], sequence_rows)
+    reference = real_reference(args.scale)
+    if reference:
+        title = "a real method over the frames the suite covers (the suite's figures read against the first row)"
+        columns = ["trajectory", "t_rel %", "r_rel deg/100m", "t_rel % 07-10", "segments"]
+        pooled = [(label, s.pooled(), s.pooled(PAPER_SEQUENCES)) for label, s in reference]
+        table = [[label, p["t_rel"], p["r_rel"], p710["t_rel"], p["segments"]] for label, p, p710 in pooled]
+        print_table(title, columns, table)
+        length_rows += [by_length_row(label, s) for label, s in reference]
+    if length_rows:
+        title = "t_rel % by segment length, pooled over 00-10 (nan: no segment that long)"
+        print_table(title, ["trajectory", *(f"{L:g} m" for L in SEGMENT_LENGTHS)], length_rows)
     print_table("what each effect costs KISS-ICP", ["sensor", "t_rel %", "r_rel deg/100m"], ablation_rows)
 
 
