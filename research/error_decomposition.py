@@ -1,14 +1,21 @@
-"""Which part of an estimated trajectory costs its KITTI error: the yaw, the rest of the rotation,
-or the translation?
+"""Which part of an estimated trajectory costs its KITTI error: the yaw, the rest of the rotation, or
+the translation?
 
-Each per-frame motion of the estimate is rebuilt with one part taken from the ground truth, and
-the rebuilt trajectory is scored again: with the true rotation (only the translations left wrong),
-the true yaw (pitch, roll and translation left), the true translation (rotation left). It also
-prints the estimate's yaw against the truth (least-squares slope and offset, deg a frame) and its
-path length over the true one. Scored in the LiDAR frame (the benchmark scores in the camera
-frame; the figures differ in the second decimal). A diagnosis, not a method: it reads the ground truth.
+Each per-frame motion of the estimate is rebuilt with one part taken from the ground truth, and the
+rebuilt trajectory is scored again: with the true rotation (only the translations left wrong), the
+true yaw (pitch, roll and translation left), the true translation (rotation left), and the true step
+lengths (the estimate's step directions kept: what a scale error costs). It also prints the
+estimate's yaw against the truth (least-squares slope and offset, deg a frame) and its path length
+over the true one. Scored in the LiDAR frame (the benchmark scores in the camera frame; the figures
+differ in the second decimal). A diagnosis, not a method: it reads the ground truth.
 
     python research/error_decomposition.py --data ROOT --sequence 03 --estimate RUN/03.txt
+    python research/error_decomposition.py --ground-truth ../shared/data/kitti_poses/00.txt \
+        --estimate ../shared/data/reference_results/IMLS/00.txt --frames 681
+
+`--ground-truth` reads the truth from a KITTI poses file instead of a dataset (no sweeps needed;
+both files are turned from KITTI's camera axes to the LiDAR's, without the small calibration
+rotation). `--frames N` scores the first N frames only.
 """
 
 from __future__ import annotations
@@ -23,6 +30,8 @@ from selfvoxelo.datasets import open_dataset
 from selfvoxelo.errors import SelfVoxeLOError
 from selfvoxelo.evaluation.kitti_metric import segment_errors
 from selfvoxelo.geometry import accumulate
+from selfvoxelo.geometry.frames import camera_to_lidar
+from selfvoxelo.geometry.pose_files import read_kitti_poses
 from selfvoxelo.simulation.trajectory import rotation_zyx
 
 
@@ -61,18 +70,48 @@ def kitti_scores(truth: np.ndarray, motions: np.ndarray) -> dict:
     return segment_errors(accumulate(truth), accumulate(motions)).summary()
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, required=True, help="dataset root with the sequence's ground truth")
-    parser.add_argument("--sequence", default="03")
-    parser.add_argument("--estimate", type=Path, required=True, help="KITTI poses file (camera-0 frame)")
-    args = parser.parse_args()
-    try:
+# camera 0 -> LiDAR axes on KITTI's car: x forward is the camera's z, y left its -x, z up its -y
+NOMINAL_LIDAR_TO_CAMERA = np.array([[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0, 0, 0, 1]])
+
+
+def with_step_lengths(estimate: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """The estimate's motions with their translations scaled to `lengths`, directions kept."""
+    out = estimate.copy()
+    own = np.linalg.norm(estimate[:, :3, 3], axis=1)
+    out[:, :3, 3] *= (lengths / np.maximum(own, 1e-9))[:, None]
+    return out
+
+
+def read_trajectories(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
+    """(truth, estimate) as LiDAR-frame poses, cut to `--frames`."""
+    if args.ground_truth is not None:
+        truth = camera_to_lidar(read_kitti_poses(args.ground_truth), NOMINAL_LIDAR_TO_CAMERA)
+        estimate = camera_to_lidar(read_kitti_poses(args.estimate), NOMINAL_LIDAR_TO_CAMERA)
+        if len(estimate) != len(truth) and (args.frames is None or args.frames > len(estimate)):
+            raise SelfVoxeLOError(f"{args.estimate}: {len(estimate)} poses for {len(truth)} in {args.ground_truth}")
+    else:
+        if args.data is None:
+            raise SelfVoxeLOError("give --data (a dataset root) or --ground-truth (a KITTI poses file)")
         sequence = open_dataset(args.data, args.sequence)
         if sequence.poses is None:
             raise SelfVoxeLOError(f"{args.data}: sequence {args.sequence} has no ground truth")
-        truth = frame_motions(sequence.poses)
-        estimate = frame_motions(sequence.read_estimate(args.estimate))
+        truth, estimate = sequence.poses, sequence.read_estimate(args.estimate)
+    n = len(truth) if args.frames is None else args.frames
+    if not 2 <= n <= min(len(truth), len(estimate)):
+        raise SelfVoxeLOError(f"--frames {n}: the trajectories have {len(truth)} and {len(estimate)} poses")
+    return truth[:n], estimate[:n]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, help="dataset root with the sequence's ground truth")
+    parser.add_argument("--sequence", default="03")
+    parser.add_argument("--ground-truth", type=Path, help="KITTI poses file of the truth, instead of --data")
+    parser.add_argument("--estimate", type=Path, required=True, help="KITTI poses file (camera-0 frame)")
+    parser.add_argument("--frames", type=int, help="score the first N frames only")
+    args = parser.parse_args()
+    try:
+        truth, estimate = (frame_motions(poses) for poses in read_trajectories(args))
     except SelfVoxeLOError as error:
         sys.exit(f"error: {error}")
 
@@ -90,6 +129,7 @@ def main() -> None:
         ("true rotation", true_rotation),
         ("true yaw", with_yaw(estimate, yaw_of(truth))),
         ("true translation", true_translation),
+        ("true step lengths", with_step_lengths(estimate, np.linalg.norm(truth[:, :3, 3], axis=1))),
     ]:
         scores = kitti_scores(truth, motions)
         print(f"| {name} | {scores['t_rel']:.2f} | {scores['r_rel']:.2f} |")

@@ -125,6 +125,57 @@ def test_error_decomposition_probe(sim_kitti, tmp_path):
     assert "true rotation" in out.stdout
 
 
+def test_error_decomposition_takes_a_scale_error_apart(tmp_path):
+    """Pose files alone: a 1 % scale error on a curving 300 m drive reads 1 % t_rel, and the true step
+    lengths remove it; the first 150 frames read the same."""
+    from selfvoxelo.geometry.pose_files import write_kitti_poses
+
+    n = 301
+    yaw = np.radians(0.2) * np.arange(n)  # about the camera's y axis, 0.2 deg a frame
+    c, s = np.cos(yaw), np.sin(yaw)
+    truth = np.tile(np.eye(4), (n, 1, 1))
+    truth[:, 0, 0], truth[:, 0, 2], truth[:, 2, 0], truth[:, 2, 2] = c, s, -s, c
+    steps = np.stack([s, np.zeros(n), c], axis=1)  # 1 m a frame along the camera's z, its forward
+    truth[:, :3, 3] = np.cumsum(steps, axis=0) - steps[0]
+    estimate = truth.copy()
+    estimate[:, :3, 3] *= 1.01
+    write_kitti_poses(tmp_path / "truth.txt", truth)
+    write_kitti_poses(tmp_path / "estimate.txt", estimate)
+    for frames in ([], ["--frames", "150"]):
+        args = ["--ground-truth", tmp_path / "truth.txt", "--estimate", tmp_path / "estimate.txt", *frames]
+        out = run(sys.executable, "research/error_decomposition.py", *args)
+        assert out.returncode == 0, out.stderr
+        rows = dict(re.findall(r"\| ([a-z ]+) \| ([0-9.]+) \|", out.stdout))
+        assert rows["as estimated"] == "1.00" and rows["true rotation"] == "1.00"
+        assert rows["true step lengths"] == "0.00"
+    out = run(sys.executable, "research/error_decomposition.py", *args[:4], "--frames", "400")
+    assert out.returncode != 0 and "--frames 400" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_ground_truth_revisits_reads_a_height_drift(tmp_path):
+    """Two laps of a 50 m circle, 1 m a frame: a height that climbs 0.8 m a lap reads 0.80 m at every
+    revisit, a level one 0.00; a drive that never comes back has no revisit."""
+    from selfvoxelo.geometry.pose_files import write_kitti_poses
+
+    n = 629  # two laps of 314 frames and the first frame again
+    angle = np.arange(n) / 50.0
+    for name, climb in (("level", 0.0), ("climbing", 0.8)):
+        poses = np.tile(np.eye(4), (n, 1, 1))
+        poses[:, 0, 3], poses[:, 2, 3] = 50 * np.sin(angle), 50 * (1 - np.cos(angle))
+        poses[:, 1, 3] = -climb * angle / (2 * np.pi)  # camera y points down
+        write_kitti_poses(tmp_path / f"{name}.txt", poses)
+    straight = np.tile(np.eye(4), (n, 1, 1))
+    straight[:, 2, 3] = np.arange(n)
+    write_kitti_poses(tmp_path / "straight.txt", straight)
+    paths = [tmp_path / f"{name}.txt" for name in ("level", "climbing", "straight")]
+    out = run(sys.executable, "research/ground_truth_revisits.py", *paths)
+    assert out.returncode == 0, out.stderr
+    rows = {line.split("|")[1].strip(): line.split("|")[3:5] for line in out.stdout.splitlines()[2:]}
+    assert int(rows["level.txt"][0]) > 0 and float(rows["level.txt"][1]) == 0.0
+    assert float(rows["climbing.txt"][1]) == 0.80
+    assert rows["straight.txt"][0].strip() == "0"
+
+
 def test_displacement_probe(sim_kitti):
     out = run(
         sys.executable,
