@@ -224,7 +224,7 @@ def real_statistics(sim_root: Path) -> None:
     print_table("scan-to-scan residual after point-to-plane ICP (first consecutive pairs)", columns, residuals)
 
 
-def real_reference(scale: float) -> list[list]:
+def real_reference(scale: float) -> list[tuple[str, Score]]:
     """A real method's figures over the frames the suite covers: IMLS-SLAM's published KITTI
     trajectories (../shared/data/reference_results) scored on the first `suite_sweeps` frames of
     each sequence, and on whole sequences. The suite's figures read against the first row: fewer,
@@ -240,7 +240,7 @@ def real_reference(scale: float) -> list[list]:
             gt, est = read_kitti_poses(poses / f"{name}.txt"), read_kitti_poses(reference / f"{name}.txt")
             n = suite_sweeps(frames, scale) if part else len(gt)
             by_sequence[name] = segment_errors(gt[:n], est[:n])
-        rows.append([f"IMLS-SLAM on real KITTI, {label}", Score(by_sequence, float("nan"))])
+        rows.append((f"IMLS-SLAM on real KITTI, {label}", Score(by_sequence, float("nan"))))
     return rows
 
 

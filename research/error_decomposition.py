@@ -87,8 +87,6 @@ def read_trajectories(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]
     if args.ground_truth is not None:
         truth = camera_to_lidar(read_kitti_poses(args.ground_truth), NOMINAL_LIDAR_TO_CAMERA)
         estimate = camera_to_lidar(read_kitti_poses(args.estimate), NOMINAL_LIDAR_TO_CAMERA)
-        if len(estimate) != len(truth) and (args.frames is None or args.frames > len(estimate)):
-            raise SelfVoxeLOError(f"{args.estimate}: {len(estimate)} poses for {len(truth)} in {args.ground_truth}")
     else:
         if args.data is None:
             raise SelfVoxeLOError("give --data (a dataset root) or --ground-truth (a KITTI poses file)")
@@ -96,6 +94,8 @@ def read_trajectories(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]
         if sequence.poses is None:
             raise SelfVoxeLOError(f"{args.data}: sequence {args.sequence} has no ground truth")
         truth, estimate = sequence.poses, sequence.read_estimate(args.estimate)
+    if args.frames is None and len(estimate) != len(truth):
+        raise SelfVoxeLOError(f"{args.estimate}: {len(estimate)} poses for {len(truth)} in the truth")
     n = len(truth) if args.frames is None else args.frames
     if not 2 <= n <= min(len(truth), len(estimate)):
         raise SelfVoxeLOError(f"--frames {n}: the trajectories have {len(truth)} and {len(estimate)} poses")
