@@ -1,5 +1,7 @@
-"""Sparse convolution on a real KITTI sweep: forward and backward ms per layer type, and the
-4-layer probe net of the design notes (docs/findings.md) against its figures (230 ms fwd / 271 ms bwd).
+"""Sparse convolution on a real KITTI sweep: forward and backward ms per layer type, the 4-layer
+probe net of the design notes (docs/findings.md) against its figures (230 ms fwd / 271 ms bwd), and
+the shipped net's narrow layers and encoder with their CPU matmuls widened to 16 columns and the
+submanifold lookup's dense index kept between maps, against both undone, in rounds taken in turn.
 
     python benchmarks/bench_sparse_conv.py [--threads 2] [--device cpu]
 """
@@ -15,10 +17,19 @@ from torch import nn
 
 from selfvoxelo.config import PreprocessConfig
 from selfvoxelo.datasets import open_dataset
-from selfvoxelo.model.sparse import SparseConv3d, SparseInverseConv3d, SparseSequential, SparseTensor, SubMConv3d
+from selfvoxelo.model.sparse import (
+    SparseConv3d,
+    SparseInverseConv3d,
+    SparseSequential,
+    SparseTensor,
+    SubMConv3d,
+    functional,
+    kernel_map,
+)
 from selfvoxelo.preprocess import voxelize_sweeps
 
 PROBE_FORWARD_MS, PROBE_BACKWARD_MS = 230.0, 271.0
+ROUNDS = 5  # of the comparison with the widening and the kept index undone
 
 
 def sweep_tensor(root, device, channels: int) -> SparseTensor:
@@ -115,6 +126,61 @@ def main() -> None:
             ["probe / selfvoxelo", f"{PROBE_FORWARD_MS / forward:.2f}x", f"{PROBE_BACKWARD_MS / backward:.2f}x", ""],
         ],
     )
+    rows, voxels = narrow_layer_rows(root, device, args.repeats, sync)
+    print_table(
+        f"the shipped net's narrow layers on 07/000000 ({voxels} voxels, maps built each run), median of "
+        f"{ROUNDS} rounds in turn; before: matmuls not widened, a fresh lookup index each map",
+        ["case", "ms", "ms before", "before / now"],
+        rows,
+    )
+
+
+class Undone:
+    """Within it, matmuls are not widened and every submanifold lookup allocates a fresh index."""
+
+    def __enter__(self):
+        self.columns, self.index = functional.MIN_CPU_COLUMNS, kernel_map._dense_index
+        functional.MIN_CPU_COLUMNS = 0
+        kernel_map._dense_index = lambda cells, device: torch.full(
+            (cells,), kernel_map.EMPTY, dtype=torch.int32, device=device
+        )
+
+    def __exit__(self, *exc):
+        functional.MIN_CPU_COLUMNS, kernel_map._dense_index = self.columns, self.index
+
+
+def narrow_layer_rows(root, device, repeats: int, sync) -> tuple[list[list], int]:
+    """ms of the shipped net's narrow layers (maps built each run) and of its encoder on one sweep,
+    as they are and with both changes undone; medians over ROUNDS rounds taken in turn."""
+    from selfvoxelo.inference import MotionPredictor
+    from selfvoxelo.model.checkpoint import load_model
+    from selfvoxelo.zoo import shipped_model
+
+    net = load_model(shipped_model(), device=device).eval()
+    predictor = MotionPredictor(net).with_settings(mirror_average=False)
+    sweep = open_dataset(root, "07")[0]
+    voxels = predictor.voxels(sweep)
+    x10 = SparseTensor(torch.randn(voxels.coords.shape[0], 10, device=device), voxels.coords, voxels.grid.shape, 1)
+    first, down = SubMConv3d(10, 8, bias=False).to(device), SparseConv3d(8, 16, 3, 2, 1, bias=False).to(device)
+    x8 = first(x10)
+    grad = torch.randn_like(down(x8).features)
+    cases = [  # (label, run, whether it takes gradients)
+        ("SubMConv3d 10->8, fwd", lambda: first(fresh(x10, False)), False),
+        ("SparseConv3d 8->16 s2, fwd + bwd", lambda: down(fresh(x8, True)).features.backward(grad), True),
+        ("the shipped encoder, one sweep", lambda: predictor.encode_voxels(sweep, voxels), False),
+    ]
+    times = {(label, undone): [] for label, _, _ in cases for undone in (False, True)}
+    for _ in range(ROUNDS):
+        for label, run, gradients in cases:
+            with torch.set_grad_enabled(gradients):
+                times[label, False].append(median_ms(run, repeats, sync=sync)[0])
+                with Undone():
+                    times[label, True].append(median_ms(run, repeats, sync=sync)[0])
+    rows = []
+    for label, _, _ in cases:
+        now, before = statistics.median(times[label, False]), statistics.median(times[label, True])
+        rows.append([label, now, before, f"{before / now:.2f}x"])
+    return rows, voxels.coords.shape[0]
 
 
 if __name__ == "__main__":

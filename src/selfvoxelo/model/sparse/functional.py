@@ -30,25 +30,42 @@ import torch
 
 from .kernel_map import KernelMap
 
+# CPU matmuls with fewer output columns than this run about three times slower than with this
+# many (MKL on AVX2): narrower weights get zero columns up to it and the result is sliced back.
+MIN_CPU_COLUMNS = 16
+
+
+def _widened(weight: torch.Tensor, on_cpu: bool) -> torch.Tensor:
+    """[..., C_out] weight with zero columns appended up to MIN_CPU_COLUMNS on CPU."""
+    missing = MIN_CPU_COLUMNS - weight.shape[-1]
+    if not on_cpu or missing <= 0:
+        return weight
+    return torch.cat([weight, weight.new_zeros((*weight.shape[:-1], missing))], dim=-1)
+
+
+def _narrowed(out: torch.Tensor, columns: int) -> torch.Tensor:
+    """The first `columns` of a widened result, contiguous."""
+    return out if out.shape[1] == columns else out[:, :columns].contiguous()
+
 
 def _accumulate(
-    out: torch.Tensor,
+    n_out: int,
     source: torch.Tensor,
     weight: torch.Tensor,
     gather: torch.Tensor,
     scatter: torch.Tensor,
     kmap: KernelMap,
-    transpose_weight: bool,
 ) -> torch.Tensor:
-    """out[scatter] += source[gather] @ W[k] (or W[k]^T) over every segment of the map."""
+    """[n_out, C_out]: out[scatter] += source[gather] @ weight[k] over every segment of the map."""
+    columns = weight.shape[2]
+    weight = _widened(weight, source.is_cpu)
+    out = source.new_zeros((n_out, weight.shape[2]))
     if kmap.identity_offset is not None:  # the centre offset pairs every row with itself
-        k = kmap.identity_offset
-        out.addmm_(source, weight[k].t() if transpose_weight else weight[k])
+        out.addmm_(source, weight[kmap.identity_offset])
     for k, start, end in kmap.segments:
-        w = weight[k].t() if transpose_weight else weight[k]
         rows = source.index_select(0, gather[start:end])
-        out.index_add_(0, scatter[start:end], rows @ w)
-    return out
+        out.index_add_(0, scatter[start:end], rows @ weight[k])
+    return _narrowed(out, columns)
 
 
 def _weight_gradient(
@@ -77,14 +94,15 @@ GATHER_BLOCK_GPU = 1 << 26
 def _gathered_matmul(source: torch.Tensor, weight: torch.Tensor, table: torch.Tensor) -> torch.Tensor:
     """[n_out, C_out] = concat over k of source[table[:, k]] (zeros where table = len(source)) @ weight,
     weight being [K * C_in, C_out]."""
-    channels = source.shape[1]
+    channels, columns = source.shape[1], weight.shape[1]
+    weight = _widened(weight, source.is_cpu)
     padded = torch.cat([source, source.new_zeros(1, channels)])
     out = source.new_empty((table.shape[0], weight.shape[1]))
     rows = max(1, (GATHER_BLOCK if source.is_cpu else GATHER_BLOCK_GPU) // (table.shape[1] * channels))
     for start in range(0, table.shape[0], rows):
         block = padded.index_select(0, table[start : start + rows].reshape(-1)).view(-1, weight.shape[0])
         torch.mm(block, weight, out=out[start : start + rows])
-    return out
+    return _narrowed(out, columns)
 
 
 def _gathered_input_gradient(grad_out: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
@@ -103,8 +121,7 @@ class SparseConvFunction(torch.autograd.Function):
         ctx.kmap, ctx.gather = kmap, gather
         if gather:
             return _gathered_matmul(features, weight.reshape(-1, weight.shape[2]), kmap.table)
-        out = features.new_zeros((kmap.n_out, weight.shape[2]))
-        return _accumulate(out, features, weight, kmap.in_index, kmap.out_index, kmap, False)
+        return _accumulate(kmap.n_out, features, weight, kmap.in_index, kmap.out_index, kmap)
 
     @staticmethod
     def backward(ctx, grad_out: torch.Tensor):
@@ -115,20 +132,21 @@ class SparseConvFunction(torch.autograd.Function):
         if ctx.gather or not need_x:  # the weight's gradient over the pairs either way
             grad_features = _gathered_input_gradient(grad_out, weight, kmap) if need_x else None
             return grad_features, _weight_gradient(features, grad_out, weight, kmap) if need_w else None, None, None
-        grad_features = features.new_zeros(features.shape)
+        weight_t = _widened(weight.transpose(1, 2), features.is_cpu)
+        grad_features = features.new_zeros((features.shape[0], weight_t.shape[2]))
         grad_weight = torch.zeros_like(weight) if need_w else None
         k = kmap.identity_offset
         if k is not None:
-            grad_features.addmm_(grad_out, weight[k].t())
+            grad_features.addmm_(grad_out, weight_t[k])
             if need_w:
                 grad_weight[k].addmm_(features.t(), grad_out)
         # One gather of grad_out per segment serves both gradients (faster than two loops).
         for k, start, end in kmap.segments:
             g = grad_out.index_select(0, kmap.out_index[start:end])
-            grad_features.index_add_(0, kmap.in_index[start:end], g @ weight[k].t())
+            grad_features.index_add_(0, kmap.in_index[start:end], g @ weight_t[k])
             if need_w:
                 grad_weight[k].addmm_(features.index_select(0, kmap.in_index[start:end]).t(), g)
-        return grad_features, grad_weight, None, None
+        return _narrowed(grad_features, features.shape[1]), grad_weight, None, None
 
 
 def uses_gather(kmap: KernelMap, c_in: int, c_out: int, dtype: torch.dtype) -> bool:
