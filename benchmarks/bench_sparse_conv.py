@@ -1,7 +1,7 @@
 """Sparse convolution on a real KITTI sweep: forward and backward ms per layer type, the 4-layer
 probe net of the design notes (docs/findings.md) against its figures (230 ms fwd / 271 ms bwd), and
-the shipped net's narrow layers and encoder with their CPU matmuls widened to 16 columns and the
-submanifold lookup's dense index kept between maps, against both undone, in rounds taken in turn.
+the shipped net's narrow layers and encoder with their CPU matmuls widened to 16 columns against
+the same not widened, call by call in turn.
 
     python benchmarks/bench_sparse_conv.py [--threads 2] [--device cpu]
 """
@@ -24,12 +24,11 @@ from selfvoxelo.model.sparse import (
     SparseTensor,
     SubMConv3d,
     functional,
-    kernel_map,
 )
 from selfvoxelo.preprocess import voxelize_sweeps
 
 PROBE_FORWARD_MS, PROBE_BACKWARD_MS = 230.0, 271.0
-ROUNDS = 5  # of the comparison with the widening and the kept index undone
+PAIRS = 40  # calls of each case widened and not, in turn
 
 
 def sweep_tensor(root, device, channels: int) -> SparseTensor:
@@ -126,32 +125,29 @@ def main() -> None:
             ["probe / selfvoxelo", f"{PROBE_FORWARD_MS / forward:.2f}x", f"{PROBE_BACKWARD_MS / backward:.2f}x", ""],
         ],
     )
-    rows, voxels = narrow_layer_rows(root, device, args.repeats, sync)
+    rows, voxels = narrow_layer_rows(root, device, sync)
     print_table(
-        f"the shipped net's narrow layers on 07/000000 ({voxels} voxels, maps built each run), median of "
-        f"{ROUNDS} rounds in turn; before: matmuls not widened, a fresh lookup index each map",
-        ["case", "ms", "ms before", "before / now"],
+        f"the shipped net's narrow layers on 07/000000 ({voxels} voxels, maps built each run), medians of "
+        f"{PAIRS} calls taken in turn; before: matmuls not widened",
+        ["case", "ms", "ms before", "before / now, paired"],
         rows,
     )
 
 
 class Undone:
-    """Within it, matmuls are not widened and every submanifold lookup allocates a fresh index."""
+    """Within it, CPU matmuls are not widened."""
 
     def __enter__(self):
-        self.columns, self.index = functional.MIN_CPU_COLUMNS, kernel_map._dense_index
-        functional.MIN_CPU_COLUMNS = 0
-        kernel_map._dense_index = lambda cells, device: torch.full(
-            (cells,), kernel_map.EMPTY, dtype=torch.int32, device=device
-        )
+        self.columns, functional.MIN_CPU_COLUMNS = functional.MIN_CPU_COLUMNS, 0
 
     def __exit__(self, *exc):
-        functional.MIN_CPU_COLUMNS, kernel_map._dense_index = self.columns, self.index
+        functional.MIN_CPU_COLUMNS = self.columns
 
 
-def narrow_layer_rows(root, device, repeats: int, sync) -> tuple[list[list], int]:
+def narrow_layer_rows(root, device, sync) -> tuple[list[list], int]:
     """ms of the shipped net's narrow layers (maps built each run) and of its encoder on one sweep,
-    as they are and with both changes undone; medians over ROUNDS rounds taken in turn."""
+    widened and not, taken in turn call by call (PAIRS of each): this machine's speed drifts by
+    more than the difference between one minute and the next."""
     from selfvoxelo.inference import MotionPredictor
     from selfvoxelo.model.checkpoint import load_model
     from selfvoxelo.zoo import shipped_model
@@ -169,17 +165,16 @@ def narrow_layer_rows(root, device, repeats: int, sync) -> tuple[list[list], int
         ("SparseConv3d 8->16 s2, fwd + bwd", lambda: down(fresh(x8, True)).features.backward(grad), True),
         ("the shipped encoder, one sweep", lambda: predictor.encode_voxels(sweep, voxels), False),
     ]
-    times = {(label, undone): [] for label, _, _ in cases for undone in (False, True)}
-    for _ in range(ROUNDS):
-        for label, run, gradients in cases:
-            with torch.set_grad_enabled(gradients):
-                times[label, False].append(median_ms(run, repeats, sync=sync)[0])
-                with Undone():
-                    times[label, True].append(median_ms(run, repeats, sync=sync)[0])
     rows = []
-    for label, _, _ in cases:
-        now, before = statistics.median(times[label, False]), statistics.median(times[label, True])
-        rows.append([label, now, before, f"{before / now:.2f}x"])
+    for label, run, gradients in cases:
+        now, before = [], []
+        with torch.set_grad_enabled(gradients):
+            for _ in range(PAIRS):
+                now.append(median_ms(run, 1, warmup=0, sync=sync)[0])
+                with Undone():
+                    before.append(median_ms(run, 1, warmup=0, sync=sync)[0])
+        ratios = [b / a for a, b in zip(now, before)]
+        rows.append([label, statistics.median(now), statistics.median(before), f"{statistics.median(ratios):.2f}x"])
     return rows, voxels.coords.shape[0]
 
 

@@ -149,22 +149,6 @@ def test_dense_index_and_sorted_search_give_the_same_map(rng, monkeypatch):
             assert torch.equal(a.sort().values, b.sort().values)
 
 
-def test_a_kept_lookup_index_serves_the_next_grid_and_is_left_empty(rng, monkeypatch):
-    """The dense index kept between submanifold maps: a smaller grid after a larger one, and a
-    batch of grids, each get the map the sorted search finds, and every cell is empty after."""
-    from selfvoxelo.model.sparse import kernel_map
-
-    for shape, batch in (((9, 30, 40), 1), ((5, 7, 6), 3), ((9, 30, 40), 2)):
-        x = random_sparse(rng, shape=shape, batch=batch, density=0.3)
-        looked_up = kernel_map.submanifold_map(x.coords, shape, (3, 3, 3))
-        index = kernel_map._dense_index(1, x.coords.device)
-        assert index.shape[0] >= 11 * 32 * 42 and bool((index == kernel_map.EMPTY).all())
-        monkeypatch.setattr(kernel_map, "DENSE_LOOKUP_CELLS", 0)
-        searched = kernel_map.submanifold_map(x.coords, shape, (3, 3, 3))
-        monkeypatch.undo()
-        assert torch.equal(looked_up.table, searched.table)
-
-
 def occupancy(x: SparseTensor) -> torch.Tensor:
     mask = torch.zeros((x.batch_size, 1) + x.spatial_shape, dtype=x.features.dtype)
     c = x.coords.long()

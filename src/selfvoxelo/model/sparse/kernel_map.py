@@ -15,7 +15,6 @@ inverse convolution uses the same pairs with input and output swapped.
 from __future__ import annotations
 
 import math
-import threading
 from functools import cached_property
 
 import torch
@@ -144,21 +143,6 @@ def submanifold_map(coords: torch.Tensor, shape: Triple, kernel_size: Triple) ->
     return _searched_map(coords, shape, kernel_size)
 
 
-# Every cell of a kept index holds EMPTY between lookups. A fresh index of the `small` config's
-# first level (24 MB) costs its page faults on every map, far more than the lookup itself.
-EMPTY = torch.iinfo(torch.int32).max
-_kept = threading.local()  # device -> the largest index used on it by this thread
-
-
-def _dense_index(cells: int, device: torch.device) -> torch.Tensor:
-    """An index of at least `cells` int32 cells, all EMPTY, kept for the next map."""
-    indexes = _kept.__dict__.setdefault("by_device", {})
-    index = indexes.get(device)
-    if index is None or index.shape[0] < cells:
-        index = indexes[device] = torch.full((cells,), EMPTY, dtype=torch.int32, device=device)
-    return index
-
-
 def _looked_up_map(coords: torch.Tensor, shape: Triple, kernel_size: Triple) -> KernelMap:
     """The table read from a dense index of one grid at a time: each voxel's row number is written
     at its cell, the K neighbour cells are read, and the cells are cleared for the next grid. No
@@ -175,15 +159,13 @@ def _looked_up_map(coords: torch.Tensor, shape: Triple, kernel_size: Triple) -> 
         for dx in range(-radius[2], radius[2] + 1)
     ]
     steps = torch.tensor(steps, dtype=torch.int32, device=coords.device)
-    index = _dense_index(D * H * W, coords.device)
+    index = torch.full((D * H * W,), n, dtype=torch.int32, device=coords.device)
 
     def look_up(cells: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-        try:
-            index[cells] = rows
-            found = index[cells.unsqueeze(1) + steps]
-        finally:
-            index[cells] = EMPTY
-        return found.clamp_max_(n)  # EMPTY -> n, the row of zeros
+        index[cells] = rows
+        found = index[cells.unsqueeze(1) + steps]
+        index[cells] = n
+        return found
 
     grids = _rows_by_batch(c[:, 0])
     if grids is None:
