@@ -148,16 +148,17 @@ def simulate(
     stream to disk, and the world is generated in tiles along the route and dropped behind it, so memory stays
     flat for sequences of any length.
     """
-    from tqdm import tqdm
-
-    from ..output_folder import writable_folder
-    from ..simulation import PROFILES, SensorConfig, SimulationConfig, refuse_existing, write_sequence
-
     names = sequence_names(sequences)
     n_frames = parse_number(frames, "--frames", int)
     if n_frames < 2:
         raise ConfigError(f"--frames: a sequence needs at least 2 sweeps, got {frames}")
     seed_value = parse_number(seed, "--seed", int)
+
+    from tqdm import tqdm  # after the checks that need no simulator, which loads torch
+
+    from ..output_folder import writable_folder
+    from ..simulation import PROFILES, SensorConfig, SimulationConfig, refuse_existing, write_sequence
+
     if profile not in PROFILES:
         raise ConfigError(f"--profile: unknown profile '{profile}' (choose from {', '.join(PROFILES)})")
     basics = {

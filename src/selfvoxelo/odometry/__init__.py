@@ -1,22 +1,32 @@
-"""Odometry: one pipeline for every method (network and classic baselines), results folders, benchmark."""
+"""Odometry: one pipeline for every method (network and classic baselines), results folders, benchmark.
 
-from .guard import MotionGuard
-from .method import MethodOptions, OdometryMethod, RegistrationFailed, Runtime, available_methods, make_method
-from .pipeline import OdometryPipeline, OdometryResult, parse_frames
-from .results import write_results
-from .timing import StageTimer
+The names below load with their module when first used, so `selfvoxelo --help` and a bad option
+answer before torch is imported.
+"""
 
-__all__ = [
-    "MethodOptions",
-    "MotionGuard",
-    "OdometryMethod",
-    "OdometryPipeline",
-    "OdometryResult",
-    "RegistrationFailed",
-    "Runtime",
-    "StageTimer",
-    "available_methods",
-    "make_method",
-    "parse_frames",
-    "write_results",
-]
+from __future__ import annotations
+
+import importlib
+
+_HOMES = {
+    "MotionGuard": "guard",
+    "MethodOptions": "method",
+    "OdometryMethod": "method",
+    "RegistrationFailed": "method",
+    "Runtime": "method",
+    "available_methods": "method",
+    "make_method": "method",
+    "OdometryPipeline": "pipeline",
+    "OdometryResult": "pipeline",
+    "parse_frames": "pipeline",
+    "write_results": "results",
+    "StageTimer": "timing",
+}
+
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name: str):
+    if name not in _HOMES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f".{_HOMES[name]}", __name__), name)
