@@ -48,23 +48,16 @@ def _narrowed(out: torch.Tensor, columns: int) -> torch.Tensor:
     return out if out.shape[1] == columns else out[:, :columns].contiguous()
 
 
-def _accumulate(
-    n_out: int,
-    source: torch.Tensor,
-    weight: torch.Tensor,
-    gather: torch.Tensor,
-    scatter: torch.Tensor,
-    kmap: KernelMap,
-) -> torch.Tensor:
-    """[n_out, C_out]: out[scatter] += source[gather] @ weight[k] over every segment of the map."""
+def _accumulate(features: torch.Tensor, weight: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
+    """[n_out, C_out]: out[o] += features[i] @ weight[k] over every pair (i, o, k) of the map."""
     columns = weight.shape[2]
-    weight = _widened(weight, source.is_cpu)
-    out = source.new_zeros((n_out, weight.shape[2]))
+    weight = _widened(weight, features.is_cpu)
+    out = features.new_zeros((kmap.n_out, weight.shape[2]))
     if kmap.identity_offset is not None:  # the centre offset pairs every row with itself
-        out.addmm_(source, weight[kmap.identity_offset])
+        out.addmm_(features, weight[kmap.identity_offset])
     for k, start, end in kmap.segments:
-        rows = source.index_select(0, gather[start:end])
-        out.index_add_(0, scatter[start:end], rows @ weight[k])
+        rows = features.index_select(0, kmap.in_index[start:end])
+        out.index_add_(0, kmap.out_index[start:end], rows @ weight[k])
     return _narrowed(out, columns)
 
 
@@ -121,7 +114,7 @@ class SparseConvFunction(torch.autograd.Function):
         ctx.kmap, ctx.gather = kmap, gather
         if gather:
             return _gathered_matmul(features, weight.reshape(-1, weight.shape[2]), kmap.table)
-        return _accumulate(kmap.n_out, features, weight, kmap.in_index, kmap.out_index, kmap)
+        return _accumulate(features, weight, kmap)
 
     @staticmethod
     def backward(ctx, grad_out: torch.Tensor):
