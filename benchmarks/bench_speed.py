@@ -1,8 +1,9 @@
 """The network's speed beside the classic methods on the same CPU, in one run.
 
 Each method runs `selfvoxelo odometry` over the same simulated town, in its own process, for a
-few rounds taken in turn (this machine's speed drifts by the minute); its figure is the median
-over rounds of the run's median ms a frame, and its ratio is to KISS-ICP's from the same run.
+few rounds taken in turn, each run just after one of KISS-ICP (this machine's speed drifts by the
+minute); its figure is the median over rounds of the run's median ms a frame, and its ratio the
+median of its ratios to the KISS-ICP run before it, with their range.
 Then one plain reading of the shipped `small` net is taken apart by stage (voxelisation, kernel
 maps, convolutions, the BEV projection, regression) and by encoder layer, and both configs'
 training steps (forward and backward of a pair, the paper's losses) are timed on the same town.
@@ -76,25 +77,37 @@ def untrained_paper_checkpoint(path: Path) -> None:
 
 
 def methods_table(root: Path, work: Path, frames: int, rounds: int, threads: int) -> list[list]:
+    """Each method's median ms, and its ratio to the KISS-ICP run just before it: the median over
+    rounds of those paired ratios, and their range (the machine's speed drifts by the minute)."""
     paper = work / "paper.pt"
     untrained_paper_checkpoint(paper)
-    times, peaks = defaultdict(list), defaultdict(list)
+    times, ratios, peaks = defaultdict(list), defaultdict(list), defaultdict(list)
+
+    def run(label: str, method: str, extra: list[str]) -> float:
+        out = work / "runs" / label.replace(" ", "_").replace(",", "").replace("'", "")
+        args = [*EXE, "odometry", "--data", str(root), "--sequence", "00", "--method", method]
+        args += [a.format(paper=paper) for a in extra]
+        args += ["--frames", f"0:{frames}", "--out", str(out), "--quiet", "--overwrite"]
+        args += ["--threads", str(threads)]
+        peaks[label].append(run_child(args))
+        times[label].append(json.loads((out / "timing.json").read_text())["median_total_ms"])
+        return times[label][-1]
+
     for round_ in range(rounds):
         for label, method, extra, _ in RUNS:
-            out = work / "runs" / label.replace(" ", "_").replace(",", "").replace("'", "")
-            args = [*EXE, "odometry", "--data", str(root), "--sequence", "00", "--method", method]
-            args += [a.format(paper=paper) for a in extra]
-            args += ["--frames", f"0:{frames}", "--out", str(out), "--quiet", "--overwrite"]
-            args += ["--threads", str(threads)]
-            peaks[label].append(run_child(args))
-            times[label].append(json.loads((out / "timing.json").read_text())["median_total_ms"])
-            print(f"round {round_ + 1}: {label} {times[label][-1]:.1f} ms a frame", flush=True)
-    kiss = statistics.median(times["kiss-icp"])
+            if method == "kiss-icp":
+                continue
+            kiss = run("kiss-icp", "kiss-icp", [])
+            ms = run(label, method, extra)
+            ratios[label].append(ms / kiss)
+            print(f"round {round_ + 1}: {label} {ms:.1f} ms a frame, KISS-ICP just before {kiss:.1f}", flush=True)
     rows = []
     for label, _, _, target in RUNS:
         ms = statistics.median(times[label])
         wanted = "" if target is None else f"<= {target[1]:g}{'x' if target[0] == 'x' else ' ms'}"
-        rows.append([label, ms, f"{ms / kiss:.2f}x", wanted, max(peaks[label])])
+        paired = ratios[label] or [1.0]
+        spread = f"{min(paired):.2f}-{max(paired):.2f}" if ratios[label] else ""
+        rows.append([label, ms, f"{statistics.median(paired):.2f}x", spread, wanted, max(peaks[label])])
     return rows
 
 
@@ -225,12 +238,12 @@ def main() -> None:
             child += ["--repeats", str(args.repeats)]
             done = subprocess.run(child, check=True, capture_output=True, text=True)
             step = json.loads(done.stdout.strip().splitlines()[-1])
-            rows.append([f"training step, {name}", step, "", f"<= {TRAINING_TARGET_MS[name]:g} ms", ""])
+            rows.append([f"training step, {name}", step, "", "", f"<= {TRAINING_TARGET_MS[name]:g} ms", ""])
         stages, layers, voxels = stage_rows(root, args.threads, args.repeats)
     print_table(
         f"ms a frame on a simulated urban town, {args.frames} frames, median of {args.rounds} rounds; "
         f"{args.threads} threads",
-        ["run", "ms", "x KISS-ICP", "target", "peak RSS MiB"],
+        ["run", "ms", "x KISS-ICP", "rounds' range", "target", "peak RSS MiB"],
         rows,
     )
     print_table(
