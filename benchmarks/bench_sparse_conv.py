@@ -8,6 +8,7 @@ the same not widened, call by call in turn.
 
 from __future__ import annotations
 
+import contextlib
 import statistics
 import time
 
@@ -169,10 +170,10 @@ def narrow_layer_rows(root, device, sync) -> tuple[list[list], int]:
     for label, run, gradients in cases:
         now, before = [], []
         with torch.set_grad_enabled(gradients):
-            for _ in range(PAIRS):
-                now.append(median_ms(run, 1, warmup=0, sync=sync)[0])
-                with Undone():
-                    before.append(median_ms(run, 1, warmup=0, sync=sync)[0])
+            for i in range(PAIRS):  # which goes first alternates
+                for undone in (False, True) if i % 2 == 0 else (True, False):
+                    with Undone() if undone else contextlib.nullcontext():
+                        (before if undone else now).append(median_ms(run, 1, warmup=0, sync=sync)[0])
         ratios = [b / a for a, b in zip(now, before)]
         rows.append([label, statistics.median(now), statistics.median(before), f"{statistics.median(ratios):.2f}x"])
     return rows, voxels.coords.shape[0]
